@@ -1,0 +1,285 @@
+"""Parameter groups of the SECA rig: frozen dataclasses loaded from the ROS 2
+parameter file ``config/seca_params.yaml`` and validated once at load time.
+
+The file is in ROS 2 parameter-file format so the nodes read the same file;
+the core reads the ``/**`` section's ``ros__parameters``. Any missing, unknown,
+non-finite or out-of-range value is a :class:`ParamError` naming the key and the
+value. SI units throughout (REP-103).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+POSITIVE = "positive"
+NONNEGATIVE = "nonnegative"
+INTEGER = "integer"
+
+
+class ParamError(ValueError):
+    """A bad parameter value; ``str()`` is a one-line message naming the key."""
+
+
+def _f(rule: str = POSITIVE) -> Any:
+    return field(metadata={"rule": rule})
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Full-model parameters of SECA_MODEL.md §1-§2."""
+
+    Rm: float = _f()
+    Lm: float = _f()
+    kt: float = _f()
+    km: float = _f()
+    Jm: float = _f()
+    fcm: float = _f()
+    fsm: float = _f()
+    omega_ms: float = _f()
+    sigma0m: float = _f()
+    sigma1m: float = _f(NONNEGATIVE)
+    sigma2m: float = _f(NONNEGATIVE)
+    Ng: float = _f()
+    ka: float = _f()
+    Ja: float = _f()
+    fca: float = _f()
+    fsa: float = _f()
+    omega_as: float = _f()
+    sigma0a: float = _f()
+    sigma1a: float = _f(NONNEGATIVE)
+    sigma2a: float = _f(NONNEGATIVE)
+    rp: float = _f()
+    alpha_wedge: float = _f()
+    mu: float = _f()
+    mu_min: float = _f()
+    mu_max: float = _f()
+    Rc: float = _f()
+    kp: float = _f()
+    x_kiss: float = _f(NONNEGATIVE)
+    u_max: float = _f()
+
+    @property
+    def beta(self) -> float:
+        """Wedge ratio β = 2 rp tan α [m] (8)-(9)."""
+        return 2.0 * self.rp * math.tan(self.alpha_wedge)
+
+    def xi(self, mu: float | None = None) -> float:
+        """Self-energizing margin ξ(μ) = β − μ Rc [m]; ≤ 0 means self-locking."""
+        return self.beta - (self.mu if mu is None else mu) * self.Rc
+
+    @property
+    def J_bar(self) -> float:
+        """Reflected inertia J̄m = Jm + Ja/Ng² [kg m²] (18)."""
+        return self.Jm + self.Ja / self.Ng**2
+
+    @property
+    def p(self) -> float:
+        """Voltage-to-torque gain p = kt/Rm [N m/V] (18)."""
+        return self.kt / self.Rm
+
+    @property
+    def q(self) -> float:
+        """Back-EMF damping q = kt km/Rm [N m s/rad] (18)."""
+        return self.kt * self.km / self.Rm
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """Measurement model of SECA_MODEL.md §4."""
+
+    sample_period: float = _f()
+    encoder_counts: int = _f(INTEGER)
+    voltage_noise_rms: float = _f(NONNEGATIVE)
+    noise_seed: int = _f(INTEGER)
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Pole-placement PID of SECA_MODEL.md §3."""
+
+    pole_real: float = _f()
+    zeta: float = _f()
+    omega_n: float = _f()
+    ff_tanh_speed: float = _f()
+
+
+@dataclass(frozen=True)
+class ObserverParams:
+    """Observer gains of SECA_MODEL.md §5 and the nominal μ0 of the map (12)."""
+
+    mu0: float = _f()
+    gamma0: float = _f()
+    rise_ks: float = _f()
+    rise_alpha: float = _f()
+    rise_k1: float = _f()
+
+
+@dataclass(frozen=True)
+class ScenarioParams:
+    """Reference-profile timing of SECA_MODEL.md §3."""
+
+    t_contact: float = _f()
+    t_engaged: float = _f()
+    duration: float = _f()
+    clutch_torque_target: float = _f()
+
+
+@dataclass(frozen=True)
+class SimulationParams:
+    internal_rate_hz: float = _f()
+
+
+GROUPS: dict[str, type] = {
+    "plant": PlantParams,
+    "sensor": SensorParams,
+    "controller": ControllerParams,
+    "observer": ObserverParams,
+    "scenario": ScenarioParams,
+    "simulation": SimulationParams,
+}
+
+
+@dataclass(frozen=True)
+class SecaParams:
+    plant: PlantParams
+    sensor: SensorParams
+    controller: ControllerParams
+    observer: ObserverParams
+    scenario: ScenarioParams
+    simulation: SimulationParams
+
+    def with_group(self, group: str, **changes: Any) -> SecaParams:
+        """A copy with some values of one group changed, validated again."""
+        new = replace(self, **{group: replace(getattr(self, group), **changes)})
+        validate(new)
+        return new
+
+    def as_ros_parameters(self) -> dict[str, Any]:
+        """Flat ``group.key`` mapping, as rclpy declares nested parameters."""
+        out: dict[str, Any] = {}
+        for group in GROUPS:
+            obj = getattr(self, group)
+            for f in fields(obj):
+                out[f"{group}.{f.name}"] = getattr(obj, f.name)
+        return out
+
+
+def default_config_dir() -> Path:
+    """``config/`` of the source tree, else ``share/seca_ros/config`` of an install."""
+    here = Path(__file__).resolve().parent.parent / "config"
+    if (here / "seca_params.yaml").is_file():
+        return here
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory("seca_ros")) / "config"
+    except Exception:  # noqa: BLE001 - no ament index: fall back to the prefix
+        import sys
+
+        return Path(sys.prefix) / "share" / "seca_ros" / "config"
+
+
+def default_params_file() -> Path:
+    return default_config_dir() / "seca_params.yaml"
+
+
+def _coerce(key: str, rule: str, value: Any) -> float | int:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParamError(f"{key}: expected a number, got {value!r}")
+    if rule == INTEGER:
+        if isinstance(value, float) and not value.is_integer():
+            raise ParamError(f"{key}: expected an integer, got {value!r}")
+        return int(value)
+    v = float(value)
+    if not math.isfinite(v):
+        raise ParamError(f"{key}: must be finite, got {value!r}")
+    if rule == POSITIVE and v <= 0.0:
+        raise ParamError(f"{key}: must be positive, got {value!r}")
+    if rule == NONNEGATIVE and v < 0.0:
+        raise ParamError(f"{key}: must be non-negative, got {value!r}")
+    return v
+
+
+def _build_group(group: str, cls: type, raw: Any) -> Any:
+    if not isinstance(raw, dict):
+        raise ParamError(f"{group}: expected a mapping of parameters, got {raw!r}")
+    known = {f.name: f for f in fields(cls)}
+    for key in raw:
+        if key not in known:
+            raise ParamError(f"{group}.{key}: unknown parameter (value {raw[key]!r})")
+    values = {}
+    for name, f in known.items():
+        if name not in raw:
+            raise ParamError(f"{group}.{name}: missing")
+        values[name] = _coerce(f"{group}.{name}", f.metadata["rule"], raw[name])
+    return cls(**values)
+
+
+def validate(params: SecaParams) -> None:
+    """Cross-field checks: the ones a single value cannot show."""
+    pl = params.plant
+    if pl.mu_min > pl.mu_max:
+        raise ParamError(f"plant.mu_min: {pl.mu_min!r} exceeds plant.mu_max {pl.mu_max!r}")
+    for key, mu in (("plant.mu", pl.mu), ("observer.mu0", params.observer.mu0)):
+        if not pl.mu_min <= mu <= pl.mu_max:
+            raise ParamError(f"{key}: {mu!r} outside the configured range "
+                             f"[{pl.mu_min!r}, {pl.mu_max!r}]")
+    # ξ(μ) is decreasing in μ: the worst case of the range is μ_max.
+    if pl.xi(pl.mu_max) <= 0.0:
+        raise ParamError(f"plant.mu_max: {pl.mu_max!r} makes the wedge self-locking "
+                         f"(xi = beta - mu Rc = {pl.xi(pl.mu_max):.6g} m <= 0)")
+    if pl.fsm < pl.fcm:
+        raise ParamError(f"plant.fsm: {pl.fsm!r} below plant.fcm {pl.fcm!r}")
+    if pl.fsa < pl.fca:
+        raise ParamError(f"plant.fsa: {pl.fsa!r} below plant.fca {pl.fca!r}")
+    if params.sensor.encoder_counts <= 0:
+        raise ParamError(f"sensor.encoder_counts: must be positive, got "
+                         f"{params.sensor.encoder_counts!r}")
+    sc = params.scenario
+    if not 0.0 < sc.t_contact < sc.t_engaged <= sc.duration:
+        raise ParamError(f"scenario.t_engaged: need 0 < t_contact < t_engaged <= duration, got "
+                         f"{sc.t_contact!r}, {sc.t_engaged!r}, {sc.duration!r}")
+    if params.simulation.internal_rate_hz * params.sensor.sample_period < 1.0 - 1e-9:
+        raise ParamError(f"simulation.internal_rate_hz: {params.simulation.internal_rate_hz!r} "
+                         f"is below the sample rate")
+
+
+def params_from_dict(section: dict[str, Any]) -> SecaParams:
+    """Build and validate from the ``ros__parameters`` mapping."""
+    if not isinstance(section, dict):
+        raise ParamError(f"ros__parameters: expected a mapping, got {section!r}")
+    for group in section:
+        if group not in GROUPS:
+            raise ParamError(f"{group}: unknown parameter group")
+    groups = {}
+    for group, cls in GROUPS.items():
+        if group not in section:
+            raise ParamError(f"{group}: missing parameter group")
+        groups[group] = _build_group(group, cls, section[group])
+    params = SecaParams(**groups)
+    validate(params)
+    return params
+
+
+def load_params(path: str | Path | None = None) -> SecaParams:
+    """Load ``path`` (default: the shipped ``config/seca_params.yaml``)."""
+    path = Path(path) if path is not None else default_params_file()
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ParamError(f"cannot read parameter file {path}: {exc.strerror}") from None
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ParamError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(doc, dict) or "/**" not in doc:
+        raise ParamError(f"{path}: no '/**' section (ROS 2 parameter-file format expected)")
+    section = doc["/**"]
+    if not isinstance(section, dict) or "ros__parameters" not in section:
+        raise ParamError(f"{path}: '/**' has no 'ros__parameters'")
+    return params_from_dict(section["ros__parameters"])
