@@ -23,7 +23,7 @@
       fca: 3.0          # plate Coulomb friction [N m]
       fsa: 3.5          # plate static friction [N m]
       omega_as: 0.02    # plate Stribeck speed [rad/s]
-      sigma0a: 1.5e5    # plate bristle stiffness [N m/rad]
+      sigma0a: 150000.0 # plate bristle stiffness [N m/rad]
       sigma1a: 42.0     # plate bristle damping [N m s/rad]
       sigma2a: 25.0     # plate viscous friction [N m s/rad]
       rp: 0.08          # pinion radius [m]
@@ -32,7 +32,7 @@
       mu_min: 0.20      # configured mu range: self-locking (beta - mu Rc <= 0)
       mu_max: 0.40      #   is rejected anywhere in [mu_min, mu_max]
       Rc: 0.10          # effective clutch radius [m]
-      kp: 5.0e6         # clutch pack stiffness [N/m]
+      kp: 5000000.0  # clutch pack stiffness [N/m]
       x_kiss: 1.5e-3    # free travel before the disks touch [m]
       u_max: 12.0       # supply voltage limit [V]
     sensor:
@@ -50,7 +50,8 @@
       gamma0: 100.0            # PI observer gain [1/s]
       rise_ks: 100.0           # RISE K0 + 1 [1/s]
       rise_alpha: 1.0          # RISE alpha [1/s]
-      rise_k1: 2.9e4           # RISE K1 [rad/s^3]
+      rise_k1: 29000.0          # RISE K1 [rad/s^3]
+      gap_reset: 0.05           # a stamp gap longer than this resets both observers [s]
     scenario:
       t_contact: 0.70          # tc [s]
       t_engaged: 1.70          # te [s]

@@ -117,6 +117,7 @@ class ObserverParams:
     rise_ks: float = _f()
     rise_alpha: float = _f()
     rise_k1: float = _f()
+    gap_reset: float = _f()
 
 
 @dataclass(frozen=True)

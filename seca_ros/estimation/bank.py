@@ -1,0 +1,192 @@
+"""Both observers side by side, with input checks, gap handling and the clutch map.
+
+This is the one estimator path of seca_ros: the live observer node calls
+:meth:`EstimatorBank.update` per sample, ``seca simulate`` and ``seca analyze``
+call :meth:`EstimatorBank.run_batch`, and both end in the same compiled
+:func:`bank_step`. Intervals come from integer nanosecond stamps, so a live run
+stamped t0 + k Ts sees exactly the dt of an offline run stamped k Ts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from seca_ros.estimation.observers import M_J, clutch_map, pack_model, pi_step, rise_step
+from seca_ros.params import ObserverParams, ParamError, SecaParams
+
+# Gains vector of the kernel.
+G_GAMMA0, G_KS, G_ALPHA, G_K1, G_SIGN24, G_GAP, G_FN, G_TC = range(8)
+# Status of one sample.
+OK, REJECT_NONFINITE, REJECT_ORDER, OK_AFTER_RESET = 0, 1, 2, 3
+STATUS_REASONS = {REJECT_NONFINITE: "nonfinite", REJECT_ORDER: "out_of_order"}
+# Output vector: τ̂L, T̂c, F̂n for RISE then PI.
+O_RISE_LOAD, O_RISE_TC, O_RISE_FN, O_PI_LOAD, O_PI_TC, O_PI_FN = range(6)
+
+
+@njit(cache=True)
+def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, last_ns: np.ndarray, g: np.ndarray,
+              m: np.ndarray, stamp_ns: int, theta: float, x2: float, u: float,
+              out: np.ndarray) -> int:
+    """One sample through both observers. Rejected samples leave every state as it was."""
+    if not (np.isfinite(theta) and np.isfinite(x2) and np.isfinite(u)):
+        return REJECT_NONFINITE
+    status = OK
+    if last_ns[1] != 0:
+        if stamp_ns <= last_ns[0]:
+            return REJECT_ORDER
+        dt = (stamp_ns - last_ns[0]) * 1e-9
+        if dt > g[G_GAP]:
+            st_pi[:] = 0.0
+            st_rise[:] = 0.0
+            status = OK_AFTER_RESET
+    else:
+        dt = 0.0
+    last_ns[0] = stamp_ns
+    last_ns[1] = 1
+    d_rise = rise_step(st_rise, g[G_KS], g[G_ALPHA], g[G_K1], g[G_SIGN24], dt, x2, u, m)
+    d_pi = pi_step(st_pi, g[G_GAMMA0], dt, x2, u, m)
+    tau_rise = -m[M_J] * d_rise
+    tau_pi = -m[M_J] * d_pi
+    out[O_RISE_LOAD] = tau_rise
+    out[O_RISE_TC] = g[G_TC] * tau_rise
+    out[O_RISE_FN] = g[G_FN] * tau_rise
+    out[O_PI_LOAD] = tau_pi
+    out[O_PI_TC] = g[G_TC] * tau_pi
+    out[O_PI_FN] = g[G_FN] * tau_pi
+    return status
+
+
+@njit(cache=True)
+def bank_run(st_pi: np.ndarray, st_rise: np.ndarray, last_ns: np.ndarray, g: np.ndarray,
+             m: np.ndarray, stamps_ns: np.ndarray, theta: np.ndarray, x2: np.ndarray,
+             u: np.ndarray, out: np.ndarray, status: np.ndarray) -> None:
+    """bank_step over arrays; rejected rows of ``out`` are NaN."""
+    row = np.empty(6)
+    for k in range(len(stamps_ns)):
+        s = bank_step(st_pi, st_rise, last_ns, g, m, stamps_ns[k], theta[k], x2[k], u[k], row)
+        status[k] = s
+        if s == OK or s == OK_AFTER_RESET:
+            out[k, :] = row
+        else:
+            out[k, :] = np.nan
+
+
+@dataclass(frozen=True)
+class Estimates:
+    """Load torque τ̂L [N m], clutch torque T̂c [N m] and normal force F̂n [N] of both."""
+
+    rise_load: float
+    rise_clutch: float
+    rise_normal_force: float
+    pi_load: float
+    pi_clutch: float
+    pi_normal_force: float
+    reset: bool = False
+
+
+@dataclass
+class BatchResult:
+    """Columns of :meth:`EstimatorBank.run_batch`, NaN where a sample was rejected."""
+
+    rise_load: np.ndarray
+    rise_clutch: np.ndarray
+    rise_normal_force: np.ndarray
+    pi_load: np.ndarray
+    pi_clutch: np.ndarray
+    pi_normal_force: np.ndarray
+    status: np.ndarray
+    counts: dict[str, int] = field(default_factory=dict)
+
+
+GAIN_NAMES = ("gamma0", "rise_ks", "rise_alpha", "rise_k1", "gap_reset")
+
+
+class EstimatorBank:
+    """RISE and PI on the nominal model, one shared input check and clock."""
+
+    def __init__(self, params: SecaParams, literal_eq24: bool = False):
+        self.params = params
+        self._m = pack_model(params.plant)
+        self._g = np.zeros(8)
+        self._g[G_SIGN24] = -1.0 if literal_eq24 else 1.0
+        fn_per_tau, tc_per_tau = clutch_map(params.plant, params.observer.mu0)
+        self._g[G_FN], self._g[G_TC] = fn_per_tau, tc_per_tau
+        self._apply_gains(params.observer)
+        self._st_pi = np.zeros(5)
+        self._st_rise = np.zeros(8)
+        self._last = np.zeros(2, dtype=np.int64)
+        self._row = np.zeros(6)
+        self.samples = 0
+        self.resets = 0
+        self.rejected: dict[str, int] = {r: 0 for r in STATUS_REASONS.values()}
+
+    # -- gains ---------------------------------------------------------------
+    def _apply_gains(self, ob: ObserverParams) -> None:
+        self.gains = ob
+        self._g[G_GAMMA0], self._g[G_KS] = ob.gamma0, ob.rise_ks
+        self._g[G_ALPHA], self._g[G_K1], self._g[G_GAP] = ob.rise_alpha, ob.rise_k1, ob.gap_reset
+
+    def set_gains(self, **gains: float) -> None:
+        """Change observer gains at run time; ParamError (old gains kept) if one is bad."""
+        for name, value in gains.items():
+            if name not in GAIN_NAMES:
+                raise ParamError(f"observer.{name}: not a run-time gain ({', '.join(GAIN_NAMES)})")
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParamError(f"observer.{name}: expected a number, got {value!r}")
+            if not np.isfinite(value) or value <= 0.0:
+                raise ParamError(f"observer.{name}: must be finite and positive, got {value!r}")
+        from dataclasses import replace
+
+        self._apply_gains(replace(self.gains, **{k: float(v) for k, v in gains.items()}))
+
+    # -- per sample ----------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the observer states; the next sample starts them again."""
+        self._st_pi[:] = 0.0
+        self._st_rise[:] = 0.0
+        self._last[:] = 0
+
+    def update(self, stamp_ns: int, theta_m: float, omega_m: float,
+               u_volts: float) -> Estimates | None:
+        """One sample: stamp [ns, integer], θm [rad], ωm [rad/s], u [V].
+
+        Returns None for a rejected sample (non-finite value, stamp not after the
+        previous one), counted in :attr:`rejected`; the observers are unchanged.
+        """
+        s = bank_step(self._st_pi, self._st_rise, self._last, self._g, self._m, int(stamp_ns),
+                      float(theta_m), float(omega_m), float(u_volts), self._row)
+        if s == REJECT_NONFINITE or s == REJECT_ORDER:
+            self.rejected[STATUS_REASONS[s]] += 1
+            return None
+        self.samples += 1
+        if s == OK_AFTER_RESET:
+            self.resets += 1
+        r = self._row
+        return Estimates(float(r[0]), float(r[1]), float(r[2]), float(r[3]), float(r[4]),
+                         float(r[5]), s == OK_AFTER_RESET)
+
+    # -- offline -------------------------------------------------------------
+    def run_batch(self, stamps_ns: np.ndarray, theta_m: np.ndarray, omega_m: np.ndarray,
+                  u_volts: np.ndarray) -> BatchResult:
+        """All samples in one compiled loop, continuing from the current state."""
+        n = len(stamps_ns)
+        out = np.empty((n, 6))
+        status = np.empty(n, dtype=np.int8)
+        bank_run(self._st_pi, self._st_rise, self._last, self._g, self._m,
+                 np.ascontiguousarray(stamps_ns, dtype=np.int64),
+                 np.ascontiguousarray(theta_m, dtype=float),
+                 np.ascontiguousarray(omega_m, dtype=float),
+                 np.ascontiguousarray(u_volts, dtype=float), out, status)
+        counts = {reason: int(np.count_nonzero(status == code))
+                  for code, reason in STATUS_REASONS.items()}
+        n_reset = int(np.count_nonzero(status == OK_AFTER_RESET))
+        for reason, c in counts.items():
+            self.rejected[reason] += c
+        self.samples += n - sum(counts.values())
+        self.resets += n_reset
+        counts["resets"] = n_reset
+        return BatchResult(out[:, 0].copy(), out[:, 1].copy(), out[:, 2].copy(),
+                           out[:, 3].copy(), out[:, 4].copy(), out[:, 5].copy(), status, counts)

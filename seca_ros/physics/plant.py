@@ -1,0 +1,182 @@
+"""Full 7-state SECA plant of SECA_MODEL.md §1 and its fixed-step integrator.
+
+State vector ``x = [i, theta_m, omega_m, z_m, theta_a, omega_a, z_a]``:
+motor current [A], motor angle [rad], motor speed [rad/s], motor bristle
+deflection [rad], plate angle [rad], plate speed [rad/s], plate bristle
+deflection [rad].
+
+Numerics: the LuGre bristle states relax at |ω| σ0 / fc, up to 1e5-1e6 1/s, far
+beyond what an explicit step at 10-20 kHz tolerates. We use Strang splitting:
+half a step of the exact exponential z update with ω frozen
+(``z ← zss + (z − zss) exp(−|ω| h / g)``, ``zss = sign(ω) g``), one RK4 step of
+the five other states with z frozen, then the second half step of z. The
+kernels are compiled with numba (plain Python costs ~30 µs per RK4 step, which
+would make the plant slower than real time at 10 kHz); ``fastmath`` stays off
+so results are IEEE-exact and repeatable.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from seca_ros.params import PlantParams
+
+N_STATES = 7
+I_CUR, TH_M, W_M, Z_M, TH_A, W_A, Z_A = range(N_STATES)
+
+# Packed parameter vector for the compiled kernels (order matters).
+_P_NAMES = ("Rm", "Lm", "kt", "km", "Jm", "fcm", "fsm", "omega_ms", "sigma0m", "sigma1m",
+            "sigma2m", "Ng", "ka", "Ja", "fca", "fsa", "omega_as", "sigma0a", "sigma1a",
+            "sigma2a", "mu", "Rc", "kp", "x_kiss", "u_max")
+(P_RM, P_LM, P_KT, P_KM, P_JM, P_FCM, P_FSM, P_WMS, P_S0M, P_S1M, P_S2M, P_NG, P_KA, P_JA,
+ P_FCA, P_FSA, P_WAS, P_S0A, P_S1A, P_S2A, P_MU, P_RC, P_KP, P_XK, P_UMAX) = range(len(_P_NAMES))
+P_BETA = len(_P_NAMES)
+
+
+def pack_plant(params: PlantParams) -> np.ndarray:
+    """Parameter vector of the kernels: the fields of ``_P_NAMES`` then β."""
+    return np.array([float(getattr(params, n)) for n in _P_NAMES] + [params.beta])
+
+
+@njit(cache=True)
+def lugre_g(omega: float, fc: float, fs: float, omega_s: float, sigma0: float) -> float:
+    """g(ω) of (2): σ0 g(ω) = fc + (fs − fc) exp(−(ω/ωs)²)  [rad]."""
+    r = omega / omega_s
+    return (fc + (fs - fc) * math.exp(-r * r)) / sigma0
+
+
+@njit(cache=True)
+def _z_exact(z: float, omega: float, g: float, h: float) -> float:
+    """Exact solution of ż = ω − |ω| z / g over h for frozen ω (the stiff part)."""
+    if omega == 0.0:
+        return z
+    zss = g if omega > 0.0 else -g
+    return zss + (z - zss) * math.exp(-abs(omega) * h / g)
+
+
+@njit(cache=True)
+def normal_force(theta_a: float, P: np.ndarray) -> float:
+    """(8)-(9) with the kiss point: Fn = kp max(0, β θa − x_kiss)  [N]."""
+    pen = P[P_BETA] * theta_a - P[P_XK]
+    return P[P_KP] * pen if pen > 0.0 else 0.0
+
+
+@njit(cache=True)
+def _friction(omega: float, z: float, fc: float, fs: float, ws: float, s0: float, s1: float,
+              s2: float) -> float:
+    """LuGre torque (2)/(5): σ0 z + σ1 ż + σ2 ω with ż from the frozen z."""
+    g = lugre_g(omega, fc, fs, ws, s0)
+    zdot = omega - abs(omega) * z / g
+    return s0 * z + s1 * zdot + s2 * omega
+
+
+@njit(cache=True)
+def _deriv5(i: float, th_m: float, w_m: float, th_a: float, w_a: float, z_m: float, z_a: float,
+            u: float, P: np.ndarray) -> tuple[float, float, float, float, float]:
+    t_fm = _friction(w_m, z_m, P[P_FCM], P[P_FSM], P[P_WMS], P[P_S0M], P[P_S1M], P[P_S2M])
+    t_fa = _friction(w_a, z_a, P[P_FCA], P[P_FSA], P[P_WAS], P[P_S0A], P[P_S1A], P[P_S2A])
+    t_a = P[P_KA] * (th_m / P[P_NG] - th_a)                        # (4)
+    f_n = normal_force(th_a, P)
+    di = (u - P[P_RM] * i - P[P_KM] * w_m) / P[P_LM]                 # (1a)
+    dw_m = (P[P_KT] * i - t_fm - t_a / P[P_NG]) / P[P_JM]           # (1b)
+    dw_a = (t_a + P[P_MU] * P[P_RC] * f_n - P[P_BETA] * f_n - t_fa) / P[P_JA]   # (10)
+    return di, w_m, dw_m, w_a, dw_a
+
+
+@njit(cache=True)
+def _rk4_5(x: np.ndarray, u: float, h: float, P: np.ndarray) -> None:
+    """One RK4 step of (i, θm, ωm, θa, ωa) with the bristle states frozen."""
+    i0, thm0, wm0, tha0, wa0 = x[I_CUR], x[TH_M], x[W_M], x[TH_A], x[W_A]
+    zm, za = x[Z_M], x[Z_A]
+    k1 = _deriv5(i0, thm0, wm0, tha0, wa0, zm, za, u, P)
+    h2 = 0.5 * h
+    k2 = _deriv5(i0 + h2 * k1[0], thm0 + h2 * k1[1], wm0 + h2 * k1[2], tha0 + h2 * k1[3],
+                 wa0 + h2 * k1[4], zm, za, u, P)
+    k3 = _deriv5(i0 + h2 * k2[0], thm0 + h2 * k2[1], wm0 + h2 * k2[2], tha0 + h2 * k2[3],
+                 wa0 + h2 * k2[4], zm, za, u, P)
+    k4 = _deriv5(i0 + h * k3[0], thm0 + h * k3[1], wm0 + h * k3[2], tha0 + h * k3[3],
+                 wa0 + h * k3[4], zm, za, u, P)
+    h6 = h / 6.0
+    x[I_CUR] = i0 + h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+    x[TH_M] = thm0 + h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+    x[W_M] = wm0 + h6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+    x[TH_A] = tha0 + h6 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+    x[W_A] = wa0 + h6 * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
+
+
+@njit(cache=True)
+def _z_half(x: np.ndarray, h2: float, P: np.ndarray) -> None:
+    gm = lugre_g(x[W_M], P[P_FCM], P[P_FSM], P[P_WMS], P[P_S0M])
+    ga = lugre_g(x[W_A], P[P_FCA], P[P_FSA], P[P_WAS], P[P_S0A])
+    x[Z_M] = _z_exact(x[Z_M], x[W_M], gm, h2)
+    x[Z_A] = _z_exact(x[Z_A], x[W_A], ga, h2)
+
+
+@njit(cache=True)
+def advance(x: np.ndarray, u: float, h: float, n_steps: int, P: np.ndarray) -> None:
+    """Advance the state in place by ``n_steps`` Strang steps of ``h`` at voltage u.
+
+    u is saturated at ±u_max here, as the supply does (1a).
+    """
+    u_sat = min(max(u, -P[P_UMAX]), P[P_UMAX])
+    for _ in range(n_steps):
+        _z_half(x, 0.5 * h, P)
+        _rk4_5(x, u_sat, h, P)
+        _z_half(x, 0.5 * h, P)
+
+
+@njit(cache=True)
+def full_rhs(x: np.ndarray, u: float, P: np.ndarray) -> np.ndarray:
+    """All seven derivatives (1)-(10): the reference ODE for implicit solvers."""
+    d5 = _deriv5(x[I_CUR], x[TH_M], x[W_M], x[TH_A], x[W_A], x[Z_M], x[Z_A], u, P)
+    gm = lugre_g(x[W_M], P[P_FCM], P[P_FSM], P[P_WMS], P[P_S0M])
+    ga = lugre_g(x[W_A], P[P_FCA], P[P_FSA], P[P_WAS], P[P_S0A])
+    out = np.empty(N_STATES)
+    out[I_CUR], out[TH_M], out[W_M], out[TH_A], out[W_A] = d5
+    out[Z_M] = x[W_M] - abs(x[W_M]) * x[Z_M] / gm
+    out[Z_A] = x[W_A] - abs(x[W_A]) * x[Z_A] / ga
+    return out
+
+
+@dataclass(frozen=True)
+class PlantOutputs:
+    """Ground truth at one instant. Load torque at the motor shaft τL = Ta/Ng [N m]."""
+
+    tau_load: float
+    normal_force: float
+    clutch_torque: float
+    current: float
+
+
+class SecaPlant:
+    """The full model as an object: state, parameters and the integrator rate."""
+
+    def __init__(self, params: PlantParams, internal_rate_hz: float) -> None:
+        self.params = params
+        self._P = pack_plant(params)
+        self.h = 1.0 / internal_rate_hz
+        self.x = np.zeros(N_STATES)
+
+    @property
+    def packed(self) -> np.ndarray:
+        return self._P
+
+    def advance(self, u_volts: float, duration: float) -> None:
+        """Hold ``u_volts`` (zero-order hold) for ``duration`` seconds."""
+        n = max(1, int(round(duration / self.h)))
+        advance(self.x, float(u_volts), duration / n, n, self._P)
+
+    def outputs(self) -> PlantOutputs:
+        pl = self.params
+        t_a = pl.ka * (self.x[TH_M] / pl.Ng - self.x[TH_A])
+        f_n = float(normal_force(float(self.x[TH_A]), self._P))
+        return PlantOutputs(tau_load=t_a / pl.Ng, normal_force=f_n,
+                            clutch_torque=pl.mu * pl.Rc * f_n, current=float(self.x[I_CUR]))
+
+    @property
+    def theta_m(self) -> float:
+        return float(self.x[TH_M])

@@ -1,0 +1,65 @@
+"""The simulated rig: plant + position controller + measurement, one sample at a time.
+
+Sample k is taken at t_k = k Ts: the encoder and the truth are read at t_k, the
+controller computes u_k from them, and u_k is held over [t_k, t_k+1) (ZOH).
+The sample carries the *measured* u_k, as the motor controller reports it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from seca_ros.physics.plant import SecaPlant
+from seca_ros.scenario.controller import Encoder, PositionController, VoltageSensor
+from seca_ros.scenario.profile import ReferenceProfile
+from seca_ros.scenario.scenarios import Scenario
+
+
+@dataclass(frozen=True)
+class RigSample:
+    k: int
+    t: float                # k Ts [s]
+    theta_m: float          # quantized motor angle [rad]
+    omega_m: float          # backward difference of theta_m [rad/s]
+    u_volts: float          # measured applied voltage [V]
+    encoder_count: int
+    tau_load: float         # truth: Ta/Ng [N m]
+    clutch_torque: float    # truth: mu Rc Fn [N m]
+    normal_force: float     # truth [N]
+    current: float          # truth [A]
+    u_applied: float        # the voltage really applied (before measurement noise) [V]
+
+
+class SimulatedRig:
+    def __init__(self, scenario: Scenario):
+        self.scenario = scenario
+        tp, nom = scenario.true_params, scenario.nominal_params
+        self.sample_period = scenario.sample_period
+        self.n_samples = scenario.n_samples
+        self.plant = SecaPlant(tp.plant, tp.simulation.internal_rate_hz)
+        self.profile = ReferenceProfile.design(nom.plant, nom.scenario)
+        self.controller = PositionController(nom.plant, nom.controller, self.sample_period)
+        self.encoder = Encoder(tp.sensor)
+        self.voltmeter = VoltageSensor(tp.sensor)
+        self.k = 0
+
+    @property
+    def done(self) -> bool:
+        return self.k >= self.n_samples
+
+    def step(self, u_command: float | None = None) -> RigSample:
+        """Take sample k, apply u_k over one period; None: the internal controller."""
+        t = self.k * self.sample_period
+        count, theta_q, omega = self.encoder.measure(self.plant.theta_m)
+        truth = self.plant.outputs()
+        if u_command is None:
+            u = self.controller(self.profile(t), theta_q, omega)
+        else:
+            u_max = self.plant.params.u_max
+            u = min(max(float(u_command), -u_max), u_max)
+        sample = RigSample(self.k, t, theta_q, omega, self.voltmeter.measure(u), count,
+                           truth.tau_load, truth.clutch_torque, truth.normal_force,
+                           truth.current, u)
+        self.plant.advance(u, self.sample_period)
+        self.k += 1
+        return sample
