@@ -1,0 +1,579 @@
+"""CAN codec of the SECA motor controller: CRC, frame encode/decode from the DBC,
+and the pairing/decoding core shared by the ``can_bridge`` node, ``seca can-decode``
+and the benchmarks (no rclpy here).
+
+The contract is INTERFACES.md, section "CAN frames of the motor controller": per
+sample (1 ms) the controller sends ``MOTOR_ENCODER`` (0x181: int32 count, uint8
+SeqCounter, uint8 Status, reserved, CRC) and ``MOTOR_VOLTAGE`` (0x281: int16 voltage
+0.001 V/bit, int16 current 0.01 A/bit, SeqCounter, Status, reserved, CRC), both
+little-endian, CRC-8/SAE-J1850 over bytes 0-6 in byte 7. The layout lives in
+``config/seca_motor.dbc`` and is decoded with cantools; when the DBC has exactly
+the contract's bit layout a ``struct`` fast path (same results, verified against
+cantools in the tests) does the bit extraction, because the decoder runs on every
+frame of a 1 Mbit/s bus.
+
+:class:`MotorFrameDecoder` turns a stream of frames into :class:`MotorSample` s:
+it pairs the two frames of a sample by SeqCounter, unwraps the counter and the
+encoder count, differentiates position over the counter difference (so lost
+samples do not corrupt the velocity) and stamps each sample with the controller's
+sample time reconstructed from the counter, not with the jittery receive time.
+Every frame that does not become part of a sample is counted under one reason.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cantools
+
+ENCODER_MESSAGE = "MOTOR_ENCODER"
+VOLTAGE_MESSAGE = "MOTOR_VOLTAGE"
+FRAME_LENGTH = 8  # bytes; both frames, classical CAN
+
+#: Status bits (both frames): bit -> reason name under which a frame is rejected.
+STATUS_ENCODER_FAULT = 0x01
+STATUS_OVER_CURRENT = 0x02
+STATUS_UNDER_VOLTAGE = 0x04
+FAULT_BITS: tuple[tuple[int, str], ...] = (
+    (STATUS_ENCODER_FAULT, "encoder_fault"),
+    (STATUS_OVER_CURRENT, "over_current"),
+    (STATUS_UNDER_VOLTAGE, "under_voltage"),
+)
+FAULT_MASK = STATUS_ENCODER_FAULT | STATUS_OVER_CURRENT | STATUS_UNDER_VOLTAGE
+
+INT32_SPAN = 1 << 32
+INT32_MIN = -(1 << 31)
+INT32_MAX = (1 << 31) - 1
+
+# --------------------------------------------------------------------------- CRC
+
+
+def _crc8_table(poly: int) -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ poly) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+#: CRC-8/SAE-J1850 (poly 0x1D, MSB first: the contract's "no reflection").
+CRC8_SAE_J1850_TABLE = _crc8_table(0x1D)
+
+
+def crc8_sae_j1850(data: bytes | bytearray | memoryview) -> int:
+    """CRC-8/SAE-J1850 of ``data``: poly 0x1D, init 0xFF, no reflection, xorout 0xFF.
+
+    Table-driven (one lookup per byte); ``crc8_sae_j1850(b"123456789") == 0x4B``.
+    """
+    table = CRC8_SAE_J1850_TABLE
+    crc = 0xFF
+    for byte in data:
+        crc = table[crc ^ byte]
+    return crc ^ 0xFF
+
+
+# --------------------------------------------------------------------------- DBC codec
+
+
+def default_dbc_path() -> Path:
+    """``seca_motor.dbc`` next to ``seca_params.yaml`` (source tree or install)."""
+    from seca_ros.params import default_config_dir
+
+    return default_config_dir() / "seca_motor.dbc"
+
+
+# The contract's bit layout: (signal, start bit, length, signed), all little-endian.
+_ENCODER_LAYOUT = (
+    ("EncoderCount", 0, 32, True), ("SeqCounter", 32, 8, False), ("Status", 40, 8, False),
+    ("Reserved", 48, 8, False), ("CRC", 56, 8, False),
+)
+_VOLTAGE_LAYOUT = (
+    ("Voltage", 0, 16, True), ("Current", 16, 16, True), ("SeqCounter", 32, 8, False),
+    ("Status", 40, 8, False), ("Reserved", 48, 8, False), ("CRC", 56, 8, False),
+)
+_ENCODER_STRUCT = struct.Struct("<iBBBB")   # count, counter, status, reserved, crc
+_VOLTAGE_STRUCT = struct.Struct("<hhBBBB")  # voltage, current, counter, status, reserved, crc
+
+
+def _layout_matches(message: Any, layout: tuple[tuple[str, int, int, bool], ...]) -> bool:
+    if message.length != FRAME_LENGTH or len(message.signals) != len(layout):
+        return False
+    for name, start, length, signed in layout:
+        try:
+            sig = message.get_signal_by_name(name)
+        except KeyError:
+            return False
+        if (sig.start, sig.length, sig.byte_order, sig.is_signed, sig.is_float) != (
+                start, length, "little_endian", signed, False):
+            return False
+    return True
+
+
+class MotorCodec:
+    """Encode/decode the two frames of the motor controller from a DBC file.
+
+    ``fast`` tells whether the DBC has the contract's bit layout, in which case
+    :meth:`decode_encoder`/:meth:`decode_voltage` unpack with ``struct`` (scales and
+    identifiers are still the DBC's); otherwise they use cantools' ``decode``.
+    Encoding always goes through cantools, then the CRC is written into byte 7.
+    """
+
+    def __init__(self, dbc_path: str | Path | None = None, *, fast: bool = True) -> None:
+        path = Path(dbc_path) if dbc_path is not None else default_dbc_path()
+        try:
+            self.db = cantools.database.load_file(str(path), strict=True)
+        except FileNotFoundError:
+            raise ValueError(f"DBC file not found: {path}") from None
+        except Exception as exc:  # noqa: BLE001 - cantools raises many types on bad files
+            raise ValueError(f"cannot load DBC {path}: {str(exc).splitlines()[0]}") from None
+        try:
+            self.encoder = self.db.get_message_by_name(ENCODER_MESSAGE)
+            self.voltage = self.db.get_message_by_name(VOLTAGE_MESSAGE)
+        except KeyError as exc:
+            raise ValueError(f"DBC {path} lacks message {exc.args[0]}") from None
+        for msg in (self.encoder, self.voltage):
+            if msg.length != FRAME_LENGTH:
+                raise ValueError(f"DBC {path}: {msg.name} is {msg.length} bytes, expected 8")
+        self.dbc_path = path
+        self.encoder_id: int = self.encoder.frame_id
+        self.voltage_id: int = self.voltage.frame_id
+        v = self.voltage
+        self.voltage_scale = float(v.get_signal_by_name("Voltage").scale)
+        self.voltage_offset = float(v.get_signal_by_name("Voltage").offset)
+        self.current_scale = float(v.get_signal_by_name("Current").scale)
+        self.current_offset = float(v.get_signal_by_name("Current").offset)
+        self.fast = bool(fast and _layout_matches(self.encoder, _ENCODER_LAYOUT)
+                         and _layout_matches(self.voltage, _VOLTAGE_LAYOUT))
+
+    # -- decode: raw fields, CRC not checked here (the decoder does it once per frame)
+    def decode_encoder(self, data: bytes) -> tuple[int, int, int, int]:
+        """(EncoderCount [counts], SeqCounter, Status, CRC) of an 8-byte encoder frame."""
+        if self.fast:
+            count, counter, status, _reserved, crc = _ENCODER_STRUCT.unpack(data)
+            return count, counter, status, crc
+        d = self.encoder.decode(data, decode_choices=False, scaling=False)
+        return int(d["EncoderCount"]), int(d["SeqCounter"]), int(d["Status"]), int(d["CRC"])
+
+    def decode_voltage(self, data: bytes) -> tuple[float, float, int, int, int]:
+        """(Voltage [V], Current [A], SeqCounter, Status, CRC) of an 8-byte voltage frame."""
+        if self.fast:
+            u_raw, i_raw, counter, status, _reserved, crc = _VOLTAGE_STRUCT.unpack(data)
+        else:
+            d = self.voltage.decode(data, decode_choices=False, scaling=False)
+            u_raw, i_raw = d["Voltage"], d["Current"]
+            counter, status, crc = int(d["SeqCounter"]), int(d["Status"]), int(d["CRC"])
+        # the same arithmetic as cantools' LinearConversion.raw_to_scaled
+        return (u_raw * self.voltage_scale + self.voltage_offset,
+                i_raw * self.current_scale + self.current_offset, counter, status, crc)
+
+    # -- encode
+    def encode_encoder(self, encoder_count: int, counter: int, status: int = 0) -> bytes:
+        """8-byte ``MOTOR_ENCODER`` payload with a valid CRC.
+
+        ``encoder_count`` is wrapped into int32 (the controller's counter wraps there).
+        """
+        raw = {"EncoderCount": wrap_int32(encoder_count), "SeqCounter": counter & 0xFF,
+               "Status": status & 0xFF, "Reserved": 0, "CRC": 0}
+        return _with_crc(self.encoder.encode(raw, scaling=False, strict=True))
+
+    def encode_voltage(self, voltage_v: float, current_a: float, counter: int,
+                       status: int = 0) -> bytes:
+        """8-byte ``MOTOR_VOLTAGE`` payload with a valid CRC.
+
+        Voltage [V] and current [A] are rounded to the DBC's resolution and saturated
+        at the int16 limits (±32.767 V, ±327.67 A), as the controller's firmware does.
+        """
+        u_raw = _saturate16(round((voltage_v - self.voltage_offset) / self.voltage_scale))
+        i_raw = _saturate16(round((current_a - self.current_offset) / self.current_scale))
+        raw = {"Voltage": u_raw, "Current": i_raw, "SeqCounter": counter & 0xFF,
+               "Status": status & 0xFF, "Reserved": 0, "CRC": 0}
+        return _with_crc(self.voltage.encode(raw, scaling=False, strict=True))
+
+
+def _with_crc(payload: bytes) -> bytes:
+    data = bytearray(payload)
+    data[7] = crc8_sae_j1850(data[:7])
+    return bytes(data)
+
+
+def _saturate16(raw: int) -> int:
+    return -32768 if raw < -32768 else 32767 if raw > 32767 else raw
+
+
+def wrap_int32(value: int) -> int:
+    """``value`` modulo 2³² in [-2³¹, 2³¹): what an int32 counter shows."""
+    return ((int(value) - INT32_MIN) % INT32_SPAN) + INT32_MIN
+
+
+# --------------------------------------------------------------------------- decoder
+
+
+@dataclass(frozen=True, slots=True)
+class MotorSample:
+    """One controller sample built from an encoder and a voltage frame of one counter.
+
+    ``seq`` is the unwrapped sample counter (the frames carry ``seq & 0xFF``);
+    ``stamp_s`` the reconstructed controller sample time [s] (receive-time clock);
+    ``position_rad`` the unwrapped motor-shaft angle; ``velocity_rad_s`` the position
+    difference to the previous published sample over the counter difference × period
+    (0.0 for the first sample); ``voltage_v`` [V], ``current_a`` [A]; ``status`` the
+    Status byte (no fault bit, else the sample would not exist); ``encoder_count`` the
+    raw int32 count of the frame.
+    """
+
+    seq: int
+    stamp_s: float
+    position_rad: float
+    velocity_rad_s: float
+    voltage_v: float
+    current_a: float
+    status: int
+    encoder_count: int
+
+
+#: Per-frame buckets: every received frame ends in exactly one (or is still pending).
+FRAME_BUCKETS: tuple[str, ...] = (
+    "paired",            # part of a published sample (2 per sample)
+    "bad_crc",
+    "wrong_length",      # DLC or payload length != 8
+    "unknown_id",        # not one of the DBC's two ids (another node, other traffic)
+    "extended_id",       # 29-bit identifier
+    "not_data",          # remote or error frame
+    "fault",             # a Status fault bit set (reasons below)
+    "partner_rejected",  # good frame whose partner of the same counter was rejected (fault)
+    "duplicate",         # a second frame of the same kind and counter
+    "unpaired",          # its partner never came (lost, bad CRC, wrong length) or came too late
+)
+#: Reasons counted on top of the buckets (a fault frame counts once per bit set).
+FAULT_REASONS: tuple[str, ...] = tuple(name for _, name in FAULT_BITS)
+#: Sample-level and clock counters.
+SAMPLE_COUNTS: tuple[str, ...] = (
+    "samples",       # published samples
+    "lost_samples",  # counter values between published samples without a sample (gaps)
+    "reanchors",     # stamp clock re-anchored to the receive times
+    "resyncs",       # counter stream restarted (controller reset or a long backwards jump)
+)
+
+_ENC = 0
+_VOLT = 1
+_KIND_BIT = (1, 2)
+_REJECTED_BIT = 4
+
+
+class _Slot:
+    """Frames of one counter waiting for their partner."""
+
+    __slots__ = ("enc", "volt", "seen", "rejected")
+
+    def __init__(self) -> None:
+        self.enc: tuple[int, int] | None = None               # (count, status)
+        self.volt: tuple[float, float, int] | None = None     # (voltage, current, status)
+        self.seen = 0        # bitmask of kinds received (duplicate detection)
+        self.rejected = False
+
+
+class MotorFrameDecoder:
+    """Pairs and decodes the controller's frames into :class:`MotorSample` s.
+
+    Parameters: ``counts_per_rev`` of the encoder (``sensor.encoder_counts``);
+    ``sample_period_s`` of the controller (``sensor.sample_period``, 1 ms);
+    ``reanchor_threshold_s``: when the encoder frames' receive times and the
+    reconstructed stamps drift apart by more than this, the stamp clock is
+    re-anchored (a few ms: well above the ±1 ms receive jitter, so jitter never
+    enters the stamps); ``reanchor_frames``: a positive drift (frames late) must
+    persist over this many encoder frames before re-anchoring, so a scheduling
+    stall that delivers a backlog late does not shift the clock, while a genuine
+    clock drift does (a negative drift, frames earlier than the clock allows, means
+    the anchor itself was late and is corrected at once); ``pair_window``: a frame
+    waits for its partner until a frame this many samples newer arrives (2: tolerates
+    a swapped pair and one interleaved sample; costs one sample of latency only
+    while a frame is missing). Samples are released strictly in counter order.
+    """
+
+    def __init__(self, codec: MotorCodec | None = None, *, counts_per_rev: int = 4096,
+                 sample_period_s: float = 1e-3, reanchor_threshold_s: float = 5e-3,
+                 reanchor_frames: int = 50, pair_window: int = 2) -> None:
+        if counts_per_rev <= 0:
+            raise ValueError(f"counts_per_rev: must be positive, got {counts_per_rev!r}")
+        if not sample_period_s > 0.0:
+            raise ValueError(f"sample_period_s: must be positive, got {sample_period_s!r}")
+        if not reanchor_threshold_s > 0.0:
+            raise ValueError(f"reanchor_threshold_s: must be positive, got "
+                             f"{reanchor_threshold_s!r}")
+        if reanchor_frames < 1:
+            raise ValueError(f"reanchor_frames: must be >= 1, got {reanchor_frames!r}")
+        if not 1 <= pair_window <= 64:
+            raise ValueError(f"pair_window: must be in [1, 64], got {pair_window!r}")
+        self.codec = codec if codec is not None else MotorCodec()
+        self.counts_per_rev = int(counts_per_rev)
+        self.sample_period_s = float(sample_period_s)
+        self.reanchor_threshold_s = float(reanchor_threshold_s)
+        self.reanchor_frames = int(reanchor_frames)
+        self.pair_window = int(pair_window)
+        self._rad_per_count = 2.0 * math.pi / self.counts_per_rev
+        self._enc_id = self.codec.encoder_id
+        self._volt_id = self.codec.voltage_id
+        self.counts: dict[str, int] = dict.fromkeys(
+            ("frames",) + FRAME_BUCKETS + FAULT_REASONS + SAMPLE_COUNTS, 0)
+        self.last_receive_time_s: float | None = None
+        self._reset_stream()
+
+    # -- public -----------------------------------------------------------------
+    def feed(self, arbitration_id: int, data: bytes | bytearray, dlc: int,
+             is_extended: bool, receive_time_s: float, *,
+             is_remote: bool = False, is_error: bool = False) -> list[MotorSample]:
+        """Take one received frame; return the samples it completes (usually 0 or 1).
+
+        ``receive_time_s`` [s] only serves the counter unwrap across long gaps and
+        the stamp clock; it never becomes a stamp itself.
+        """
+        counts = self.counts
+        counts["frames"] += 1
+        if is_error or is_remote:
+            counts["not_data"] += 1
+            return []
+        if is_extended:
+            counts["extended_id"] += 1
+            return []
+        if arbitration_id == self._enc_id:
+            kind = _ENC
+        elif arbitration_id == self._volt_id:
+            kind = _VOLT
+        else:
+            counts["unknown_id"] += 1
+            return []
+        if dlc != FRAME_LENGTH or len(data) != FRAME_LENGTH:
+            counts["wrong_length"] += 1
+            return []
+        if kind == _ENC:
+            count, counter, status, crc = self.codec.decode_encoder(data)
+        else:
+            voltage, current, counter, status, crc = self.codec.decode_voltage(data)
+        table = CRC8_SAE_J1850_TABLE
+        c = 0xFF
+        for byte in data[:7]:
+            c = table[c ^ byte]
+        if c ^ 0xFF != crc:
+            counts["bad_crc"] += 1
+            return []
+        self.last_receive_time_s = receive_time_s
+
+        seq = self._unwrap_counter(counter, receive_time_s)
+        bit = _KIND_BIT[kind]
+        slot = self._pending.get(seq)
+        if slot is None:
+            if seq <= self._released:
+                # its sample was already resolved: a repeat, or a partner too late
+                seen = self._resolved.get(seq, 0)
+                if seen & bit:
+                    counts["duplicate"] += 1
+                elif seen & _REJECTED_BIT and not status & FAULT_MASK:
+                    counts["partner_rejected"] += 1
+                elif status & FAULT_MASK:
+                    self._count_fault(status)
+                else:
+                    counts["unpaired"] += 1
+                if seq in self._resolved:
+                    self._resolved[seq] = seen | bit
+                return []
+            slot = self._pending[seq] = _Slot()
+        elif slot.seen & bit:
+            counts["duplicate"] += 1
+            return []
+        slot.seen |= bit
+        if kind == _ENC:
+            self._update_clock(seq, receive_time_s)
+
+        if status & FAULT_MASK:
+            self._count_fault(status)
+            if not slot.rejected:
+                slot.rejected = True
+                if slot.enc is not None or slot.volt is not None:
+                    counts["partner_rejected"] += 1
+                    slot.enc = slot.volt = None
+        elif slot.rejected:
+            counts["partner_rejected"] += 1
+        elif kind == _ENC:
+            slot.enc = (count, status)
+        else:
+            slot.volt = (voltage, current, status)
+        return self._release(self._newest)  # type: ignore[arg-type]
+
+    def _count_fault(self, status: int) -> None:
+        counts = self.counts
+        counts["fault"] += 1
+        for bit, name in FAULT_BITS:
+            if status & bit:
+                counts[name] += 1
+
+    def feed_message(self, msg: Any) -> list[MotorSample]:
+        """:meth:`feed` for a ``can.Message`` (duck-typed: no python-can import here)."""
+        return self.feed(msg.arbitration_id, msg.data, msg.dlc, msg.is_extended_id,
+                         msg.timestamp, is_remote=msg.is_remote_frame,
+                         is_error=msg.is_error_frame)
+
+    def flush(self) -> list[MotorSample]:
+        """End of stream: release complete samples, count frames still waiting."""
+        if self._newest is None:
+            out, self._carry = self._carry, []
+            return out
+        return self._release(self._newest + self.pair_window)
+
+    @property
+    def pending_frames(self) -> int:
+        """Frames held waiting for their partner (not yet in a bucket)."""
+        return sum(bin(s.seen).count("1") for s in self._pending.values())
+
+    def reset_stream(self) -> list[MotorSample]:
+        """Forget the stream (counter, clock, last position); keep the counts.
+
+        Returns the samples still complete in the window. The bridge calls it when
+        it reconnects to a bus: frames before and after an outage belong to no common
+        sample and share no velocity difference.
+        """
+        out = self.flush()
+        self._reset_stream()
+        return out
+
+    # -- internals --------------------------------------------------------------
+    def _reset_stream(self) -> None:
+        self._newest: int | None = None     # newest unwrapped counter seen
+        self._newest_time = 0.0
+        self._pending: dict[int, _Slot] = {}
+        self._carry: list[MotorSample] = []  # samples flushed by a resync, not yet returned
+        self._released = -(1 << 62)         # every counter <= this is resolved
+        self._resolved: dict[int, int] = {}  # resolved counter -> kinds seen
+        self._resolved_order: deque[int] = deque()
+        self._stale_streak = 0
+        self._last_seq: int | None = None   # last published sample
+        self._last_raw_count = 0
+        self._last_count = 0                # unwrapped
+        self._last_stamp = 0.0
+        self._anchor_seq: int | None = None
+        self._anchor_time = 0.0
+        self._late_frames = 0
+        self._late_min_drift = 0.0
+        self._late_min_at: tuple[int, float] = (0, 0.0)
+
+    def _unwrap_counter(self, counter: int, t: float) -> int:
+        """Unwrapped sample index of a uint8 SeqCounter.
+
+        The number of 256-wraps is chosen so that the counter step is closest to the
+        number of periods the receive clock says have elapsed since the newest frame:
+        a 300 ms outage unwraps right, not as a 44-sample gap.
+        """
+        newest = self._newest
+        if newest is None:
+            self._newest, self._newest_time = counter, t
+            return counter
+        step = (counter - newest) & 0xFF
+        elapsed = (t - self._newest_time) / self.sample_period_s
+        if elapsed > 128.0:
+            step += 256 * round((elapsed - step) / 256.0)
+        elif step >= 128:
+            step -= 256
+        seq = newest + step
+        if step > 0:
+            self._newest, self._newest_time = seq, t
+            self._stale_streak = 0
+        elif seq < newest - 2 * self.pair_window - 2:
+            # far behind: a stray old frame, or the controller restarted its counter
+            self._stale_streak += 1
+            if self._stale_streak >= 8:
+                carry = self.flush()
+                self._reset_stream()
+                self._carry = carry
+                self.counts["resyncs"] += 1
+                self._newest, self._newest_time = counter, t
+                return counter
+        return seq
+
+    def _update_clock(self, seq: int, t: float) -> None:
+        """Keep the stamp clock (anchor + counter × period) near the receive times."""
+        if self._anchor_seq is None:
+            self._anchor_seq, self._anchor_time = seq, t
+            return
+        drift = t - (self._anchor_time + (seq - self._anchor_seq) * self.sample_period_s)
+        thr = self.reanchor_threshold_s
+        if drift < -thr:
+            # earlier than the clock allows: the anchor frame itself was late
+            self._reanchor(seq, t)
+        elif drift > thr:
+            if self._late_frames == 0 or drift < self._late_min_drift:
+                self._late_min_drift, self._late_min_at = drift, (seq, t)
+            self._late_frames += 1
+            if self._late_frames >= self.reanchor_frames:
+                # persistently late: the controller clock drifted; the least-late frame
+                # of the run is the best estimate of the new offset
+                self._reanchor(*self._late_min_at)
+        else:
+            self._late_frames = 0
+
+    def _reanchor(self, seq: int, t: float) -> None:
+        self._anchor_seq, self._anchor_time = seq, t
+        self._late_frames = 0
+        self.counts["reanchors"] += 1
+
+    def _release(self, newest: int) -> list[MotorSample]:
+        """Publish complete slots in counter order; expire those out of the window."""
+        out, self._carry = self._carry, []
+        pending = self._pending
+        while pending:
+            seq = min(pending)
+            slot = pending[seq]
+            complete = slot.enc is not None and slot.volt is not None
+            if not complete and not slot.rejected and seq > newest - self.pair_window:
+                break  # still waiting for its partner
+            del pending[seq]
+            if complete:
+                out.append(self._make_sample(seq, slot))
+                seen = slot.seen
+            elif slot.rejected:
+                seen = slot.seen | _REJECTED_BIT
+            else:
+                self.counts["unpaired"] += 1  # exactly one kind was seen
+                seen = slot.seen
+            self._mark_resolved(seq, seen)
+        return out
+
+    def _mark_resolved(self, seq: int, seen: int) -> None:
+        self._released = seq
+        self._resolved[seq] = seen
+        order = self._resolved_order
+        order.append(seq)
+        if len(order) > 256:
+            del self._resolved[order.popleft()]
+
+    def _make_sample(self, seq: int, slot: _Slot) -> MotorSample:
+        raw_count, status = slot.enc  # type: ignore[misc]
+        voltage, current, _ = slot.volt  # type: ignore[misc]
+        counts = self.counts
+        counts["paired"] += 2
+        counts["samples"] += 1
+        period = self.sample_period_s
+        stamp = self._anchor_time + (seq - self._anchor_seq) * period  # type: ignore[operator]
+        last_seq = self._last_seq
+        if last_seq is None:
+            count = raw_count
+            velocity = 0.0
+        else:
+            gap = seq - last_seq
+            counts["lost_samples"] += gap - 1
+            d = ((raw_count - self._last_raw_count - INT32_MIN) % INT32_SPAN) + INT32_MIN
+            count = self._last_count + d
+            velocity = d * self._rad_per_count / (gap * period)
+            floor = self._last_stamp + 0.5 * gap * period
+            if stamp < floor:
+                # a backwards re-anchor: slew at half rate, stamps stay increasing
+                stamp = floor
+        self._last_seq, self._last_raw_count, self._last_count = seq, raw_count, count
+        self._last_stamp = stamp
+        return MotorSample(seq, stamp, count * self._rad_per_count, velocity, voltage,
+                           current, status, raw_count)
