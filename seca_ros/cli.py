@@ -27,7 +27,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="seca", description="SECA clutch-torque estimation")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module_name in COMMANDS.items():
-        module = importlib.import_module(f"seca_ros.commands.{module_name}")
+        try:
+            module = importlib.import_module(f"seca_ros.commands.{module_name}")
+        except ModuleNotFoundError as exc:   # a command of a part not installed
+            if exc.name != f"seca_ros.commands.{module_name}":
+                raise
+            continue
         p = sub.add_parser(name, help=module.HELP, description=module.HELP)
         module.add_arguments(p)
         p.set_defaults(_run=module.run)

@@ -48,13 +48,19 @@ def f2(x2: float, u: float, m: np.ndarray) -> float:
 
 
 @njit(cache=True)
+def _f2_mean(x2_prev: float, x2: float, u_prev: float, m: np.ndarray) -> float:
+    """Mean of f2 over the interval: trapezoid in x2, exact in u (held at u_prev, ZOH)."""
+    return 0.5 * (f2(x2_prev, u_prev, m) + f2(x2, u_prev, m))
+
+
+@njit(cache=True)
 def pi_step(s: np.ndarray, gamma0: float, dt: float, x2: float, u: float, m: np.ndarray) -> float:
     """PI observer (21)-(22): d̂ = γ0 (x2 − z), ż = f2(x2, u) + d̂. Returns d̂."""
     if s[PI_ON] == 0.0:
         s[PI_Z] = x2                      # z(0) = x2(0): d̂(0) = 0
         s[PI_ON] = 1.0
     else:
-        s[PI_Z] += dt * (f2(s[PI_X2], s[PI_U], m) + s[PI_D])      # (22)
+        s[PI_Z] += dt * (_f2_mean(s[PI_X2], x2, s[PI_U], m) + s[PI_D])   # (22)
     s[PI_D] = gamma0 * (x2 - s[PI_Z])                              # (21)
     s[PI_X2] = x2
     s[PI_U] = u
@@ -79,7 +85,7 @@ def rise_step(s: np.ndarray, ks: float, alpha: float, k1: float, sign24: float, 
         s[R_INT] = 0.0
         s[R_ON] = 1.0
     else:
-        s[R_XH] += dt * (f2(s[R_X2], s[R_U], m) + sign24 * s[R_D])  # (24)
+        s[R_XH] += dt * (_f2_mean(s[R_X2], x2, s[R_U], m) + sign24 * s[R_D])  # (24)
         e2 = x2 - s[R_XH]                                           # (26)
         sgn = 1.0 if e2 > 0.0 else (-1.0 if e2 < 0.0 else 0.0)
         s[R_INT] += dt * (ks * alpha * e2 + k1 * sgn)               # (27), integral

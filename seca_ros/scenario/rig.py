@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from seca_ros.physics.plant import SecaPlant
 from seca_ros.scenario.controller import Encoder, PositionController, VoltageSensor
 from seca_ros.scenario.profile import ReferenceProfile
@@ -63,3 +65,35 @@ class SimulatedRig:
         self.plant.advance(u, self.sample_period)
         self.k += 1
         return sample
+
+
+@dataclass
+class ScenarioRun:
+    """A whole simulated run as columns; stamps are k Ts in integer nanoseconds."""
+
+    stamps_ns: np.ndarray
+    t: np.ndarray
+    theta_m: np.ndarray
+    omega_m: np.ndarray
+    u_volts: np.ndarray
+    encoder_count: np.ndarray
+    tau_load: np.ndarray
+    clutch_torque: np.ndarray
+    normal_force: np.ndarray
+    current: np.ndarray
+    u_applied: np.ndarray
+
+
+def run_scenario(scenario: Scenario) -> ScenarioRun:
+    """Run the scenario to its end on the internal controller."""
+    rig = SimulatedRig(scenario)
+    rows = [rig.step() for _ in range(rig.n_samples)]
+    ts_ns = int(round(scenario.sample_period * 1e9))
+
+    def col(name: str, dtype: type = float) -> np.ndarray:
+        return np.array([getattr(r, name) for r in rows], dtype=dtype)
+
+    return ScenarioRun(np.arange(len(rows), dtype=np.int64) * ts_ns, col("t"), col("theta_m"),
+                       col("omega_m"), col("u_volts"), col("encoder_count", np.int64),
+                       col("tau_load"), col("clutch_torque"), col("normal_force"),
+                       col("current"), col("u_applied"))

@@ -1,0 +1,75 @@
+"""``seca simulate``: the physics and both estimators in one process, no ROS."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from seca_ros.estimation.bank import EstimatorBank
+from seca_ros.estimation.observers import theorem1_check
+from seca_ros.params import load_params
+from seca_ros.report.metrics import EstimateSeries, ReportMeta, ramp_lag
+from seca_ros.report.report import write_report
+from seca_ros.report.tables import print_summary
+from seca_ros.scenario.rig import run_scenario
+from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
+
+HELP = "run a scenario on the embedded simulator without ROS and write the report files"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", default="out/simulate", help="report directory (default %(default)s)")
+    p.add_argument("--scenario", default="nominal",
+                   help=f"scenario name: {', '.join(SCENARIO_NAMES)} (default %(default)s)")
+    p.add_argument("--params", default=None, help="parameter file (default: the shipped one)")
+    p.add_argument("--no-bag", action="store_true", help="do not write bag/")
+
+
+def simulate(scenario_name: str, params_file: str | None = None):
+    """Run a scenario and both observers; returns (scenario, run, batch, series)."""
+    params = load_params(params_file)
+    scenario = get_scenario(scenario_name, params)
+    run = run_scenario(scenario)
+    bank = EstimatorBank(scenario.nominal_params)
+    est = bank.run_batch(run.stamps_ns, run.theta_m, run.omega_m, run.u_volts)
+    series = EstimateSeries(run.t - run.t[0], run.theta_m, run.omega_m, run.u_volts,
+                            est.rise_load, est.pi_load, est.rise_clutch, est.pi_clutch,
+                            run.tau_load, run.clutch_torque, run.normal_force)
+    return scenario, run, est, series
+
+
+def run(args: argparse.Namespace) -> int:
+    t_start = time.perf_counter()
+    scenario, sim, est, series = simulate(args.scenario, args.params)
+    out = Path(args.out)
+    meta = ReportMeta(scenario.name, scenario.t_contact, scenario.t_engaged)
+    metrics = write_report(out, series, meta)
+    if not args.no_bag:
+        from seca_ros.io.session import write_run_bag
+
+        # Stamps t0 + k Ts on the wall clock, as plant_sim stamps them live.
+        t0_ns = (time.time_ns() // 1_000_000) * 1_000_000
+        write_run_bag(out / "bag", sim.stamps_ns + t0_ns, sim, est)
+    th1 = theorem1_check(sim.t, sim.tau_load, scenario.nominal_params.plant,
+                         scenario.nominal_params.observer.rise_k1,
+                         scenario.nominal_params.observer.rise_alpha)
+    lag = ramp_lag(series, metrics["contact_time_s"])
+    lines = [
+        f"peak current {np.max(np.abs(sim.current)):.2f} A, peak |u| "
+        f"{np.max(np.abs(sim.u_applied)):.2f} V, final tau_L {sim.tau_load[-1]:.4f} N m, "
+        f"final Tc {sim.clutch_torque[-1]:.1f} N m",
+        f"ramp lag, mean load error over [tc+0.05, tc+0.5] s: RISE {lag['rise']:+.4f}, "
+        f"PI {lag['pi']:+.4f} N m",
+        f"Theorem 1 (K1 > rho1 + rho2/alpha): K1 = {th1['k1']:.3g}; raw rho1 = "
+        f"{th1['rho1_raw']:.3g}, rho2 = {th1['rho2_raw']:.3g} -> "
+        f"{'satisfied' if th1['satisfied_raw'] else 'NOT satisfied'}; band-limited rho1 = "
+        f"{th1['rho1_band']:.3g}, rho2 = {th1['rho2_band']:.3g} -> "
+        f"{'satisfied' if th1['satisfied_band'] else 'NOT satisfied'}",
+        f"wrote {out}/estimates.csv, estimates.png, metrics.json"
+        + ("" if args.no_bag else ", bag/") + f" in {time.perf_counter() - t_start:.2f} s",
+    ]
+    print_summary(metrics, lines)
+    return 0

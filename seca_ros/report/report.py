@@ -1,0 +1,108 @@
+"""Report files of INTERFACES.md: estimates.csv, estimates.png, metrics.json."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from seca_ros.report.metrics import (
+    CSV_COLUMNS,
+    EstimateSeries,
+    ReportMeta,
+    compute_metrics,
+    contact_time,
+)
+
+PLOT_POINTS = 6000   # per line; longer runs are min/max decimated, so no spike is lost
+
+
+def write_csv(path: Path, series: EstimateSeries) -> None:
+    """One row per sample, ``%.17g`` (round-trips every float); empty where no truth."""
+    cols = np.column_stack([series.column(c) for c in CSV_COLUMNS])
+    text = cols.astype("U25")
+    text[np.isnan(cols)] = ""
+    with open(path, "w") as fh:
+        fh.write(",".join(CSV_COLUMNS) + "\n")
+        block = 20000
+        for start in range(0, len(text), block):
+            fh.write("\n".join(",".join(row) for row in text[start:start + block].tolist()))
+            fh.write("\n")
+
+
+def _decimate(t: np.ndarray, y: np.ndarray, points: int = PLOT_POINTS):
+    """Min/max envelope decimation: keeps the extremes of each bucket."""
+    n = len(t)
+    if n <= points:
+        return t, y
+    b = n // (points // 2)
+    m = (n // b) * b
+    yy = y[:m].reshape(-1, b)
+    tt = t[:m].reshape(-1, b)
+    lo = np.nanargmin(np.where(np.isnan(yy), np.inf, yy), axis=1)
+    hi = np.nanargmax(np.where(np.isnan(yy), -np.inf, yy), axis=1)
+    rows = np.arange(yy.shape[0])
+    first = np.minimum(lo, hi)
+    second = np.maximum(lo, hi)
+    ti = np.column_stack([tt[rows, first], tt[rows, second]]).ravel()
+    yi = np.column_stack([yy[rows, first], yy[rows, second]]).ravel()
+    return ti, yi
+
+
+def write_plot(path: Path, series: EstimateSeries, meta: ReportMeta, title: str) -> None:
+    """The paper's Fig. 2 side by side: load torque, its error, clutch torque."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.asarray(series.t)
+    fig, axes = plt.subplots(1, 3, figsize=(17, 4.8), constrained_layout=True)
+    colors = {"rise": "tab:red", "pi": "tab:blue", "truth": "black"}
+    panels = (("load torque $\\tau_L$ [N m]", "load"), ("clutch torque $T_c$ [N m]", "clutch"))
+    ax_load, ax_err, ax_clutch = axes
+    for ax, (label, key) in zip((ax_load, ax_clutch), panels, strict=True):
+        if series.has_truth:
+            ax.plot(*_decimate(t, series.column(f"truth_{key}")), "--", color=colors["truth"],
+                    lw=1.6, label="truth")
+        for est in ("rise", "pi"):
+            ax.plot(*_decimate(t, series.column(f"{est}_{key}")), "-", color=colors[est],
+                    lw=1.0, label=est.upper())
+        ax.set_ylabel(label)
+    if series.has_truth:
+        for est in ("rise", "pi"):
+            err = series.column(f"{est}_load") - series.column("truth_load")
+            ax_err.plot(*_decimate(t, err), "-", color=colors[est], lw=0.9,
+                        label=f"{est.upper()} − truth")
+        ax_err.axhline(0.0, color="black", lw=0.6)
+    else:
+        ax_err.text(0.5, 0.5, "no truth in this run", ha="center", va="center",
+                    transform=ax_err.transAxes)
+    ax_err.set_ylabel("load-torque error [N m]")
+    tc, te = contact_time(series, meta), meta.t_engaged
+    for ax in axes:
+        for x, name in ((tc, "contact"), (te, "engaged")):
+            if x is not None:
+                ax.axvline(x, color="0.5", lw=0.8, ls=":")
+                ax.text(x, 1.0, f" {name}", transform=ax.get_xaxis_transform(), fontsize=8,
+                        va="top", color="0.35")
+        ax.set_xlabel("time [s]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    fig.suptitle(title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_report(out_dir: str | Path, series: EstimateSeries, meta: ReportMeta,
+                 title: str | None = None) -> dict:
+    """Write the three report files into ``out_dir``; returns the metrics."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = compute_metrics(series, meta)
+    write_csv(out / "estimates.csv", series)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    write_plot(out / "estimates.png", series, meta,
+               title or f"SECA load- and clutch-torque estimates ({meta.scenario or 'bag'})")
+    return metrics

@@ -1,0 +1,27 @@
+"""Topic names and message types of INTERFACES.md, in the default namespace ``/seca``.
+Nodes use the relative names (``motor/state``) so ``__ns`` moves a whole rig;
+bags and offline tools use the absolute ones."""
+
+MOTOR_STATE = "/seca/motor/state"
+TRUTH_LOAD = "/seca/truth/load_torque"
+TRUTH_CLUTCH = "/seca/truth/clutch"
+RISE_LOAD = "/seca/rise/load_torque"
+PI_LOAD = "/seca/pi/load_torque"
+RISE_CLUTCH = "/seca/rise/clutch"
+PI_CLUTCH = "/seca/pi/clutch"
+VOLTAGE_CMD = "/seca/motor/voltage_cmd"
+DIAGNOSTICS = "/diagnostics"
+CLOCK = "/clock"
+
+JOINT_STATE = "sensor_msgs/msg/JointState"
+WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
+FLOAT64 = "std_msgs/msg/Float64"
+DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
+CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+
+MOTOR_JOINT = "seca_motor"
+MOTOR_FRAME = "seca_motor"
+CLUTCH_FRAME = "seca_clutch"
+
+ESTIMATE_TOPICS = (RISE_LOAD, PI_LOAD, RISE_CLUTCH, PI_CLUTCH)
+TRUTH_TOPICS = (TRUTH_LOAD, TRUTH_CLUTCH)
