@@ -225,7 +225,8 @@ class MotorSample:
     difference to the previous published sample over the counter difference × period
     (0.0 for the first sample); ``voltage_v`` [V], ``current_a`` [A]; ``status`` the
     Status byte (no fault bit, else the sample would not exist); ``encoder_count`` the
-    raw int32 count of the frame.
+    raw int32 count of the frame; ``stamp_ns`` the stamp in integer ns, exact on the
+    sample grid (``stamp_s`` is it in float seconds, ~0.2 µs resolution at epoch times).
     """
 
     seq: int
@@ -236,6 +237,7 @@ class MotorSample:
     current_a: float
     status: int
     encoder_count: int
+    stamp_ns: int
 
 
 #: Per-frame buckets: every received frame ends in exactly one (or is still pending).
@@ -288,10 +290,11 @@ class MotorFrameDecoder:
     reconstructed stamps drift apart by more than this, the stamp clock is
     re-anchored (a few ms: well above the ±1 ms receive jitter, so jitter never
     enters the stamps); ``reanchor_frames``: a positive drift (frames late) must
-    persist over this many encoder frames before re-anchoring, so a scheduling
-    stall that delivers a backlog late does not shift the clock, while a genuine
-    clock drift does (a negative drift, frames earlier than the clock allows, means
-    the anchor itself was late and is corrected at once); ``pair_window``: a frame
+    persist over this many encoder frames (and over half as many periods of receive
+    time) before re-anchoring, so a scheduling stall that delivers a backlog late
+    does not shift the clock, while a genuine clock drift does (a negative drift,
+    frames earlier than the clock allows, means the anchor itself was late and is
+    corrected at once); ``pair_window``: a frame
     waits for its partner until a frame this many samples newer arrives (2: tolerates
     a swapped pair and one interleaved sample; costs one sample of latency only
     while a frame is missing). Samples are released strictly in counter order.
@@ -318,6 +321,7 @@ class MotorFrameDecoder:
         self.reanchor_frames = int(reanchor_frames)
         self.pair_window = int(pair_window)
         self._rad_per_count = 2.0 * math.pi / self.counts_per_rev
+        self._period_ns = round(self.sample_period_s * 1e9)
         self._enc_id = self.codec.encoder_id
         self._volt_id = self.codec.voltage_id
         self.counts: dict[str, int] = dict.fromkeys(
@@ -455,10 +459,12 @@ class MotorFrameDecoder:
         self._last_seq: int | None = None   # last published sample
         self._last_raw_count = 0
         self._last_count = 0                # unwrapped
-        self._last_stamp = 0.0
+        self._last_stamp_ns = 0
         self._anchor_seq: int | None = None
         self._anchor_time = 0.0
+        self._anchor_ns = 0
         self._late_frames = 0
+        self._late_first_t = 0.0
         self._late_min_drift = 0.0
         self._late_min_at: tuple[int, float] = (0, 0.0)
 
@@ -498,7 +504,7 @@ class MotorFrameDecoder:
     def _update_clock(self, seq: int, t: float) -> None:
         """Keep the stamp clock (anchor + counter × period) near the receive times."""
         if self._anchor_seq is None:
-            self._anchor_seq, self._anchor_time = seq, t
+            self._anchor_seq, self._anchor_time, self._anchor_ns = seq, t, round(t * 1e9)
             return
         drift = t - (self._anchor_time + (seq - self._anchor_seq) * self.sample_period_s)
         thr = self.reanchor_threshold_s
@@ -506,18 +512,23 @@ class MotorFrameDecoder:
             # earlier than the clock allows: the anchor frame itself was late
             self._reanchor(seq, t)
         elif drift > thr:
+            if self._late_frames == 0:
+                self._late_first_t = t
             if self._late_frames == 0 or drift < self._late_min_drift:
                 self._late_min_drift, self._late_min_at = drift, (seq, t)
             self._late_frames += 1
-            if self._late_frames >= self.reanchor_frames:
-                # persistently late: the controller clock drifted; the least-late frame
-                # of the run is the best estimate of the new offset
+            span = t - self._late_first_t
+            if (self._late_frames >= self.reanchor_frames
+                    and span >= 0.5 * self.reanchor_frames * self.sample_period_s):
+                # persistently late, over receive time too (a backlog delivered at once
+                # spans none): the controller clock drifted; the least-late frame of
+                # the run is the best estimate of the new offset
                 self._reanchor(*self._late_min_at)
         else:
             self._late_frames = 0
 
     def _reanchor(self, seq: int, t: float) -> None:
-        self._anchor_seq, self._anchor_time = seq, t
+        self._anchor_seq, self._anchor_time, self._anchor_ns = seq, t, round(t * 1e9)
         self._late_frames = 0
         self.counts["reanchors"] += 1
 
@@ -558,7 +569,8 @@ class MotorFrameDecoder:
         counts["paired"] += 2
         counts["samples"] += 1
         period = self.sample_period_s
-        stamp = self._anchor_time + (seq - self._anchor_seq) * period  # type: ignore[operator]
+        # integer ns: the grid stays exact however far from the anchor
+        stamp_ns = self._anchor_ns + (seq - self._anchor_seq) * self._period_ns  # type: ignore[operator]
         last_seq = self._last_seq
         if last_seq is None:
             count = raw_count
@@ -569,11 +581,11 @@ class MotorFrameDecoder:
             d = ((raw_count - self._last_raw_count - INT32_MIN) % INT32_SPAN) + INT32_MIN
             count = self._last_count + d
             velocity = d * self._rad_per_count / (gap * period)
-            floor = self._last_stamp + 0.5 * gap * period
-            if stamp < floor:
+            floor = self._last_stamp_ns + gap * self._period_ns // 2
+            if stamp_ns < floor:
                 # a backwards re-anchor: slew at half rate, stamps stay increasing
-                stamp = floor
+                stamp_ns = floor
         self._last_seq, self._last_raw_count, self._last_count = seq, raw_count, count
-        self._last_stamp = stamp
-        return MotorSample(seq, stamp, count * self._rad_per_count, velocity, voltage,
-                           current, status, raw_count)
+        self._last_stamp_ns = stamp_ns
+        return MotorSample(seq, stamp_ns * 1e-9, count * self._rad_per_count, velocity,
+                           voltage, current, status, raw_count, stamp_ns)

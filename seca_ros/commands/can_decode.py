@@ -1,0 +1,103 @@
+"""``seca can-decode LOG [--out BAG] [--dbc FILE] [--params FILE]``: a CAN log of the
+rig (candump ``.log``, Vector ``.asc``, ``.blf``) through the bridge's own decoder
+into a rosbag2 bag with ``/seca/motor/state``, plus one ``/diagnostics`` message at
+the end carrying the decoder's counts (also printed), so ``seca analyze`` can run the
+observers over a recorded drive exactly as over a live one."""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+from pathlib import Path
+
+from seca_ros.cli import CommandError
+from seca_ros.io import can_diag
+from seca_ros.io.can_codec import MotorCodec, MotorFrameDecoder
+from seca_ros.io.can_source import LOG_SUFFIXES, read_log
+
+HELP = ("decode a CAN log (candump .log, Vector .asc, .blf) into a bag with "
+        "/seca/motor/state")
+
+MOTOR_STATE = "/seca/motor/state"
+DIAGNOSTICS = "/diagnostics"
+JOINT_STATE = "sensor_msgs/msg/JointState"
+DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
+MOTOR_JOINT = ("seca_motor",)
+MOTOR_FRAME = "seca_motor"
+STATUS_NAME = "seca can-decode: CAN motor frames"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("log", metavar="LOG", type=Path,
+                        help="CAN log: candump .log, Vector .asc or .blf")
+    parser.add_argument("--out", metavar="BAG", type=Path, default=None,
+                        help="bag directory to create (default: <log stem>_bag next to LOG)")
+    parser.add_argument("--dbc", metavar="FILE", type=Path, default=None,
+                        help="DBC of the motor controller (default: config/seca_motor.dbc)")
+    parser.add_argument("--params", metavar="FILE", type=Path, default=None,
+                        help="parameter file for sensor.encoder_counts and sample_period "
+                             "(default: config/seca_params.yaml)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from seca_ros.io.bag import BagError, BagWriter
+    from seca_ros.io.cdr import encode_joint_state
+    from seca_ros.params import load_params
+
+    log: Path = args.log
+    if not log.is_file():
+        raise CommandError(f"no such CAN log: {log}")
+    if log.suffix.lower() not in LOG_SUFFIXES:
+        raise CommandError(f"{log}: unknown CAN log format {log.suffix!r} "
+                           f"(expected one of {', '.join(LOG_SUFFIXES)})")
+    sensor = load_params(args.params).sensor
+    decoder = MotorFrameDecoder(MotorCodec(args.dbc), counts_per_rev=sensor.encoder_counts,
+                                sample_period_s=sensor.sample_period)
+    out: Path = args.out if args.out is not None else log.with_name(f"{log.stem}_bag")
+    existed = out.exists()
+    try:
+        writer = BagWriter(out, compression="zstd")
+    except BagError as exc:
+        raise CommandError(str(exc)) from None
+    last_ns = 0
+    try:
+        writer.add_topic(MOTOR_STATE, JOINT_STATE)
+        writer.add_topic(DIAGNOSTICS, DIAGNOSTIC_ARRAY)
+        for s in read_log(log, decoder):
+            last_ns = s.stamp_ns
+            writer.write(MOTOR_STATE, encode_joint_state(
+                s.stamp_ns, MOTOR_FRAME, MOTOR_JOINT, (s.position_rad,),
+                (s.velocity_rad_s,), (s.voltage_v,)), s.stamp_ns)
+        counts = decoder.counts
+        if counts["samples"]:
+            writer.write(DIAGNOSTICS, can_diag.encode_diagnostic_array(
+                last_ns, [_summary_status(counts, log)]), last_ns)
+        writer.close()
+    except Exception as exc:
+        writer.close()
+        if not existed:
+            shutil.rmtree(out, ignore_errors=True)
+        if isinstance(exc, (CommandError, BagError)):
+            raise CommandError(str(exc)) from None
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise CommandError(f"{log}: cannot read CAN log: {first}") from None
+    if not counts["samples"]:
+        if not existed:
+            shutil.rmtree(out, ignore_errors=True)
+        what = ("no CAN frames" if not counts["frames"] else
+                f"no motor samples (ids 0x{decoder.codec.encoder_id:X}/"
+                f"0x{decoder.codec.voltage_id:X}) among {counts['frames']} frames")
+        raise CommandError(f"{log}: {what}; {can_diag.summary_line(counts)}")
+    print(f"{log}: {can_diag.summary_line(counts)}")
+    print(f"wrote {out} ({counts['samples']} messages on {MOTOR_STATE}, summary on "
+          f"{DIAGNOSTICS})")
+    return 0
+
+
+def _summary_status(counts: dict[str, int], log: Path) -> can_diag.DiagStatus:
+    rejected = can_diag.rejected_frames(counts)
+    level = can_diag.WARN if rejected or counts["lost_samples"] else can_diag.OK
+    message = "ok" if level == can_diag.OK else (
+        f"{rejected} frames rejected, {counts['lost_samples']} samples lost")
+    return can_diag.DiagStatus(level, STATUS_NAME, message, f"log:{log.name}",
+                               tuple(can_diag.decoder_values(counts)))
