@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 # subcommand name -> module under seca_ros.commands
@@ -47,10 +48,28 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("seca: interrupted", file=sys.stderr)
         return 130
-    except (CommandError, ValueError, OSError) as exc:
+    except Exception as exc:  # noqa: BLE001 - one line for the user, never a traceback
+        if os.environ.get("SECA_DEBUG"):
+            raise
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"seca: error: {msg}", file=sys.stderr)
-        return 2
+        if _is_user_error(exc):
+            print(f"seca: error: {msg}", file=sys.stderr)
+            return 2
+        print(f"seca: internal error ({type(exc).__name__}): {msg} "
+              f"(SECA_DEBUG=1 shows the traceback)", file=sys.stderr)
+        return 1
+
+
+def _is_user_error(exc: Exception) -> bool:
+    """Bad input (files, parameters, bags, CAN logs) rather than a bug of ours."""
+    kinds: tuple[type, ...] = (CommandError, ValueError, OSError, LookupError)
+    try:
+        from seca_ros.io.bag import BagError
+
+        kinds += (BagError,)
+    except ImportError:
+        pass
+    return isinstance(exc, kinds)
 
 
 if __name__ == "__main__":

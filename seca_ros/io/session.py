@@ -1,0 +1,159 @@
+"""A run of the rig as a bag and back: the seca topics of INTERFACES.md written with
+:class:`~seca_ros.io.bag.BagWriter`, and read into stamp-aligned columns with
+:class:`~seca_ros.io.bag.BagReader`. Used by ``seca simulate`` (write), ``seca demo``
+and ``seca analyze`` (read)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from seca_ros import topics as T
+from seca_ros.io import cdr
+from seca_ros.io.bag import BagError, BagReader, BagWriter
+
+
+class RunDataError(BagError):
+    """The bag is readable but not a seca run (no motor state, wrong type, no joint)."""
+
+
+def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
+                  compression: str = "zstd") -> int:
+    """Write motor state, truth (if ``run`` has it) and estimates (if given) per sample.
+
+    ``run`` has ``theta_m``, ``omega_m``, ``u_volts`` and optionally ``tau_load``,
+    ``clutch_torque``, ``normal_force``; ``est`` is a BatchResult. Log time = the
+    sample stamp (what a recorder on the same clock would see, without latency).
+    Returns the number of messages written.
+    """
+    has_truth = getattr(run, "tau_load", None) is not None
+    with BagWriter(path, compression=compression) as bag:
+        bag.add_topic(T.MOTOR_STATE, T.JOINT_STATE)
+        names = [T.MOTOR_STATE]
+        if has_truth:
+            bag.add_topic(T.TRUTH_LOAD, T.WRENCH_STAMPED)
+            bag.add_topic(T.TRUTH_CLUTCH, T.WRENCH_STAMPED)
+        if est is not None:
+            for topic in T.ESTIMATE_TOPICS:
+                bag.add_topic(topic, T.WRENCH_STAMPED)
+        n = 0
+        joint = [T.MOTOR_JOINT]
+        ws = cdr.encode_wrench_stamped
+        for k, stamp in enumerate(np.asarray(stamps_ns, dtype=np.int64).tolist()):
+            bag.write(T.MOTOR_STATE, cdr.encode_joint_state(
+                stamp, T.MOTOR_FRAME, joint, [float(run.theta_m[k])], [float(run.omega_m[k])],
+                [float(run.u_volts[k])]), stamp)
+            n += 1
+            if has_truth:
+                bag.write(T.TRUTH_LOAD, ws(stamp, T.MOTOR_FRAME,
+                                          torque=(0.0, 0.0, float(run.tau_load[k]))), stamp)
+                bag.write(T.TRUTH_CLUTCH, ws(stamp, T.CLUTCH_FRAME,
+                                            force=(0.0, 0.0, float(run.normal_force[k])),
+                                            torque=(0.0, 0.0, float(run.clutch_torque[k]))),
+                          stamp)
+                n += 2
+            if est is not None and np.isfinite(est.rise_load[k]):
+                for topic, tau, tc, fn in (
+                        (T.RISE_LOAD, est.rise_load[k], None, None),
+                        (T.PI_LOAD, est.pi_load[k], None, None),
+                        (T.RISE_CLUTCH, None, est.rise_clutch[k], est.rise_normal_force[k]),
+                        (T.PI_CLUTCH, None, est.pi_clutch[k], est.pi_normal_force[k])):
+                    if tau is not None:
+                        data = ws(stamp, T.MOTOR_FRAME, torque=(0.0, 0.0, float(tau)))
+                    else:
+                        data = ws(stamp, T.CLUTCH_FRAME, force=(0.0, 0.0, float(fn)),
+                                  torque=(0.0, 0.0, float(tc)))
+                    bag.write(topic, data, stamp)
+                    n += 1
+    return n
+
+
+@dataclass
+class RunData:
+    """Motor-state samples of a bag in log-time order, with every other seca topic
+    aligned to them by header stamp (NaN where a sample has no such message)."""
+
+    stamps_ns: np.ndarray
+    theta_m: np.ndarray
+    omega_m: np.ndarray
+    u_volts: np.ndarray
+    log_time_ns: np.ndarray
+    invalid: int                               # messages without the joint / undecodable
+    aligned: dict[str, np.ndarray] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+    def get(self, key: str) -> np.ndarray | None:
+        return self.aligned.get(key)
+
+
+# (topic, which field) -> key in RunData.aligned
+_WRENCH_FIELDS = {
+    T.TRUTH_LOAD: (("truth_load", "tz"),),
+    T.TRUTH_CLUTCH: (("truth_clutch", "tz"), ("truth_normal_force", "fz")),
+    T.RISE_LOAD: (("rise_load", "tz"),),
+    T.PI_LOAD: (("pi_load", "tz"),),
+    T.RISE_CLUTCH: (("rise_clutch", "tz"), ("rise_normal_force", "fz")),
+    T.PI_CLUTCH: (("pi_clutch", "tz"), ("pi_normal_force", "fz")),
+}
+
+
+def _align(stamps: np.ndarray, msg_stamps: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Values at the motor stamps (first message of each stamp); NaN where none."""
+    out = np.full(len(stamps), np.nan)
+    if len(msg_stamps) == 0:
+        return out
+    order = np.argsort(msg_stamps, kind="stable")
+    ms, mv = msg_stamps[order], values[order]
+    idx = np.searchsorted(ms, stamps)
+    ok = idx < len(ms)
+    ok[ok] &= ms[idx[ok]] == stamps[ok]
+    out[ok] = mv[idx[ok]]
+    return out
+
+
+def read_run(path: str | Path, motor_topic: str = T.MOTOR_STATE,
+             with_topics: bool = True) -> RunData:
+    """Read a seca bag; :class:`RunDataError`/:class:`BagError` with one line if it is not one."""
+    p = Path(path)
+    if not p.exists():
+        raise BagError(f"no such bag: {p}")
+    reader = BagReader(p)
+    info = reader.topics.get(motor_topic)
+    if info is None:
+        raise RunDataError(f"bag {p} has no {motor_topic} topic "
+                           f"(topics: {', '.join(sorted(reader.topics)) or 'none'})")
+    if info.msgtype != T.JOINT_STATE:
+        raise RunDataError(f"{motor_topic} in {p} is {info.msgtype}, not {T.JOINT_STATE}")
+    batch, log_ns = reader.joint_states(motor_topic, joint=T.MOTOR_JOINT)
+    if len(batch) == 0:
+        raise RunDataError(f"{motor_topic} in {p} has no messages")
+    valid = batch.valid
+    if not valid.any():
+        raise RunDataError(f"{motor_topic} in {p}: no message has joint '{T.MOTOR_JOINT}' "
+                           f"with position, velocity and effort")
+    run = RunData(batch.stamp_ns[valid], batch.position[valid], batch.velocity[valid],
+                  batch.effort[valid], log_ns[valid], int(np.count_nonzero(~valid)))
+    if with_topics:
+        present = [t for t in _WRENCH_FIELDS if t in reader.topics
+                   and reader.topics[t].msgtype == T.WRENCH_STAMPED]
+        cols: dict[str, tuple[list[int], dict[str, list[float]]]] = {
+            t: ([], {"tz": [], "fz": []}) for t in present}
+        if present:
+            for topic, _type, data, _log, _pub in reader.messages(present):
+                try:
+                    w = cdr.decode_wrench_stamped(data)
+                except cdr.CdrError:
+                    continue
+                st, vals = cols[topic]
+                st.append(w.stamp_ns)
+                vals["tz"].append(w.torque[2])
+                vals["fz"].append(w.force[2])
+        for topic in present:
+            st, vals = cols[topic]
+            st_arr = np.array(st, dtype=np.int64)
+            for key, fld in _WRENCH_FIELDS[topic]:
+                run.aligned[key] = _align(run.stamps_ns, st_arr, np.array(vals[fld], float))
+    run.warnings = list(reader.warnings)
+    return run
