@@ -516,6 +516,7 @@ class _Chunk:
     records: bytes
     compression: str
     indexes: dict[int, bytes] = field(default_factory=dict)
+    index_complete: bool = False  # the indexes list every message of the chunk
 
 
 def _read_string(buf: bytes | memoryview, pos: int) -> tuple[str, int]:
@@ -746,9 +747,11 @@ class _McapFile:
                     stops = np.concatenate((allo, [len(buf)]))
                     gap = np.flatnonzero(starts < stops)
                     regions = list(zip(starts[gap].tolist(), stops[gap].tolist(), strict=True))
+        indexed = regions is not None
         if regions is None:
             regions = [(0, len(buf))]
         mv = memoryview(buf)
+        unindexed = 0
         for pos, stop in regions:
             while pos + 9 <= stop:
                 op, ln = _REC.unpack_from(buf, pos)
@@ -756,7 +759,11 @@ class _McapFile:
                     self._schema(mv[pos + 9 : pos + 9 + ln])
                 elif op == OP_CHANNEL:
                     self._channel(mv[pos + 9 : pos + 9 + ln])
+                elif op == OP_MESSAGE:
+                    unindexed += 1
                 pos += 9 + ln
+        # a file cut inside the index records after a chunk leaves some channels unindexed
+        chunk.index_complete = indexed and unindexed == 0
 
 
 _IDX_DTYPE = np.dtype([("t", "<u8"), ("o", "<u8")])
@@ -1013,7 +1020,7 @@ def _chunk_offsets(chunk: _Chunk, cid: int) -> np.ndarray:
             )
             if ok.all():
                 return offs
-    elif idx is None and chunk.indexes:
+    elif idx is None and chunk.index_complete:
         return np.zeros(0, np.int64)  # indexed chunk without this channel: none here
     out = []
     pos = 0

@@ -31,7 +31,6 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
     has_truth = getattr(run, "tau_load", None) is not None
     with BagWriter(path, compression=compression) as bag:
         bag.add_topic(T.MOTOR_STATE, T.JOINT_STATE)
-        names = [T.MOTOR_STATE]
         if has_truth:
             bag.add_topic(T.TRUTH_LOAD, T.WRENCH_STAMPED)
             bag.add_topic(T.TRUTH_CLUTCH, T.WRENCH_STAMPED)
