@@ -1,0 +1,341 @@
+"""BagWriter/BagReader against independent readers and writers (rosbags, mcap-ros2)."""
+
+from __future__ import annotations
+
+import errno
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.reader import read_ros2_messages
+from rosbags.rosbag2 import Reader as RosbagsReader
+from rosbags.typesys import Stores, get_typestore
+
+from seca_ros.io import cdr
+from seca_ros.io.bag import BagError, BagReader, BagWriter, DiskFullError, reindex
+from seca_ros.io.msgdefs import full_definition
+
+T0 = 1_700_000_000_000_000_000
+MS = 1_000_000
+JS = "sensor_msgs/msg/JointState"
+WS = "geometry_msgs/msg/WrenchStamped"
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def _write_demo_bag(path: Path, n: int = 3000, **kw) -> None:
+    """n samples at 1 kHz on two topics; position = k * 1e-3, torque.z = -k."""
+    with BagWriter(path, **kw) as w:
+        w.add_topic("/seca/motor/state", JS)
+        w.add_topic("/seca/truth/clutch", WS)
+        for k in range(n):
+            t = T0 + k * MS
+            js = cdr.encode_joint_state(t, "seca_motor", ["seca_motor"], [k * 1e-3], [1.0], [0.5])
+            w.write("/seca/motor/state", js, t + 20_000, t)
+            ws = cdr.encode_wrench_stamped(t, "seca_clutch", (0, 0, 2.0 * k), (0, 0, -k))
+            w.write("/seca/truth/clutch", ws, t + 30_000, t)
+
+
+def _rosbags_counts(path: Path) -> dict[str, list]:
+    out: dict[str, list] = {}
+    with RosbagsReader(path) as reader:
+        for con, _t, raw in reader.messages():
+            out.setdefault(con.topic, []).append(TYPESTORE.deserialize_cdr(raw, con.msgtype))
+    return out
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_written_bag_is_read_by_rosbags_mcap_ros2_and_us(tmp_path, compression):
+    bag = tmp_path / "bag"
+    _write_demo_bag(bag, 3000, compression=compression, chunk_size=32 * 1024)
+    files = sorted(p.name for p in bag.glob("*.mcap"))
+    assert files == ["bag_0.mcap"]
+
+    by_topic = _rosbags_counts(bag)
+    assert len(by_topic["/seca/motor/state"]) == 3000
+    assert len(by_topic["/seca/truth/clutch"]) == 3000
+    assert by_topic["/seca/motor/state"][1234].position[0] == pytest.approx(1.234)
+    assert by_topic["/seca/truth/clutch"][77].wrench.torque.z == -77.0
+    assert by_topic["/seca/motor/state"][5].header.frame_id == "seca_motor"
+
+    decoded = list(read_ros2_messages(str(bag / "bag_0.mcap")))
+    assert len(decoded) == 6000
+    states = [m for m in decoded if m.channel.topic == "/seca/motor/state"]
+    assert states[2999].ros_msg.position[0] == pytest.approx(2.999)
+    assert states[0].log_time_ns == T0 + 20_000 and states[0].publish_time_ns == T0
+    assert decoded[0].schema.encoding == "ros2msg"
+    assert decoded[0].schema.data.decode() == full_definition(JS)
+    assert decoded[0].channel.message_encoding == "cdr"
+    assert "offered_qos_profiles" in decoded[0].channel.metadata
+
+    reader = BagReader(bag)
+    assert reader.warnings == []
+    assert {k: (v.msgtype, v.count) for k, v in reader.topics.items()} == {
+        "/seca/motor/state": (JS, 3000),
+        "/seca/truth/clutch": (WS, 3000),
+    }
+    msgs = list(reader.messages())
+    times = [m[3] for m in msgs]
+    assert len(msgs) == 6000 and times == sorted(times)
+    assert msgs[0][2] == cdr.encode_joint_state(
+        T0, "seca_motor", ["seca_motor"], [0.0], [1.0], [0.5]
+    )
+    batch, log_t = reader.joint_states("/seca/motor/state")
+    assert batch.valid.all() and len(batch) == 3000
+    np.testing.assert_allclose(batch.position, np.arange(3000) * 1e-3)
+    np.testing.assert_array_equal(batch.stamp_ns, T0 + np.arange(3000) * MS)
+    np.testing.assert_array_equal(log_t, T0 + np.arange(3000) * MS + 20_000)
+
+
+def test_metadata_yaml_has_jazzy_layout(tmp_path):
+    bag = tmp_path / "bag"
+    _write_demo_bag(bag, 500)
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["version"] == 9
+    assert info["storage_identifier"] == "mcap"
+    assert info["relative_file_paths"] == ["bag_0.mcap"]
+    assert info["message_count"] == 1000
+    assert info["starting_time"]["nanoseconds_since_epoch"] == T0 + 20_000
+    assert info["duration"]["nanoseconds"] == 499 * MS + 10_000
+    assert info["files"] == [
+        {
+            "path": "bag_0.mcap",
+            "starting_time": {"nanoseconds_since_epoch": T0 + 20_000},
+            "duration": {"nanoseconds": 499 * MS + 10_000},
+            "message_count": 1000,
+        }
+    ]
+    topic = info["topics_with_message_count"][0]
+    assert topic["message_count"] == 500
+    meta = topic["topic_metadata"]
+    assert (meta["name"], meta["type"], meta["serialization_format"]) == (
+        "/seca/motor/state",
+        JS,
+        "cdr",
+    )
+    qos = yaml.safe_load(meta["offered_qos_profiles"])
+    assert qos[0]["reliability"] == "reliable" and qos[0]["history"] == "keep_last"
+    assert set(info) >= {"compression_format", "compression_mode", "custom_data", "ros_distro"}
+
+
+def test_split_by_duration_and_size(tmp_path):
+    bag = tmp_path / "split"
+    _write_demo_bag(bag, 3000, split_duration_s=1.0, chunk_size=16 * 1024)
+    files = sorted(bag.glob("*.mcap"))
+    assert [p.name for p in files] == ["split_0.mcap", "split_1.mcap", "split_2.mcap"]
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert [f["message_count"] for f in info["files"]] == [2000, 2000, 2000]
+    by_topic = _rosbags_counts(bag)
+    assert len(by_topic["/seca/motor/state"]) == 3000
+    assert [m.position[0] for m in by_topic["/seca/motor/state"][998:1002]] == pytest.approx(
+        [0.998, 0.999, 1.0, 1.001]
+    )
+    batch, _ = BagReader(bag).joint_states()
+    np.testing.assert_allclose(batch.position, np.arange(3000) * 1e-3)
+    for p in files:  # each file is a complete MCAP of its own
+        assert len(list(read_ros2_messages(str(p)))) == 2000
+
+    sized = tmp_path / "sized"
+    _write_demo_bag(sized, 3000, split_size_bytes=40_000, chunk_size=8 * 1024, compression="none")
+    n_files = len(list(sized.glob("*.mcap")))
+    assert n_files >= 4
+    reader = BagReader(sized)
+    assert reader.message_count == 6000 and len(reader.paths) == n_files
+    assert sum(1 for _ in reader.messages(["/seca/truth/clutch"])) == 3000
+
+
+def test_independent_writers_are_read(tmp_path):
+    # mcap-ros2-support's writer: a single .mcap
+    from mcap_ros2.writer import Writer as McapRos2Writer
+    from rosbags.rosbag2 import Writer as RosbagsWriter
+
+    single = tmp_path / "other.mcap"
+    with open(single, "wb") as f:
+        w = McapRos2Writer(f)
+        schema = w.register_msgdef(WS, full_definition(WS))
+        for k in range(200):
+            msg = {
+                "header": {"stamp": {"sec": 1, "nanosec": k}, "frame_id": "seca_clutch"},
+                "wrench": {
+                    "force": {"x": 0.0, "y": 0.0, "z": 1.0},
+                    "torque": {"x": 0.0, "y": 0.0, "z": float(k)},
+                },
+            }
+            w.write_message("/seca/truth/clutch", schema, msg, log_time=T0 + k * MS)
+        w.finish()
+    reader = BagReader(single)
+    assert reader.topics["/seca/truth/clutch"].count == 200
+    got = [cdr.decode_wrench_stamped(m[2]) for m in reader.messages()]
+    assert [g.torque[2] for g in got] == [float(k) for k in range(200)]
+    assert got[3].stamp_ns == NS_1 + 3
+
+    # rosbags' rosbag2 writer (version 9, mcap storage)
+    from rosbags.rosbag2 import StoragePlugin
+
+    bag = tmp_path / "rosbags_bag"
+    JointState = TYPESTORE.types[JS]
+    Header = TYPESTORE.types["std_msgs/msg/Header"]
+    Time = TYPESTORE.types["builtin_interfaces/msg/Time"]
+    with RosbagsWriter(bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection("/seca/motor/state", JS, typestore=TYPESTORE)
+        for k in range(300):
+            msg = JointState(
+                header=Header(stamp=Time(sec=2, nanosec=k * MS), frame_id="seca_motor"),
+                name=["seca_motor"],
+                position=np.array([k * 0.01]),
+                velocity=np.array([1.0]),
+                effort=np.array([-1.0]),
+            )
+            w.write(conn, T0 + k * MS, TYPESTORE.serialize_cdr(msg, JS))
+    reader = BagReader(bag)
+    assert reader.topics["/seca/motor/state"].count == 300
+    batch, log_t = reader.joint_states()
+    assert batch.valid.all()
+    np.testing.assert_allclose(batch.position, np.arange(300) * 0.01)
+    np.testing.assert_array_equal(batch.stamp_ns, 2 * 10**9 + np.arange(300) * MS)
+    np.testing.assert_array_equal(log_t, T0 + np.arange(300) * MS)
+
+
+NS_1 = 1_000_000_000
+
+
+def test_truncated_file_yields_valid_chunks_and_reindex_repairs(tmp_path):
+    bag = tmp_path / "cut"
+    _write_demo_bag(bag, 5000, chunk_size=16 * 1024)
+    mcap = bag / "cut_0.mcap"
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[: int(len(data) * 0.6)])  # drop the summary and the tail chunks
+    (bag / "metadata.yaml").unlink()
+
+    reader = BagReader(bag)
+    assert reader.complete is False
+    assert any("bytes lost" in w for w in reader.warnings)
+    assert any("no summary" in w for w in reader.warnings)
+    batch, _ = reader.joint_states()
+    n = len(batch)
+    assert 2000 < n < 5000  # most of the first 60 % survives, in whole chunks
+    np.testing.assert_allclose(batch.position, np.arange(n) * 1e-3)  # a gap-free prefix
+    assert sum(1 for _ in reader.messages()) == reader.message_count
+
+    with pytest.raises(Exception):  # noqa: B017 - rosbags refuses a file without summary
+        RosbagsReader(bag).open()
+
+    result = reindex(bag)
+    assert result.rewritten == ["cut_0.mcap"] and result.lost_bytes > 0
+    by_topic = _rosbags_counts(bag)
+    assert len(by_topic["/seca/motor/state"]) == n
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["message_count"] == result.messages == reader.message_count
+    assert BagReader(bag).warnings == []
+
+
+def test_corrupt_chunk_in_the_middle_is_skipped(tmp_path):
+    bag = tmp_path / "flip"
+    _write_demo_bag(bag, 4000, chunk_size=16 * 1024)
+    mcap = bag / "flip_0.mcap"
+    with open(mcap, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    assert len(chunks) > 10
+    victim = chunks[len(chunks) // 3]
+    data = bytearray(mcap.read_bytes())
+    mid = victim.chunk_start_offset + victim.chunk_length // 2
+    data[mid : mid + 64] = b"\xa5" * 64  # inside the compressed records
+    mcap.write_bytes(bytes(data))
+    reader = BagReader(bag)
+    batch, _ = reader.joint_states()
+    assert any("unreadable record" in w for w in reader.warnings)
+    assert 2500 < len(batch) < 4000
+    assert batch.position[-1] == pytest.approx(3.999)  # chunks after the damage are read
+
+
+def test_disk_full_gives_one_line_error_and_keeps_written_chunks(tmp_path):
+    limit = 150_000
+
+    class TinyDisk:
+        def __init__(self, path: Path) -> None:
+            self.f = open(path, "xb", buffering=0)
+            self.left = limit
+
+        def write(self, data) -> int:
+            if self.left <= 0:
+                raise OSError(errno.ENOSPC, "No space left on device")
+            n = min(len(data), self.left)
+            self.f.write(bytes(data[:n]))
+            self.left -= n
+            return n
+
+        def close(self) -> None:
+            self.f.close()
+
+    bag = tmp_path / "full"
+    w = BagWriter(bag, chunk_size=16 * 1024, compression="none", opener=TinyDisk)
+    w.add_topic("/seca/motor/state", JS)
+    with pytest.raises(DiskFullError) as err:
+        for k in range(100_000):
+            t = T0 + k * MS
+            w.write("/seca/motor/state", cdr.encode_joint_state(t, "m", ["m"], [k], [0], [0]), t)
+    msg = str(err.value)
+    assert "\n" not in msg and "disk full" in msg
+    with pytest.raises(DiskFullError):
+        w.write("/seca/motor/state", b"\x00\x01\x00\x00", T0)
+    with pytest.raises(DiskFullError):
+        w.close()
+    batch, _ = BagReader(bag).joint_states()
+    assert len(batch) > 1000
+    np.testing.assert_array_equal(batch.position, np.arange(len(batch)))
+
+
+def test_flush_period_makes_data_readable_before_close(tmp_path):
+    bag = tmp_path / "live"
+    w = BagWriter(bag, flush_period_s=0.1)
+    w.add_topic("/seca/motor/state", JS)
+    for k in range(50):
+        t = T0 + k * MS
+        w.write("/seca/motor/state", cdr.encode_joint_state(t, "m", ["m"], [k], [0], [0]), t)
+    time.sleep(0.15)
+    assert w.flush_if_due() is True
+    assert BagReader(bag).topics["/seca/motor/state"].count == 50  # no summary yet, scanned
+    w.close()
+    assert BagReader(bag).complete
+
+
+def test_clear_errors(tmp_path):
+    with pytest.raises(BagError, match="does not exist"):
+        BagReader(tmp_path / "missing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(BagError, match="not a bag"):
+        BagReader(tmp_path / "empty")
+    text = tmp_path / "notes.txt"
+    text.write_text("hello")
+    with pytest.raises(BagError, match="not a bag"):
+        BagReader(text)
+    fake = tmp_path / "fake.mcap"
+    fake.write_bytes(b"not an mcap file at all")
+    with pytest.raises(BagError, match="not an MCAP file"):
+        BagReader(fake)
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"\x89MCAP0\r\n" + b"\x07" * 100)
+    with pytest.raises(BagError, match="no readable messages"):
+        BagReader(junk)
+    _write_demo_bag(tmp_path / "exists", 10)
+    with pytest.raises(BagError, match="already exists"):
+        BagWriter(tmp_path / "exists")
+    with pytest.raises(BagError, match="compression"):
+        BagWriter(tmp_path / "x", compression="gzip")
+    w = BagWriter(tmp_path / "y")
+    with pytest.raises(BagError, match="not added"):
+        w.write("/nope", b"", 0)
+    w.close()
+
+
+def test_seca_reindex_command_errors(tmp_path):
+    seca = [sys.executable, "-c", "import sys; from seca_ros.cli import main; sys.exit(main())"]
+    proc = subprocess.run(
+        [*seca, "reindex", str(tmp_path / "nothing")], capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "does not exist" in proc.stderr

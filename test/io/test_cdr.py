@@ -1,0 +1,207 @@
+"""The hand-written CDR codecs against rclpy's own serializer (rmw_fastrtps)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import WrenchStamped
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from seca_ros.io import cdr
+
+NS = 1_000_000_000
+
+JOINT_CASES = [
+    # (stamp_ns, frame_id, names, position, velocity, effort)
+    (0, "", [], [], [], []),
+    (1_700_000_000_123_456_789, "seca_motor", ["seca_motor"], [1.5], [-2.25], [3.0]),
+    (5 * NS + 7, "abc", ["a", "bc", "def", "ghij", "klmno"], [1, 2, 3, 4, 5], [], [0.5]),
+    (-3 * NS + 1, "x", ["j1", "j2"], [], [1e-300, -1e300], []),
+    (42, "αβγ", ["ü"], [math.pi], [math.e], [-0.0]),
+    (123, "abcd", [], [1.0, 2.0, 3.0], [4.0], [5.0, 6.0]),
+]
+
+
+def _js_msg(stamp_ns, frame_id, names, position, velocity, effort) -> JointState:
+    sec, nsec = divmod(stamp_ns, NS)
+    m = JointState()
+    m.header.stamp = Time(sec=sec, nanosec=nsec)
+    m.header.frame_id = frame_id
+    m.name = list(names)
+    m.position = [float(v) for v in position]
+    m.velocity = [float(v) for v in velocity]
+    m.effort = [float(v) for v in effort]
+    return m
+
+
+class _Pad:
+    """Independent XCDR1 walker that records which bytes are alignment padding
+    (their value is unspecified: rmw_fastrtps leaves them uninitialised)."""
+
+    def __init__(self) -> None:
+        self.pos = 4
+        self.pads: set[int] = set()
+
+    def align(self, n: int) -> None:
+        while (self.pos - 4) % n:
+            self.pads.add(self.pos)
+            self.pos += 1
+
+    def prim(self, size: int, count: int = 1) -> None:
+        if count:
+            self.align(size)
+        self.pos += size * count
+
+    def string(self, s: str) -> None:
+        self.prim(4)
+        self.pos += len(s.encode()) + 1
+
+    def seq_f64(self, n: int) -> None:
+        self.prim(4)
+        self.prim(8, n)
+
+
+def _joint_pads(frame_id, names, position, velocity, effort) -> set[int]:
+    w = _Pad()
+    w.prim(4, 2)
+    w.string(frame_id)
+    w.prim(4)
+    for n in names:
+        w.string(n)
+    for arr in (position, velocity, effort):
+        w.seq_f64(len(arr))
+    return w.pads
+
+
+def _same_except(mine: bytes, theirs: bytes, pads: set[int]) -> list[int]:
+    """Offsets where the bytes differ outside padding."""
+    return [i for i in range(len(mine)) if i not in pads and mine[i] != theirs[i]]
+
+
+@pytest.mark.parametrize("case", JOINT_CASES, ids=lambda c: f"names{len(c[2])}-{c[1]!r}")
+def test_joint_state_matches_rclpy(case):
+    mine = cdr.encode_joint_state(*case)
+    theirs = bytes(serialize_message(_js_msg(*case)))
+    pads = _joint_pads(*case[1:])
+    # rmw sizes its buffer from an estimate: at most a few slack bytes past the end
+    assert len(mine) <= len(theirs) <= len(mine) + 8
+    assert _same_except(mine, theirs, pads) == []
+    assert all(mine[i] == 0 for i in pads)
+    # each side reads the other's bytes
+    back = deserialize_message(mine, JointState)
+    assert back == _js_msg(*case)
+    got = cdr.decode_joint_state(theirs)
+    stamp, frame, names, pos, vel, eff = case
+    assert got.stamp_ns == stamp
+    assert got.frame_id == frame
+    assert got.names == tuple(names)
+    assert got.position == tuple(float(v) for v in pos)
+    assert got.velocity == tuple(float(v) for v in vel)
+    assert got.effort == tuple(float(v) for v in eff)
+
+
+@pytest.mark.parametrize("frame_id", ["", "a", "ab", "abc", "abcd", "seca_clutch", "abcdefgh"])
+def test_wrench_stamped_matches_rclpy(frame_id):
+    stamp = 1_234 * NS + 987_654_321
+    force, torque = (1.0, -2.0, 3.5), (0.125, 1e-9, -7.0)
+    mine = cdr.encode_wrench_stamped(stamp, frame_id, force, torque)
+    m = WrenchStamped()
+    m.header.stamp = Time(sec=1234, nanosec=987_654_321)
+    m.header.frame_id = frame_id
+    m.wrench.force.x, m.wrench.force.y, m.wrench.force.z = force
+    m.wrench.torque.x, m.wrench.torque.y, m.wrench.torque.z = torque
+    theirs = bytes(serialize_message(m))
+    w = _Pad()
+    w.prim(4, 2)
+    w.string(frame_id)
+    w.prim(8, 6)
+    assert len(mine) == len(theirs) == w.pos
+    assert _same_except(mine, theirs, w.pads) == []
+    assert deserialize_message(mine, WrenchStamped) == m
+    got = cdr.decode_wrench_stamped(theirs)
+    assert (got.stamp_ns, got.frame_id, got.force, got.torque) == (stamp, frame_id, force, torque)
+
+
+@pytest.mark.parametrize("value", [0.0, -1.5, 1e308, float("inf")])
+def test_float64_matches_rclpy(value):
+    mine = cdr.encode_float64(value)
+    assert mine == bytes(serialize_message(Float64(data=value)))
+    assert cdr.decode_float64(mine) == value
+
+
+@pytest.mark.parametrize("stamp", [0, 1, 1_700_000_000 * NS + 999_999_999, -NS + 5])
+def test_clock_matches_rclpy(stamp):
+    sec, nsec = divmod(stamp, NS)
+    theirs = bytes(serialize_message(Clock(clock=Time(sec=sec, nanosec=nsec))))
+    assert cdr.encode_clock(stamp) == theirs
+    assert cdr.decode_clock(theirs) == stamp
+
+
+@pytest.mark.parametrize(
+    "data",
+    [b"", b"\x00\x01", b"\x00\x00\x00\x00" + bytes(40), b"\x00\x01\x00\x00" + b"\xff" * 12],
+)
+def test_malformed_payloads_raise_cdr_error(data):
+    with pytest.raises(cdr.CdrError):
+        cdr.decode_joint_state(data)
+    with pytest.raises(cdr.CdrError):
+        cdr.decode_wrench_stamped(data[:20])
+
+
+def test_truncated_joint_state_is_an_error():
+    full = cdr.encode_joint_state(1, "seca_motor", ["seca_motor"], [1.0], [2.0], [3.0])
+    for cut in range(4, len(full)):
+        with pytest.raises(cdr.CdrError):
+            cdr.decode_joint_state(full[:cut])
+
+
+def test_batch_decoder_equals_exact_path_on_mixed_input():
+    rng = np.random.default_rng(1)
+    payloads = []
+    for i in range(3000):
+        p, v, e = rng.normal(size=3)
+        payloads.append(
+            cdr.encode_joint_state(i * 1_000_000, "seca_motor", ["seca_motor"], [p], [v], [e])
+        )
+    # other layouts mixed in: longer frame id, two joints, empty effort, garbage
+    payloads[10] = cdr.encode_joint_state(7, "other_frame", ["seca_motor"], [1.0], [2.0], [3.0])
+    payloads[11] = cdr.encode_joint_state(
+        8, "seca_motor", ["a", "seca_motor"], [1, 9], [2, 8], [3, 7]
+    )
+    payloads[12] = cdr.encode_joint_state(9, "seca_motor", ["seca_motor"], [1.0], [2.0], [])
+    payloads[13] = b"\x00\x01\x00\x00garbage"
+    # same length as the common layout but different counts: must not take the fast path
+    same_len = cdr.encode_joint_state(10, "seca_motor", ["seca_motor"], [1.0, 2.0], [], [3.0])
+    payloads[14] = same_len + bytes(len(payloads[0]) - len(same_len))
+    batch = cdr.decode_joint_states_batch(payloads)
+    assert len(batch) == 3000
+    for i in [0, 1, 10, 11, 12, 14, 2999]:
+        js = cdr.decode_joint_state(payloads[i])
+        assert batch.stamp_ns[i] == js.stamp_ns
+        assert batch.position[i] == js.position[0]
+    assert batch.valid.sum() == 3000 - 3  # garbage, missing effort, missing velocity
+    assert not batch.valid[[12, 13, 14]].any()
+    assert batch.position[11] == 1.0  # index 0
+    by_name = cdr.decode_joint_states_batch(payloads, joint="seca_motor")
+    assert by_name.position[11] == 9.0 and by_name.effort[11] == 7.0
+    assert by_name.valid.sum() == 3000 - 3
+    exact = np.array([cdr.decode_joint_state(p).position[0] for p in payloads[15:]])
+    np.testing.assert_array_equal(batch.position[15:], exact)
+
+
+def test_batch_decoder_reads_rclpy_bytes():
+    msgs = [
+        _js_msg(i * 1_000_000, "seca_motor", ["seca_motor"], [i * 0.5], [-i], [2 * i])
+        for i in range(50)
+    ]
+    batch = cdr.decode_joint_states_batch([bytes(serialize_message(m)) for m in msgs])
+    assert batch.valid.all()
+    np.testing.assert_array_equal(batch.position, np.arange(50) * 0.5)
+    np.testing.assert_array_equal(batch.effort, np.arange(50) * 2.0)
+    np.testing.assert_array_equal(batch.stamp_ns, np.arange(50) * 1_000_000)
