@@ -471,9 +471,12 @@ class MotorFrameDecoder:
     def _unwrap_counter(self, counter: int, t: float) -> int:
         """Unwrapped sample index of a uint8 SeqCounter.
 
-        The number of 256-wraps is chosen so that the counter step is closest to the
-        number of periods the receive clock says have elapsed since the newest frame:
-        a 300 ms outage unwraps right, not as a 44-sample gap.
+        Normally the step to the newest counter seen is taken in [-128, 127]. When
+        the receive clock says more than 128 periods lie between this frame and the
+        newest (a long outage, or a very late repeat), the number of 256-wraps is
+        chosen so that the step is closest to what the clock says: a 300 ms outage
+        unwraps right, not as a 44-sample gap. (Within ±128 periods the clock is not
+        trusted: a backlog delivered at once carries one receive time.)
         """
         newest = self._newest
         if newest is None:
@@ -481,7 +484,7 @@ class MotorFrameDecoder:
             return counter
         step = (counter - newest) & 0xFF
         elapsed = (t - self._newest_time) / self.sample_period_s
-        if elapsed > 128.0:
+        if abs(elapsed) > 128.0:
             step += 256 * round((elapsed - step) / 256.0)
         elif step >= 128:
             step -= 256
