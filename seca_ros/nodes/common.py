@@ -48,23 +48,32 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
+from seca_ros import topics as T
 from seca_ros.params import GROUPS, ParamError, SecaParams, load_params, params_from_dict
 
-# --- names of the contract (shared/INTERFACES.md); relative, so __ns moves a rig
+# --- names of the contract (shared/INTERFACES.md, seca_ros/topics.py), relative to the
+# node's namespace (default /seca) so that ``-r __ns:=/rig2`` moves a whole rig.
 DEFAULT_NAMESPACE = "/seca"
-JOINT_NAME = "seca_motor"
-FRAME_MOTOR = "seca_motor"
-FRAME_CLUTCH = "seca_clutch"
-TOPIC_MOTOR_STATE = "motor/state"
-TOPIC_VOLTAGE_CMD = "motor/voltage_cmd"
-TOPIC_TRUTH_LOAD = "truth/load_torque"
-TOPIC_TRUTH_CLUTCH = "truth/clutch"
-TOPIC_RISE_LOAD = "rise/load_torque"
-TOPIC_PI_LOAD = "pi/load_torque"
-TOPIC_RISE_CLUTCH = "rise/clutch"
-TOPIC_PI_CLUTCH = "pi/clutch"
-TOPIC_DIAGNOSTICS = "/diagnostics"  # absolute: one aggregated topic for all rigs
-TOPIC_CLOCK = "/clock"
+JOINT_NAME = T.MOTOR_JOINT
+FRAME_MOTOR = T.MOTOR_FRAME
+FRAME_CLUTCH = T.CLUTCH_FRAME
+
+
+def relative(topic: str) -> str:
+    """``/seca/motor/state`` -> ``motor/state``."""
+    return topic.removeprefix(DEFAULT_NAMESPACE + "/")
+
+
+TOPIC_MOTOR_STATE = relative(T.MOTOR_STATE)
+TOPIC_VOLTAGE_CMD = relative(T.VOLTAGE_CMD)
+TOPIC_TRUTH_LOAD = relative(T.TRUTH_LOAD)
+TOPIC_TRUTH_CLUTCH = relative(T.TRUTH_CLUTCH)
+TOPIC_RISE_LOAD = relative(T.RISE_LOAD)
+TOPIC_PI_LOAD = relative(T.PI_LOAD)
+TOPIC_RISE_CLUTCH = relative(T.RISE_CLUTCH)
+TOPIC_PI_CLUTCH = relative(T.PI_CLUTCH)
+TOPIC_DIAGNOSTICS = T.DIAGNOSTICS  # absolute: one aggregated topic for all rigs
+TOPIC_CLOCK = T.CLOCK
 
 # --- QoS profiles
 STREAM_DEPTH = 1000
