@@ -112,6 +112,28 @@ def _align(stamps: np.ndarray, msg_stamps: np.ndarray, values: np.ndarray) -> np
     return out
 
 
+def _exact_rows(reader: BagReader, topic: str):
+    """Slow path: decode every message exactly; valid = has the joint with all three values."""
+    stamps, pos, vel, eff, logs, valid = [], [], [], [], [], []
+    for _topic, _type, data, log_t, _pub in reader.messages([topic]):
+        try:
+            js = cdr.decode_joint_state(data)
+            i = list(js.names).index(T.MOTOR_JOINT)
+            row = (js.position[i], js.velocity[i], js.effort[i])
+            ok = True
+        except (cdr.CdrError, ValueError, IndexError):
+            row, ok = (np.nan, np.nan, np.nan), False
+            js = None
+        stamps.append(js.stamp_ns if js is not None else 0)
+        pos.append(row[0])
+        vel.append(row[1])
+        eff.append(row[2])
+        logs.append(log_t)
+        valid.append(ok)
+    return (np.array(stamps, dtype=np.int64), np.array(pos, float), np.array(vel, float),
+            np.array(eff, float), np.array(logs, dtype=np.int64), np.array(valid, bool))
+
+
 def read_run(path: str | Path, motor_topic: str = T.MOTOR_STATE,
              with_topics: bool = True) -> RunData:
     """Read a seca bag; :class:`RunDataError`/:class:`BagError` with one line if it is not one."""
@@ -129,11 +151,17 @@ def read_run(path: str | Path, motor_topic: str = T.MOTOR_STATE,
     if len(batch) == 0:
         raise RunDataError(f"{motor_topic} in {p} has no messages")
     valid = batch.valid
+    stamps, pos, vel, eff, logs = (batch.stamp_ns, batch.position, batch.velocity,
+                                   batch.effort, log_ns)
+    if not valid.all():
+        # The fast decoder marks both "no such joint" and "NaN value" invalid; a NaN
+        # sample must reach the estimator (rejected and counted there, as live).
+        stamps, pos, vel, eff, logs, valid = _exact_rows(reader, motor_topic)
     if not valid.any():
         raise RunDataError(f"{motor_topic} in {p}: no message has joint '{T.MOTOR_JOINT}' "
                            f"with position, velocity and effort")
-    run = RunData(batch.stamp_ns[valid], batch.position[valid], batch.velocity[valid],
-                  batch.effort[valid], log_ns[valid], int(np.count_nonzero(~valid)))
+    run = RunData(stamps[valid], pos[valid], vel[valid], eff[valid], logs[valid],
+                  int(np.count_nonzero(~valid)))
     if with_topics:
         present = [t for t in _WRENCH_FIELDS if t in reader.topics
                    and reader.topics[t].msgtype == T.WRENCH_STAMPED]

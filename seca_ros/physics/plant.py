@@ -130,6 +130,25 @@ def advance(x: np.ndarray, u: float, h: float, n_steps: int, P: np.ndarray) -> N
 
 
 @njit(cache=True)
+def observe(x: np.ndarray, P: np.ndarray, out: np.ndarray) -> None:
+    """Ground truth into ``out``: τL = Ta/Ng [N m], Fn [N], Tc = μ Rc Fn [N m], i [A]."""
+    t_a = P[P_KA] * (x[TH_M] / P[P_NG] - x[TH_A])
+    f_n = normal_force(x[TH_A], P)
+    out[0] = t_a / P[P_NG]
+    out[1] = f_n
+    out[2] = P[P_MU] * P[P_RC] * f_n
+    out[3] = x[I_CUR]
+
+
+@njit(cache=True)
+def advance_observe(x: np.ndarray, u: float, h: float, n_steps: int, P: np.ndarray,
+                    out: np.ndarray) -> None:
+    """:func:`advance` then :func:`observe`: one compiled call per sample."""
+    advance(x, u, h, n_steps, P)
+    observe(x, P, out)
+
+
+@njit(cache=True)
 def full_rhs(x: np.ndarray, u: float, P: np.ndarray) -> np.ndarray:
     """All seven derivatives (1)-(10): the reference ODE for implicit solvers."""
     d5 = _deriv5(x[I_CUR], x[TH_M], x[W_M], x[TH_A], x[W_A], x[Z_M], x[Z_A], u, P)
@@ -142,7 +161,7 @@ def full_rhs(x: np.ndarray, u: float, P: np.ndarray) -> np.ndarray:
     return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class PlantOutputs:
     """Ground truth at one instant. Load torque at the motor shaft τL = Ta/Ng [N m]."""
 
@@ -160,6 +179,8 @@ class SecaPlant:
         self._P = pack_plant(params)
         self.h = 1.0 / internal_rate_hz
         self.x = np.zeros(N_STATES)
+        self._out = np.zeros(4)
+        observe(self.x, self._P, self._out)
 
     @property
     def packed(self) -> np.ndarray:
@@ -168,14 +189,12 @@ class SecaPlant:
     def advance(self, u_volts: float, duration: float) -> None:
         """Hold ``u_volts`` (zero-order hold) for ``duration`` seconds."""
         n = max(1, int(round(duration / self.h)))
-        advance(self.x, float(u_volts), duration / n, n, self._P)
+        advance_observe(self.x, float(u_volts), duration / n, n, self._P, self._out)
 
     def outputs(self) -> PlantOutputs:
-        pl = self.params
-        t_a = pl.ka * (self.x[TH_M] / pl.Ng - self.x[TH_A])
-        f_n = float(normal_force(float(self.x[TH_A]), self._P))
-        return PlantOutputs(tau_load=t_a / pl.Ng, normal_force=f_n,
-                            clutch_torque=pl.mu * pl.Rc * f_n, current=float(self.x[I_CUR]))
+        """Ground truth of the current state (computed by the last advance)."""
+        o = self._out.tolist()
+        return PlantOutputs(o[0], o[1], o[2], o[3])
 
     @property
     def theta_m(self) -> float:

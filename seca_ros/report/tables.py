@@ -43,7 +43,7 @@ def print_summary(metrics: dict, lines: list[str] | None = None,
     console = console or Console(width=max(120, Console().width))
     console.print(summary_table(metrics))
     for line in lines or []:
-        console.print(line, markup=False, highlight=False)
+        console.print(line, markup=False, highlight=False, soft_wrap=True)
 
 
 def markdown_rows(metrics: dict) -> list[str]:

@@ -17,7 +17,7 @@ from seca_ros.scenario.profile import ReferenceProfile
 from seca_ros.scenario.scenarios import Scenario
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class RigSample:
     k: int
     t: float                # k Ts [s]

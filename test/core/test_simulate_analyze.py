@@ -1,0 +1,207 @@
+"""`seca simulate` and `seca analyze` end to end: report files per the contract,
+bags read back by independent readers, determinism, and every bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap_ros2.writer import Writer as Ros2Writer
+from rosbags.highlevel import AnyReader
+
+from seca_ros.io.msgdefs import full_definition
+from seca_ros.report.metrics import CSV_COLUMNS
+
+NOMINAL_SAMPLES = 2500
+
+
+def seca(*args: str, timeout: float = 180) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "seca_ros.cli", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("sim")
+    r = seca("simulate", "--out", str(out), "--scenario", "nominal")
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
+    with open(path) as fh:
+        rows = list(csv.reader(fh))
+    data = np.array([[float(x) if x else math.nan for x in row] for row in rows[1:]])
+    return rows[0], data
+
+
+def test_simulate_report_files(simulated):
+    header, data = _read_csv(simulated / "estimates.csv")
+    assert header == list(CSV_COLUMNS)
+    assert data.shape == (NOMINAL_SAMPLES, len(CSV_COLUMNS))
+    assert data[0, 0] == 0.0 and data[-1, 0] == pytest.approx(2.499)
+    m = json.loads((simulated / "metrics.json").read_text())
+    assert set(m) == {"scenario", "samples", "rate_hz", "contact_time_s", "engaged_time_s",
+                      "estimators"}
+    assert m["samples"] == NOMINAL_SAMPLES and m["rate_hz"] == pytest.approx(1000.0)
+    assert m["contact_time_s"] == pytest.approx(0.70, abs=0.02)
+    assert m["engaged_time_s"] == 1.70
+    for est in ("rise", "pi"):
+        e = m["estimators"][est]
+        assert set(e) == {"load_torque", "clutch_torque", "settling_time_s"}
+        for q in ("load_torque", "clutch_torque"):
+            assert set(e[q]) == {"free", "slip", "engaged"}
+            for w in e[q].values():
+                assert set(w) == {"rms", "max"} and 0.0 < w["rms"] <= w["max"]
+    assert m["estimators"]["rise"]["load_torque"]["free"]["rms"] <= 0.010
+    png = (simulated / "estimates.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 50_000
+
+
+def test_simulate_bag_read_by_rosbags(simulated):
+    counts: dict[str, int] = {}
+    first = {}
+    with AnyReader([simulated / "bag"]) as reader:
+        for conn, _t, raw in reader.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if conn.topic not in first:
+                first[conn.topic] = reader.deserialize(raw, conn.msgtype)
+    expected = {"/seca/motor/state", "/seca/truth/load_torque", "/seca/truth/clutch",
+                "/seca/rise/load_torque", "/seca/pi/load_torque", "/seca/rise/clutch",
+                "/seca/pi/clutch"}
+    assert set(counts) == expected
+    assert all(c == NOMINAL_SAMPLES for c in counts.values())
+    js = first["/seca/motor/state"]
+    assert list(js.name) == ["seca_motor"] and js.header.frame_id == "seca_motor"
+    assert first["/seca/truth/clutch"].header.frame_id == "seca_clutch"
+
+
+def test_analyze_reproduces_simulate(simulated, tmp_path):
+    r = seca("analyze", str(simulated / "bag"), "--out", str(tmp_path), "--scenario", "nominal")
+    assert r.returncode == 0, r.stderr
+    _, sim = _read_csv(simulated / "estimates.csv")
+    _, ana = _read_csv(tmp_path / "estimates.csv")
+    assert ana.shape == sim.shape
+    # same samples, same compiled code: identical to the last bit (CSV is %.17g)
+    assert np.array_equal(ana[:, 1:8], sim[:, 1:8])
+    assert np.nanmax(np.abs(ana[:, 0] - sim[:, 0])) < 1e-12
+    m_sim = json.loads((simulated / "metrics.json").read_text())
+    m_ana = json.loads((tmp_path / "metrics.json").read_text())
+    assert m_ana["estimators"] == m_sim["estimators"]
+    assert "max |diff| 0 over 2500" in r.stdout
+
+
+def _independent_bag(path: Path, joint_states: list[dict], topic_type: str | None = None):
+    """A single .mcap written with mcap-ros2-support's writer, not ours."""
+    with open(path, "wb") as fh:
+        w = Ros2Writer(fh)
+        if topic_type == "wrench":
+            schema = w.register_msgdef("geometry_msgs/msg/WrenchStamped",
+                                       full_definition("geometry_msgs/msg/WrenchStamped"))
+        else:
+            schema = w.register_msgdef("sensor_msgs/msg/JointState",
+                                       full_definition("sensor_msgs/msg/JointState"))
+        for i, msg in enumerate(joint_states):
+            # log time = arrival order, as a recorder stamps receive times
+            t = 1_700_000_000 * 10**9 + i * 1_000_000
+            w.write_message("/seca/motor/state", schema, msg, log_time=t, publish_time=t,
+                            sequence=i)
+        w.finish()
+
+
+def _js(k: int, theta: float, omega: float, u: float, name: str = "seca_motor",
+        t0_s: int = 1_700_000_000) -> dict:
+    ns = k * 1_000_000
+    return {"header": {"stamp": {"sec": t0_s + ns // 10**9, "nanosec": ns % 10**9},
+                       "frame_id": "seca_motor"},
+            "name": [name] if name else [], "position": [theta] if name else [],
+            "velocity": [omega] if name else [], "effort": [u] if name else []}
+
+
+def test_analyze_independent_bag_without_truth(simulated, tmp_path):
+    _, sim = _read_csv(simulated / "estimates.csv")
+    msgs = [_js(k, sim[k, 1], sim[k, 2], sim[k, 3]) for k in range(len(sim))]
+    bag = tmp_path / "indep.mcap"
+    _independent_bag(bag, msgs)
+    r = seca("analyze", str(bag), "--out", str(tmp_path / "rep"))
+    assert r.returncode == 0, r.stderr
+    _, ana = _read_csv(tmp_path / "rep" / "estimates.csv")
+    assert np.array_equal(ana[:, 4:8], sim[:, 4:8])        # same estimates as simulate
+    assert np.isnan(ana[:, 8:]).all()                        # no truth columns
+    m = json.loads((tmp_path / "rep" / "metrics.json").read_text())
+    assert m["samples"] == NOMINAL_SAMPLES
+    assert m["estimators"]["rise"]["load_torque"]["free"] is None
+    assert m["estimators"]["pi"]["settling_time_s"] is None
+
+
+def test_analyze_counts_nan_out_of_order_and_gaps(tmp_path):
+    msgs = [_js(k, 0.001 * k, 1.0, 0.1) for k in range(300)]
+    msgs[10]["velocity"] = [float("nan")]
+    msgs[20], msgs[21] = msgs[21], msgs[20]                 # swapped: 20 arrives late
+    msgs = msgs[:150] + [_js(k, 0.001 * k, 1.0, 0.1) for k in range(250, 300)]  # 100 ms gap
+    bag = tmp_path / "messy.mcap"
+    _independent_bag(bag, msgs)
+    r = seca("analyze", str(bag), "--out", str(tmp_path / "rep"))
+    assert r.returncode == 0, r.stderr
+    assert "1 non-finite and 1 out-of-order/duplicate rejected, 1 gap resets" in r.stdout
+
+
+@pytest.mark.parametrize("case, fragment", [
+    ("missing", "no such bag"),
+    ("textfile", "mcap"),
+    ("emptydir", "bag"),
+    ("wrongtype", "not sensor_msgs/msg/JointState"),
+    ("nojoint", "joint 'seca_motor'"),
+    ("emptyarrays", "joint 'seca_motor'"),
+    ("truncated_to_nothing", "no"),
+])
+def test_analyze_bad_input_one_line_error(tmp_path, case, fragment):
+    path = tmp_path / "bag.mcap"
+    if case == "missing":
+        path = tmp_path / "does_not_exist"
+    elif case == "textfile":
+        path.write_text("hello, not a bag\n")
+    elif case == "emptydir":
+        path = tmp_path / "empty"
+        path.mkdir()
+    elif case == "wrongtype":
+        _independent_bag(path, [{"header": {"stamp": {"sec": 1, "nanosec": 0}, "frame_id": "x"},
+                                 "wrench": {"force": {"x": 0.0, "y": 0.0, "z": 0.0},
+                                            "torque": {"x": 0.0, "y": 0.0, "z": 1.0}}}],
+                         topic_type="wrench")
+    elif case == "nojoint":
+        _independent_bag(path, [_js(k, 0.0, 0.0, 0.0, name="other") for k in range(5)])
+    elif case == "emptyarrays":
+        _independent_bag(path, [_js(k, 0.0, 0.0, 0.0, name="") for k in range(5)])
+    elif case == "truncated_to_nothing":
+        _independent_bag(path, [_js(k, 0.0, 0.0, 0.0) for k in range(5)])
+        path.write_bytes(path.read_bytes()[:20])
+    r = seca("analyze", str(path), "--out", str(tmp_path / "rep"))
+    assert r.returncode != 0
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith("seca: error:") and fragment in lines[0], lines[0]
+    assert "Traceback" not in r.stderr
+
+
+def test_analyze_truncated_bag_reads_valid_chunks(simulated, tmp_path):
+    src = next((simulated / "bag").glob("*.mcap")).read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(src[: int(len(src) * 0.7)])
+    r = seca("analyze", str(cut), "--out", str(tmp_path / "rep"))
+    assert r.returncode == 0, r.stderr
+    assert "warning" in r.stderr
+    m = json.loads((tmp_path / "rep" / "metrics.json").read_text())
+    assert 0 < m["samples"] < NOMINAL_SAMPLES
+
+
+def test_unknown_scenario_is_one_line_error(tmp_path):
+    r = seca("simulate", "--scenario", "nope", "--out", str(tmp_path))
+    assert r.returncode == 2 and "unknown scenario 'nope'" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
