@@ -1,0 +1,310 @@
+"""``plant_sim``: the simulated SECA rig (core :class:`SimulatedRig`) as a ROS node.
+
+Publishes one ``motor/state`` per sample (θm, ωm, measured u) and the truth
+topics ``truth/load_torque`` and ``truth/clutch``; sample k is stamped exactly
+t0 + k·Ts, t0 being the start on the clock in use, so the observers integrate the
+same intervals live as offline whatever the pacing jitter.
+
+Pacing (``time_mode``):
+
+- ``wall`` (default): a 1 ms steady-clock timer publishes every sample whose
+  time t0 + k·Ts has come. A late tick (the platform stalls up to ~120 ms)
+  publishes the backlog in one burst; the 1000-deep reliable queues hold 1 s.
+- ``sim``: the plant owns the clock. It publishes ``/clock`` = the stamp of each
+  sample before the sample, t0 = ``sim_start_s``, at ``speed`` × real time
+  (0: as fast as flow control allows). Flow control: after each ``flow_chunk``
+  samples it waits until every matched reliable subscriber has acknowledged
+  them (``Publisher.wait_for_all_acked``) before publishing more. Why acks and
+  not just a rate: an ack means the sample sits in the subscriber's queue, so
+  the writer can never be more than ``flow_chunk`` (100) samples ahead of a
+  subscriber, far below the 1000-deep queue, whatever the speed. What it
+  cannot cover is a subscriber *application* that stops taking samples for
+  longer than the remaining 900 samples; at 1 kHz-class callbacks (µs each,
+  EventsExecutor) that margin is a stall of ~0.1 s even at 10× speed.
+
+Control (``control``): ``internal`` (the rig's own position controller) or
+``external``: ``motor/voltage_cmd`` (std_msgs/Float64 [V]) applied with
+zero-order hold; a command older than ``cmd_timeout_s`` (50 ms; plant time)
+or none at all gives 0 V and an ERROR on ``/diagnostics``.
+
+Before the scenario starts the node waits, up to ``wait_timeout_s``, until
+``motor/state`` has ``min_subscribers`` matched subscriptions and the truth
+topics ``min_truth_subscribers`` (then starts anyway with a WARN). At the end it
+``hold``\\ s (stays up, publishing diagnostics) or ``exit``\\ s after the last
+samples are acknowledged. Optional CAN: with ``can_interface`` set, the two
+motor-controller frames of every sample also go onto that python-can bus.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+from geometry_msgs.msg import WrenchStamped
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from seca_ros.nodes import common as c
+from seca_ros.params import ParamError
+from seca_ros.scenario.rig import RigSample, SimulatedRig
+from seca_ros.scenario.scenarios import get_scenario
+
+PARAMS = {
+    "scenario": ("nominal", "named scenario of seca_ros.scenario.scenarios"),
+    "time_mode": ("wall", "wall: real time on the system clock; sim: publish /clock"),
+    "speed": (1.0, "sim mode: multiple of real time; 0 = as fast as flow control allows"),
+    "sim_start_s": (0.0, "sim mode: /clock and the stamp of sample 0 [s]"),
+    "flow_chunk": (100, "sim mode: samples published between waits for subscriber acks"),
+    "control": ("internal", "internal: the rig's position controller; external: voltage_cmd"),
+    "cmd_timeout_s": (0.05, "external mode: older command -> 0 V and ERROR [s]"),
+    "min_subscribers": (1, "matched motor/state subscriptions to wait for before starting"),
+    "min_truth_subscribers": (0, "matched subscriptions of each truth topic to wait for"),
+    "wait_timeout_s": (10.0, "longest wait for subscribers; then start anyway with a WARN [s]"),
+    "start_delay_s": (0.2, "settle time after matching, for the subscribers' side [s]"),
+    "at_end": ("hold", "hold: stay up after the last sample; exit: end the process"),
+    "can_interface": ("", "python-can interface for the CAN frames ('' = off), e.g. virtual"),
+    "can_channel": ("", "python-can channel, e.g. vcan0"),
+    "diagnostics_period_s": (1.0, "period of /diagnostics [s]"),
+}
+TICK_S = 1e-3          # pacing timer period [s]
+ACK_WAIT_S = 0.05      # longest block of one tick waiting for acks [s]
+END_ACK_WAIT_S = 5.0   # longest wait for the last acks before exiting [s]
+
+
+def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ParamError(f"{name}: {value!r} is not one of {', '.join(allowed)}")
+
+
+class PlantSimNode(Node):
+    """The simulated rig: samples out, optional voltage command in."""
+
+    def __init__(self) -> None:
+        super().__init__("plant_sim", namespace=c.DEFAULT_NAMESPACE)
+        cfg = self.cfg = c.declare_node_params(self, PARAMS)
+        _check_choice("time_mode", cfg["time_mode"], ("wall", "sim"))
+        _check_choice("control", cfg["control"], ("internal", "external"))
+        _check_choice("at_end", cfg["at_end"], ("hold", "exit"))
+        for key in ("speed", "cmd_timeout_s", "wait_timeout_s", "start_delay_s"):
+            if not (math.isfinite(cfg[key]) and cfg[key] >= 0.0):
+                raise ParamError(f"{key}: must be finite and non-negative, got {cfg[key]!r}")
+        if cfg["flow_chunk"] < 1:
+            raise ParamError(f"flow_chunk: must be at least 1, got {cfg['flow_chunk']!r}")
+        self.params = c.declare_core_params(self)
+        self.scenario = get_scenario(cfg["scenario"], self.params)  # ValueError if unknown
+        self.rig = SimulatedRig(self.scenario)
+        self.ts_ns = int(round(self.scenario.sample_period * c.NS_PER_S))
+        self.sim = cfg["time_mode"] == "sim"
+        self.external = cfg["control"] == "external"
+
+        self.pub_state = self.create_publisher(JointState, c.TOPIC_MOTOR_STATE, c.MOTOR_STATE_QOS)
+        self.pub_truth_load = self.create_publisher(WrenchStamped, c.TOPIC_TRUTH_LOAD, c.STREAM_QOS)
+        self.pub_truth_clutch = self.create_publisher(WrenchStamped, c.TOPIC_TRUTH_CLUTCH,
+                                                      c.STREAM_QOS)
+        self.streams = (self.pub_state, self.pub_truth_load, self.pub_truth_clutch)
+        self.pub_clock = (self.create_publisher(Clock, c.TOPIC_CLOCK, c.CLOCK_QOS)
+                          if self.sim else None)
+        self.cmd: tuple[float, float] | None = None  # (volts, plant time of receipt [s])
+        if self.external:
+            self.create_subscription(Float64, c.TOPIC_VOLTAGE_CMD, self.on_cmd, c.COMMAND_QOS)
+        self.can = self._open_can(cfg["can_interface"], cfg["can_channel"])
+
+        self.state = "waiting"        # -> running -> done
+        self.done = Future()
+        self.exit_code = 0
+        self.cmd_timeouts = 0         # samples run at 0 V for want of a fresh command
+        self.cmd_age_s = math.inf
+        self.ack_waits = 0            # ticks that found the subscribers still behind
+        self.max_burst = 0            # most samples published in one tick
+        self._need_ack = False
+        self._t_wait = time.monotonic()
+        self._matched_at: float | None = None
+        self._t_start = 0.0
+        self.t0_ns = 0
+
+        self.loop = c.LoopMonitor(TICK_S)
+        self.diag = c.NodeDiagnostics(self, cfg["diagnostics_period_s"], self.loop,
+                                      values_hook=self._diag_values, level_hook=self._diag_level)
+        self.timer = self.create_timer(TICK_S, self.tick, clock=c.steady_clock())
+
+    def _open_can(self, interface: str, channel: str):
+        if not interface:
+            return None
+        import can
+
+        from seca_ros.io.can_emitter import CanEmitter
+
+        try:
+            bus = can.Bus(interface=interface, channel=channel or None)
+        except Exception as exc:  # noqa: BLE001 - any interface error is a bad parameter
+            raise ParamError(f"can_interface: cannot open {interface!r} channel {channel!r}: "
+                             f"{c.one_line(exc)}") from None
+        self._can_bus = bus
+        return CanEmitter(bus, counts_per_rev=self.params.sensor.encoder_counts)
+
+    # -- callbacks ------------------------------------------------------------------------
+    def on_cmd(self, msg: Float64) -> None:
+        self.diag.note_input()
+        self.cmd = (float(msg.data), self._plant_time())
+
+    def tick(self) -> None:
+        """One pacing step: wait for subscribers, or publish every sample now due."""
+        self.loop.tick()
+        if self.state == "waiting":
+            self._wait_for_subscribers()
+            return
+        if self.state == "done":
+            return
+        if self.rig.done:
+            self._finish()
+            return
+        k = self.rig.k
+        if self.sim:
+            if self._need_ack:
+                if not all(p.wait_for_all_acked(Duration(seconds=ACK_WAIT_S))
+                           for p in self.streams):
+                    self.ack_waits += 1
+                    return
+                self._need_ack = False
+            due = self.rig.n_samples if self.cfg["speed"] == 0.0 else self._due()
+            due = min(due, k + self.cfg["flow_chunk"])
+        else:
+            due = self._due()
+        due = min(due, self.rig.n_samples)
+        n = due - k
+        for _ in range(n):
+            self._publish_sample(self.rig.step(self._command()))
+        self.max_burst = max(self.max_burst, n)
+        if self.sim and n > 0:
+            self._need_ack = True
+        self.diag.processed = self.rig.k
+
+    # -- the work -------------------------------------------------------------------------
+    def _due(self) -> int:
+        """Samples whose time has come: floor(elapsed × speed / Ts) + 1."""
+        speed = self.cfg["speed"] if self.sim else 1.0
+        elapsed = (time.monotonic() - self._t_start) * speed
+        return int(elapsed / self.scenario.sample_period) + 1
+
+    def _plant_time(self) -> float:
+        """Seconds on the plant's clock: wall (monotonic) or the current sample time."""
+        if self.sim:
+            return self.rig.k * self.scenario.sample_period
+        return time.monotonic()
+
+    def _command(self) -> float | None:
+        """None: the internal controller; else the held external voltage [V] or 0 V."""
+        if not self.external:
+            return None
+        if self.cmd is None:
+            self.cmd_age_s = math.inf
+        else:
+            self.cmd_age_s = self._plant_time() - self.cmd[1]
+        if self.cmd_age_s > self.cfg["cmd_timeout_s"]:
+            self.cmd_timeouts += 1
+            return 0.0
+        return self.cmd[0]
+
+    def _publish_sample(self, s: RigSample) -> None:
+        stamp_ns = self.t0_ns + s.k * self.ts_ns
+        stamp = c.ns_to_stamp(stamp_ns)
+        if self.pub_clock is not None:
+            self.pub_clock.publish(Clock(clock=stamp))
+        self.pub_state.publish(c.joint_state(stamp, s.theta_m, s.omega_m, s.u_volts))
+        self.pub_truth_load.publish(c.wrench(stamp, c.FRAME_MOTOR, s.tau_load))
+        self.pub_truth_clutch.publish(c.wrench(stamp, c.FRAME_CLUTCH, s.clutch_torque,
+                                               s.normal_force))
+        if self.can is not None:
+            self.can.emit(s.k, stamp_ns * 1e-9, s.theta_m, s.u_volts, s.current)
+
+    def _matched(self) -> tuple[int, int]:
+        return (self.pub_state.get_subscription_count(),
+                min(self.pub_truth_load.get_subscription_count(),
+                    self.pub_truth_clutch.get_subscription_count()))
+
+    def _wait_for_subscribers(self) -> None:
+        now = time.monotonic()
+        state, truth = self._matched()
+        ok = state >= self.cfg["min_subscribers"] and truth >= self.cfg["min_truth_subscribers"]
+        if ok and self._matched_at is None:
+            self._matched_at = now
+        timed_out = now - self._t_wait > self.cfg["wait_timeout_s"]
+        if timed_out and not ok:
+            self.get_logger().warn(
+                f"starting without all subscribers after {self.cfg['wait_timeout_s']} s: "
+                f"motor/state {state}/{self.cfg['min_subscribers']}, truth "
+                f"{truth}/{self.cfg['min_truth_subscribers']}")
+        elif not ok or now - self._matched_at < self.cfg["start_delay_s"]:
+            return
+        self._start()
+
+    def _start(self) -> None:
+        self.state = "running"
+        self._t_start = time.monotonic()
+        if self.sim:
+            self.t0_ns = int(round(self.cfg["sim_start_s"] * c.NS_PER_S))
+        else:
+            self.t0_ns = self.get_clock().now().nanoseconds
+        self.get_logger().info(
+            f"scenario {self.scenario.name!r}: {self.rig.n_samples} samples at "
+            f"{1.0 / self.scenario.sample_period:g} Hz, {self.cfg['time_mode']} time"
+            + (f" x{self.cfg['speed']:g}" if self.sim else "")
+            + f", {self.cfg['control']} control, t0 = {self.t0_ns} ns")
+
+    def _finish(self) -> None:
+        self.state = "done"
+        self.diag.processed = self.rig.k
+        self.get_logger().info(f"scenario done: {self.rig.k} samples published")
+        if self.cfg["at_end"] == "exit":
+            # the last samples must reach the subscribers before the writers go away
+            for p in self.streams:
+                p.wait_for_all_acked(Duration(seconds=END_ACK_WAIT_S))
+            self.diag.publish()
+            self.done.set_result(True)
+
+    # -- diagnostics ----------------------------------------------------------------------
+    def _diag_values(self):
+        state, truth = self._matched()
+        yield "state", self.state
+        yield "scenario", self.scenario.name
+        yield "samples_published", self.rig.k
+        yield "n_samples", self.rig.n_samples
+        yield "motor_state_subscribers", state
+        yield "truth_subscribers", truth
+        yield "max_burst", self.max_burst
+        if self.sim:
+            yield "ack_waits", self.ack_waits
+        if self.external:
+            yield "cmd_age_s", f"{self.cmd_age_s:.3f}"
+            yield "cmd_timeouts", self.cmd_timeouts
+        if self.can is not None:
+            yield "can_frames_sent", self.can.frames_sent
+
+    def _diag_level(self, diag: c.NodeDiagnostics) -> None:
+        if self.external and self.state == "running" and (
+                self.cmd_age_s > self.cfg["cmd_timeout_s"]):
+            diag.set_level(c.ERROR, f"voltage_cmd stale ({self.cmd_age_s * 1e3:.0f} ms > "
+                                    f"{self.cfg['cmd_timeout_s'] * 1e3:.0f} ms): applying 0 V")
+        elif self.state == "waiting":
+            diag.set_level(c.WARN, "waiting for subscribers")
+        else:
+            diag.set_level(c.OK, f"{self.state}: {self.rig.k}/{self.rig.n_samples} samples")
+
+    def destroy_node(self) -> None:
+        if self.can is not None:
+            self.can.close()
+            self._can_bus.shutdown()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return c.run_node(PlantSimNode, args, prog="plant_sim")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
