@@ -1,0 +1,327 @@
+"""``recorder``: write the rig's topics to a rosbag2 (MCAP) bag, losslessly at 1 kHz and beyond.
+
+A thin shell over :class:`seca_ros.io.bag.BagWriter`. Subscriptions are raw
+(``raw=True``: the callback gets the CDR bytes, nothing is deserialized) so a
+message costs one write into the open chunk; the log time is the receive time.
+
+Which topics. ``topics`` (relative names follow ``__ns``) is subscribed at
+start with the contract's types, so a topic whose publisher appears late is
+still caught from its first message; with ``record_namespace`` every other
+topic discovered under the node's namespace (``/seca/...`` by default) is
+added as it appears (graph polled every ``discovery_period_s``).
+
+QoS. Reliable, keep-last ``queue_depth`` (10,000 = 10 s at 1 kHz): a full
+garbage collection or a machine stall of ~100 ms must not overflow the queue
+(PLATFORM_NOTES.md). A topic whose publishers are all best effort (``/clock``)
+gets a best-effort subscription, since a reliable one would never match. The
+publishers' offered QoS goes into the bag (``offered_qos_profiles``) so that
+``replay`` can offer the same.
+
+Durability. The writer closes a chunk at least every ``flush_period_s``; a
+timer flushes while no message arrives. SIGINT/SIGTERM end the spin and
+``destroy_node`` closes the bag (summary, ``metadata.yaml``). SIGKILL loses at
+most the last ``flush_period_s``; ``seca reindex`` repairs the rest.
+
+Parameters go under the ``recorder:`` section of a params file (the ``/**``
+core section is ignored here); an unknown key or a bad value ends the node
+with a one-line error naming the key.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import time
+from datetime import datetime
+from typing import Any
+
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+
+from seca_ros.io.bag import BagError, BagWriteError, BagWriter, qos_list_yaml
+from seca_ros.nodes.common import (
+    DEFAULT_NAMESPACE,
+    ERROR,
+    OK,
+    NodeDiagnostics,
+    declare_node_params,
+    run_node,
+    steady_clock,
+)
+from seca_ros.params import GROUPS, ParamError
+
+# The contract's topics (INTERFACES.md) and their types; relative names follow __ns.
+CONTRACT_TOPICS: dict[str, str] = {
+    "motor/state": "sensor_msgs/msg/JointState",
+    "truth/load_torque": "geometry_msgs/msg/WrenchStamped",
+    "truth/clutch": "geometry_msgs/msg/WrenchStamped",
+    "rise/load_torque": "geometry_msgs/msg/WrenchStamped",
+    "pi/load_torque": "geometry_msgs/msg/WrenchStamped",
+    "rise/clutch": "geometry_msgs/msg/WrenchStamped",
+    "pi/clutch": "geometry_msgs/msg/WrenchStamped",
+    "motor/voltage_cmd": "std_msgs/msg/Float64",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/clock": "rosgraph_msgs/msg/Clock",
+}
+
+PARAMS: dict[str, tuple[Any, str]] = {
+    "output": ("", "bag directory to create; empty: rosbag2_<date-time> in the working dir"),
+    "compression": ("zstd", "chunk compression: zstd, lz4 or none"),
+    "chunk_size": (1 << 20, "uncompressed chunk size bound [bytes]"),
+    "flush_period_s": (1.0, "longest time a message stays in memory before the disk [s]"),
+    "split_duration_s": (0.0, "start a new .mcap after this much log time [s]; 0: never"),
+    "split_size_bytes": (0, "start a new .mcap beyond this size [bytes]; 0: never"),
+    "topics": (list(CONTRACT_TOPICS), "topics recorded from the start (relative follow __ns)"),
+    "record_namespace": (True, "also record every topic discovered under the node namespace"),
+    "queue_depth": (10000, "keep-last depth of each subscription [messages]"),
+    "discovery_period_s": (0.5, "graph polling period for new topics [s]"),
+    "diagnostics_period_s": (1.0, "period of /diagnostics [s]"),
+}
+
+
+def _validate(p: dict[str, Any]) -> None:
+    if p["compression"] not in ("zstd", "lz4", "none"):
+        raise ParamError(f"compression: {p['compression']!r} is not one of zstd, lz4, none")
+    for key in ("flush_period_s", "discovery_period_s", "diagnostics_period_s"):
+        if not p[key] > 0:
+            raise ParamError(f"{key}: {p[key]!r} must be positive")
+    for key in ("chunk_size", "queue_depth"):
+        if not p[key] > 0:
+            raise ParamError(f"{key}: {p[key]!r} must be a positive integer")
+    for key in ("split_duration_s", "split_size_bytes"):
+        if p[key] < 0:
+            raise ParamError(f"{key}: {p[key]!r} must be >= 0 (0 disables)")
+    if not all(isinstance(t, str) and t for t in p["topics"]):
+        raise ParamError(f"topics: {p['topics']!r} must be a list of topic names")
+
+
+def check_unknown_overrides(node: Node, known: set[str]) -> None:
+    """A misspelt key in the node's section is an error, not silently ignored.
+    Core groups (``plant.*``, ...) of the shared ``/**`` section are allowed."""
+    for name, param in (getattr(node, "_parameter_overrides", {}) or {}).items():
+        if name in known or name == "use_sim_time" or name.split(".", 1)[0] in GROUPS:
+            continue
+        raise ParamError(f"{name}: unknown parameter (value {param.value!r})")
+
+
+def message_class(msgtype: str) -> type:
+    """The rclpy message class of ``pkg/msg/Type``."""
+    pkg, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def qos_to_dict(q: QoSProfile) -> dict[str, Any]:
+    """One rclpy QoS profile as rosbag2's (v9) offered_qos_profiles entry."""
+
+    def dur(d: Duration) -> dict[str, int]:
+        sec, nsec = divmod(int(d.nanoseconds), 1_000_000_000)
+        return {"sec": sec, "nsec": nsec}
+
+    return {
+        "history": HistoryPolicy(q.history).name.lower(),
+        "depth": int(q.depth),
+        "reliability": ReliabilityPolicy(q.reliability).name.lower(),
+        "durability": DurabilityPolicy(q.durability).name.lower(),
+        "deadline": dur(q.deadline),
+        "lifespan": dur(q.lifespan),
+        "liveliness": LivelinessPolicy(q.liveliness).name.lower(),
+        "liveliness_lease_duration": dur(q.liveliness_lease_duration),
+        "avoid_ros_namespace_conventions": bool(q.avoid_ros_namespace_conventions),
+    }
+
+
+class Recorder(Node):
+    """Raw subscriptions written to a :class:`BagWriter`; ``/diagnostics`` at ~1 Hz."""
+
+    def __init__(self) -> None:
+        super().__init__("recorder", namespace=DEFAULT_NAMESPACE)
+        p = declare_node_params(self, PARAMS)
+        check_unknown_overrides(self, set(PARAMS))
+        _validate(p)
+        self.params = p
+        output = p["output"] or datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+        try:
+            self.writer = BagWriter(
+                output,
+                compression=p["compression"],
+                chunk_size=p["chunk_size"],
+                flush_period_s=p["flush_period_s"],
+                split_duration_s=p["split_duration_s"] or None,
+                split_size_bytes=p["split_size_bytes"] or None,
+            )
+        except BagError as exc:
+            raise ParamError(f"output: {exc}") from exc
+        self._use_sim_time = bool(self.get_parameter("use_sim_time").value)
+        self.exit_code = 0
+        from rclpy.task import Future
+
+        self.done = Future()
+        self._subs: dict[str, Any] = {}
+        self._best_effort: set[str] = set()
+        self._types: dict[str, str] = {}
+        self._fixed = {self.resolve_topic_name(t): CONTRACT_TOPICS.get(t) for t in p["topics"]}
+        ns = self.get_namespace()
+        self._prefix = "/" if ns == "/" else ns + "/"
+        self._rate_mark = (time.monotonic(), 0)
+        self._rates: dict[str, float] = {}
+        self._last_counts: dict[str, int] = {}
+        for topic, msgtype in self._fixed.items():
+            if msgtype is not None:
+                self._subscribe(topic, msgtype)
+        self._discover()
+        self.create_timer(p["discovery_period_s"], self._discover, clock=steady_clock())
+        self.create_timer(min(0.25, p["flush_period_s"] / 2), self._flush, clock=steady_clock())
+        self.diagnostics = NodeDiagnostics(
+            self, p["diagnostics_period_s"], values_hook=self._diag_values
+        )
+        self.get_logger().info(f"recording to {self.writer.path} ({len(self._subs)} topics)")
+
+    # -- subscriptions
+    def _qos(self, best_effort: bool) -> QoSProfile:
+        return QoSProfile(
+            reliability=ReliabilityPolicy.BEST_EFFORT
+            if best_effort
+            else ReliabilityPolicy.RELIABLE,
+            history=HistoryPolicy.KEEP_LAST,
+            depth=self.params["queue_depth"],
+            durability=DurabilityPolicy.VOLATILE,
+        )
+
+    def _subscribe(self, topic: str, msgtype: str, best_effort: bool = False) -> None:
+        try:
+            cls = message_class(msgtype)
+        except (ImportError, AttributeError, ValueError):
+            self.get_logger().warning(f"{topic}: type {msgtype} is not installed; not recorded")
+            self._types[topic] = msgtype
+            return
+        old = self._subs.pop(topic, None)
+        if old is not None:
+            self.destroy_subscription(old)
+        self._types[topic] = msgtype
+        self._subs[topic] = self.create_subscription(
+            cls, topic, self._callback(topic, msgtype), self._qos(best_effort), raw=True
+        )
+        if best_effort:
+            self._best_effort.add(topic)
+
+    def _callback(self, topic: str, msgtype: str):
+        writer = self.writer
+        clock = self.get_clock()
+        diag_holder = self
+        now_ns = (lambda: clock.now().nanoseconds) if self._use_sim_time else time.time_ns
+
+        def on_message(data: bytes) -> None:
+            t = now_ns()
+            try:
+                if topic not in writer.topics:
+                    writer.add_topic(topic, msgtype, self._offered_qos(topic))
+                writer.write(topic, data, t)
+            except BagWriteError as exc:
+                self._fail(exc)
+                return
+            diag_holder.diagnostics.samples_in += 1
+
+        return on_message
+
+    def _offered_qos(self, topic: str) -> str:
+        try:
+            infos = self.get_publishers_info_by_topic(topic)
+        except Exception:  # noqa: BLE001 - graph query failed: record without QoS
+            return ""
+        return qos_list_yaml([qos_to_dict(i.qos_profile) for i in infos])
+
+    def _discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if not types:
+                continue
+            wanted = topic in self._fixed or (
+                self.params["record_namespace"] and topic.startswith(self._prefix)
+            )
+            if not wanted:
+                continue
+            msgtype = types[0]
+            try:
+                infos = self.get_publishers_info_by_topic(topic)
+            except Exception:  # noqa: BLE001 - graph changed under us: next round
+                continue
+            best_effort = bool(infos) and all(
+                i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos
+            )
+            if topic not in self._types:
+                self._subscribe(topic, msgtype, best_effort)
+            elif topic in self._subs and best_effort and topic not in self._best_effort:
+                self._subscribe(topic, self._types[topic], best_effort=True)
+
+    # -- durability and errors
+    def _flush(self) -> None:
+        try:
+            self.writer.flush_if_due()
+        except BagWriteError as exc:
+            self._fail(exc)
+
+    def _fail(self, exc: BagWriteError) -> None:
+        if self.exit_code == 0:
+            self.get_logger().error(f"recording stopped: {exc}")
+            self.diagnostics.set_level(ERROR, str(exc))
+            self.exit_code = 1
+            for sub in self._subs.values():
+                self.destroy_subscription(sub)
+            self._subs.clear()
+            if not self.done.done():
+                self.done.set_result(True)
+
+    def _diag_values(self) -> list[tuple[str, Any]]:
+        w = self.writer
+        now = time.monotonic()
+        t0, _ = self._rate_mark
+        dt = max(now - t0, 1e-9)
+        self._rate_mark = (now, 0)
+        values: list[tuple[str, Any]] = [
+            ("bag", str(w.path)),
+            ("files", len(w.files)),
+            ("messages_written", w.message_count),
+            ("bytes_written", sum(w.topic_bytes.values())),
+            ("flushes", w.flushes),
+            ("errors", w.errors),
+            ("topics_subscribed", len(self._subs)),
+        ]
+        for topic, info in sorted(w.topics.items()):
+            last = self._last_counts.get(topic, 0)
+            self._last_counts[topic] = info.count
+            values.append((f"{topic}.messages", info.count))
+            values.append((f"{topic}.rate_hz", f"{(info.count - last) / dt:.1f}"))
+            values.append((f"{topic}.bytes", w.topic_bytes[topic]))
+        if self.exit_code == 0:
+            self.diagnostics.set_level(OK, "recording")
+        return values
+
+    def destroy_node(self) -> None:
+        """Close the bag (summary, metadata.yaml) before leaving the graph."""
+        try:
+            self.writer.close()
+            note = f"closed {self.writer.path}: {self.writer.message_count} messages"
+        except BagError as exc:
+            note = f"error closing {self.writer.path}: {exc}"
+            self.exit_code = 1
+        if self.context.ok():
+            self.get_logger().info(note)
+        else:  # after SIGINT/SIGTERM rclpy is shut down: /rosout is gone
+            print(f"[recorder] {note}", file=sys.stderr, flush=True)
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of the ``recorder`` console script (init, construct, spin, destroy,
+    shutdown: :func:`seca_ros.nodes.common.run_node`)."""
+    return run_node(Recorder, args, prog="recorder")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
