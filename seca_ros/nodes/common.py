@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import gc
 import math
+import signal
 import sys
 import time
 from collections import Counter
@@ -96,6 +97,7 @@ CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
 """``/clock`` as rclpy's TimeSource subscribes it: only the newest time matters."""
 
 NS_PER_S = 1_000_000_000
+SPIN_SLICE_S = 0.1  # longest time a signal waits for the spin loop [s]
 
 
 # --- executor and main ---------------------------------------------------------------
@@ -129,18 +131,28 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
 
     A :class:`ParamError`/``ValueError``/rclpy parameter error while building
     the node (bad parameter file, bad value) is one line on stderr and exit
-    status 2, never a traceback. SIGINT and SIGTERM (rclpy's handlers: SIGINT
-    raises ``KeyboardInterrupt``, SIGTERM shuts the context down) end the spin;
-    the node is destroyed and rclpy shut down either way, exit status 0.
-    A node that finishes on its own sets ``self.done`` (an ``rclpy.task.Future``)
-    and may set ``self.exit_code``.
+    status 2, never a traceback. SIGINT and SIGTERM only set a flag (Python
+    handlers; rclpy's own would raise ``KeyboardInterrupt`` inside whatever
+    callback runs at that moment); the spin loop sees it within
+    :data:`SPIN_SLICE_S`, then the node is destroyed and rclpy shut down, exit
+    status 0. A node that finishes on its own sets ``self.done`` (an
+    ``rclpy.task.Future``) and may set ``self.exit_code``.
     """
+    from rclpy.signals import SignalHandlerOptions
+    from rclpy.task import Future
+
     prog = prog or (sys.argv[0].rsplit("/", 1)[-1] if sys.argv else "node")
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 - e.g. an unparsable --params-file
         print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
         return 2
+    stop = {"signal": None}
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        stop["signal"] = signum
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     node: Node | None = None
     executor: Executor | None = None
     code = 0
@@ -155,15 +167,11 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
         # Setup garbage is now permanent: no full collection of it at run time
         # (a 17-23 ms pause longer than a small queue lasts at 1 kHz).
         gc.freeze()
-        done = getattr(node, "done", None)
-        if done is None:
-            from rclpy.task import Future
-
-            done = Future()
-        while rclpy.ok() and not done.done():
-            executor.spin_until_future_complete(done, timeout_sec=0.2)
+        done = getattr(node, "done", None) or Future()
+        while stop["signal"] is None and rclpy.ok() and not done.done():
+            executor.spin_until_future_complete(done, timeout_sec=SPIN_SLICE_S)
         code = int(getattr(node, "exit_code", 0) or 0)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         code = 0
     finally:
         if executor is not None:
@@ -174,6 +182,8 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return code
 
 
@@ -196,7 +206,7 @@ def declare_core_params(node: Node, defaults: SecaParams | None = None) -> SecaP
     overrides = getattr(node, "_parameter_overrides", {}) or {}
     for name in overrides:
         group = name.split(".", 1)[0]
-        if group in GROUPS and name not in base:
+        if "." in name and group in GROUPS and name not in base:
             raise ParamError(f"{name}: unknown parameter (value {overrides[name].value!r})")
     nested: dict[str, dict[str, Any]] = {g: {} for g in GROUPS}
     for name in base:

@@ -1,0 +1,289 @@
+"""``seca demo``: the hardware-in-the-loop run as three ROS processes on localhost.
+
+``recorder`` and ``observer`` start first; once the observer's four estimate
+publishers are matched to the recorder (its ``/diagnostics``), ``plant_sim``
+starts, waits for its own subscribers (observer and recorder on
+``motor/state``, recorder on the truth topics), runs the scenario in real time
+and exits. When the recorder has every sample of every stream, the observer and
+the recorder get SIGINT (then SIGTERM, then SIGKILL, each bounded), and the
+report is written from the *live* estimates recorded in the bag, with the
+offline re-estimate over the same bag as a check. DDS stays on loopback:
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST for the children and this process, and a
+ROS_DOMAIN_ID of its own unless the user set one. Node logs go to ``DIR/logs``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from seca_ros import topics as T
+from seca_ros.params import default_params_file, load_params
+from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
+
+HELP = "run plant_sim, observer and recorder as ROS processes and report the live estimates"
+STREAMS = (T.MOTOR_STATE, *T.TRUTH_TOPICS, *T.ESTIMATE_TOPICS)
+DISCOVERY_TIMEOUT_S = 30.0   # process start (imports, numba cache) plus DDS discovery
+DRAIN_TIMEOUT_S = 15.0       # plant done -> recorder has every message
+STOP_TIMEOUT_S = 10.0        # SIGINT -> exit, before SIGTERM and SIGKILL
+
+
+class DemoError(Exception):
+    """One-line failure of the demo (a process died, a timeout)."""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", default="out/demo", help="report directory (default %(default)s)")
+    p.add_argument("--scenario", default="nominal",
+                   help=f"scenario name: {', '.join(SCENARIO_NAMES)} (default %(default)s)")
+    p.add_argument("--params", default=None, help="parameter file (default: the shipped one)")
+
+
+def ros_env() -> dict[str, str]:
+    """Environment of the ROS processes: loopback discovery, a domain of our own."""
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.setdefault("ROS_DOMAIN_ID", str(1 + (os.getpid() * 7) % 100))
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+class Processes:
+    """The node processes, each logging to ``logs/<name>.log``; stopped in reverse order."""
+
+    def __init__(self, log_dir: Path, env: dict[str, str]) -> None:
+        self.log_dir, self.env = log_dir, env
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._logs: list = []
+
+    def start(self, name: str, module: str, ros_args: list[str]) -> None:
+        log = open(self.log_dir / f"{name}.log", "w")  # noqa: SIM115 - closed in stop_all
+        self._logs.append(log)
+        cmd = [sys.executable, "-m", module, "--ros-args", *ros_args]
+        self.procs[name] = subprocess.Popen(cmd, env=self.env, stdout=log,
+                                            stderr=subprocess.STDOUT, start_new_session=True)
+
+    def last_line(self, name: str) -> str:
+        try:
+            lines = (self.log_dir / f"{name}.log").read_text().strip().splitlines()
+        except OSError:
+            return ""
+        return lines[-1] if lines else ""
+
+    def check(self, allowed_done: tuple[str, ...] = ()) -> None:
+        """DemoError if a process ended (with failure, or at all unless allowed)."""
+        for name, p in self.procs.items():
+            rc = p.poll()
+            if rc is not None and (rc != 0 or name not in allowed_done):
+                raise DemoError(f"{name} exited with status {rc}: {self.last_line(name)}")
+
+    def stop(self, name: str) -> int | None:
+        """SIGINT, bounded wait, then SIGTERM, then SIGKILL; returns the exit status."""
+        p = self.procs[name]
+        for sig, wait in ((signal.SIGINT, STOP_TIMEOUT_S), (signal.SIGTERM, 5.0),
+                          (signal.SIGKILL, 5.0)):
+            if p.poll() is not None:
+                break
+            p.send_signal(sig)
+            try:
+                p.wait(wait)
+            except subprocess.TimeoutExpired:
+                continue
+        return p.poll()
+
+    def stop_all(self) -> dict[str, int | None]:
+        codes = {name: self.stop(name) for name in reversed(list(self.procs))}
+        for log in self._logs:
+            log.close()
+        return codes
+
+
+class DiagnosticsWatch:
+    """This process's own rclpy node: the latest ``/diagnostics`` values per status."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        from seca_ros.nodes import common as c
+
+        self._rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("seca_demo", context=self.context)
+        self.values: dict[str, dict[str, str]] = {}
+        self.levels: dict[str, tuple[int, str]] = {}
+
+        def on_diag(msg: DiagnosticArray) -> None:
+            for st in msg.status:
+                self.values[st.name] = c.diagnostic_values(st)
+                self.levels[st.name] = (c.level_of(st), st.message)
+
+        self.node.create_subscription(DiagnosticArray, T.DIAGNOSTICS, on_diag, c.DIAGNOSTICS_QOS)
+        # Diagnostics are 1 Hz: the plain executor is cheap enough here.
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                break
+            self.executor.spin_once(timeout_sec=left)
+
+    def get(self, status: str, key: str, default: int = -1) -> int:
+        try:
+            return int(self.values[status][key])
+        except (KeyError, ValueError):
+            return default
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+
+def _wait(watch: DiagnosticsWatch, procs: Processes, cond, timeout: float, what: str,
+          allowed_done: tuple[str, ...] = (), tick=None) -> None:
+    end = time.monotonic() + timeout
+    while not cond():
+        procs.check(allowed_done)
+        if time.monotonic() > end:
+            raise DemoError(f"timed out after {timeout:.0f} s waiting for {what}")
+        watch.spin(0.1)
+        if tick is not None:
+            tick()
+
+
+def run_processes(out: Path, scenario_name: str, n_samples: int, params_file: Path,
+                  ns: str = "/seca") -> dict[str, int | None]:
+    """Start, run and stop the three nodes; the bag ends up in ``out/bag``."""
+    from rich import progress as rp
+    from rich.console import Console
+
+    env = ros_env()
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
+    log_dir = out / "logs"
+    log_dir.mkdir(parents=True, exist_ok=True)
+    bag = out / "bag"
+    if bag.exists():
+        if not ((bag / "metadata.yaml").exists() or any(bag.glob("*.mcap"))):
+            raise DemoError(f"{bag} exists and is not a bag; not overwriting it")
+        shutil.rmtree(bag)
+    # 4 Hz diagnostics: the demo waits on them (matching, progress, drained)
+    common = ["--params-file", str(params_file), "-p", "diagnostics_period_s:=0.25"]
+    watch = DiagnosticsWatch()
+    procs = Processes(log_dir, env)
+    plant, observer, recorder = f"{ns}/plant_sim", f"{ns}/observer", f"{ns}/recorder"
+    progress = rp.Progress(rp.TextColumn("{task.description}"), rp.BarColumn(),
+                           rp.MofNCompleteColumn(), rp.TimeElapsedColumn(),
+                           console=Console(stderr=True), transient=True)
+    codes: dict[str, int | None] = {}
+    try:
+        with progress:
+            task = progress.add_task("starting recorder and observer", total=n_samples)
+            procs.start("recorder", "seca_ros.nodes.recorder",
+                        [*common, "-p", f"output:={bag}"])
+            procs.start("observer", "seca_ros.nodes.observer", common)
+            _wait(watch, procs, lambda: watch.get(observer, "estimate_subscribers") >= 1,
+                  DISCOVERY_TIMEOUT_S, "the recorder to match the observer's estimates")
+            progress.update(task, description="starting plant_sim")
+            procs.start("plant_sim", "seca_ros.nodes.plant_sim",
+                        [*common, "-p", f"scenario:={scenario_name}", "-p", "at_end:=exit",
+                         "-p", "min_subscribers:=2", "-p", "min_truth_subscribers:=1",
+                         "-p", f"wait_timeout_s:={DISCOVERY_TIMEOUT_S}"])
+            progress.update(task, description=f"{scenario_name}: samples published")
+
+            def show() -> None:
+                progress.update(task, completed=max(0, watch.get(plant, "samples_published", 0)))
+
+            _wait(watch, procs, lambda: procs.procs["plant_sim"].poll() is not None,
+                  DISCOVERY_TIMEOUT_S + n_samples * 1e-3 * 2 + 30.0, "the plant to finish",
+                  allowed_done=("plant_sim",), tick=show)
+            procs.check(allowed_done=("plant_sim",))
+            progress.update(task, completed=n_samples, description="draining to the bag")
+
+            def drained() -> bool:
+                return all(watch.get(recorder, f"{t}.messages") >= n_samples for t in STREAMS)
+
+            try:
+                _wait(watch, procs, drained, DRAIN_TIMEOUT_S, "the recorder to get every sample",
+                      allowed_done=("plant_sim",))
+            except DemoError:
+                pass  # stop anyway; the counts below and the report show what is missing
+    finally:
+        codes = procs.stop_all()
+        watch.close()
+    for name in ("observer", "recorder"):
+        if codes.get(name) not in (0, None):
+            raise DemoError(f"{name} exited with status {codes[name]} on SIGINT: "
+                            f"{procs.last_line(name)}")
+    return codes
+
+
+def run(args: argparse.Namespace) -> int:
+    from seca_ros.estimation.bank import EstimatorBank
+    from seca_ros.io.session import read_run
+    from seca_ros.report.metrics import EstimateSeries, ReportMeta
+    from seca_ros.report.report import write_report
+    from seca_ros.report.tables import print_summary
+
+    t_start = time.perf_counter()
+    params_file = Path(args.params) if args.params else default_params_file()
+    params = load_params(params_file)                    # ParamError: one line, exit 2
+    scenario = get_scenario(args.scenario, params)       # ValueError if unknown
+    out = Path(args.out)
+    try:
+        run_processes(out, scenario.name, scenario.n_samples, params_file.resolve())
+    except DemoError as exc:
+        print(f"seca: error: {exc}", file=sys.stderr)
+        return 1
+    data = read_run(out / "bag")
+    missing = [k for k in ("rise_load", "pi_load", "rise_clutch", "pi_clutch")
+               if data.get(k) is None]
+    if missing:
+        print(f"seca: error: the bag has no live estimates ({', '.join(missing)})",
+              file=sys.stderr)
+        return 1
+    series = EstimateSeries((data.stamps_ns - data.stamps_ns[0]) * 1e-9, data.theta_m,
+                            data.omega_m, data.u_volts, data.get("rise_load"),
+                            data.get("pi_load"), data.get("rise_clutch"),
+                            data.get("pi_clutch"), data.get("truth_load"),
+                            data.get("truth_clutch"), data.get("truth_normal_force"))
+    metrics = write_report(out, series, ReportMeta(scenario.name, scenario.t_contact,
+                                                   scenario.t_engaged),
+                           title=f"seca demo: live estimates ({scenario.name})")
+    offline = EstimatorBank(params).run_batch(data.stamps_ns, data.theta_m, data.omega_m,
+                                              data.u_volts)
+    n = len(data.stamps_ns)
+    counts = {k: int(np.count_nonzero(np.isfinite(data.get(k))))
+              for k in ("truth_load", "truth_clutch", "rise_load", "pi_load",
+                        "rise_clutch", "pi_clutch") if data.get(k) is not None}
+    diff = max(float(np.nanmax(np.abs(data.get(k) - getattr(offline, k))))
+               for k in ("rise_load", "pi_load", "rise_clutch", "pi_clutch"))
+    complete = n == scenario.n_samples and all(v == n for v in counts.values())
+    lines = [
+        f"{n}/{scenario.n_samples} motor-state samples in the bag; aligned messages: "
+        + ", ".join(f"{k} {v}" for k, v in counts.items()),
+        f"live estimates vs the offline EstimatorBank over the same bag: max |diff| {diff:.3g}",
+        f"wrote {out}/bag, estimates.csv, estimates.png, metrics.json, logs/ in "
+        f"{time.perf_counter() - t_start:.1f} s",
+    ]
+    print_summary(metrics, lines)
+    if not complete:
+        print(f"seca: error: incomplete run: {n} samples, estimate/truth counts {counts}",
+              file=sys.stderr)
+        return 1
+    return 0
