@@ -82,7 +82,8 @@ def main() -> None:
     print(f"  speed-up over Radau: {radau / ours:.0f}x (whole run), "
           f"{radau / statistics.median(plant_times):.0f}x (plant alone)")
     print(f"  accuracy vs Radau over the run: max |tau_L err| "
-          f"{np.max(np.abs(tau - tau_ref)):.2e} N m, max |Fn err| {np.max(np.abs(fn - fn_ref)):.2e} N")
+          f"{np.max(np.abs(tau - tau_ref)):.2e} N m, "
+          f"max |Fn err| {np.max(np.abs(fn - fn_ref)):.2e} N")
 
 
 if __name__ == "__main__":

@@ -175,11 +175,13 @@ class EstimatorBank:
         n = len(stamps_ns)
         out = np.empty((n, 6))
         status = np.empty(n, dtype=np.int8)
+        # C-contiguous and writeable: one compiled signature (a read-only view of a
+        # decoded buffer would make numba compile a second one).
+        req = ("C", "W")
         bank_run(self._st_pi, self._st_rise, self._last, self._g, self._m,
-                 np.ascontiguousarray(stamps_ns, dtype=np.int64),
-                 np.ascontiguousarray(theta_m, dtype=float),
-                 np.ascontiguousarray(omega_m, dtype=float),
-                 np.ascontiguousarray(u_volts, dtype=float), out, status)
+                 np.require(stamps_ns, np.int64, req), np.require(theta_m, np.float64, req),
+                 np.require(omega_m, np.float64, req), np.require(u_volts, np.float64, req),
+                 out, status)
         counts = {reason: int(np.count_nonzero(status == code))
                   for code, reason in STATUS_REASONS.items()}
         n_reset = int(np.count_nonzero(status == OK_AFTER_RESET))

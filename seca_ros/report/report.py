@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from seca_ros.report.csv_format import format_rows
 from seca_ros.report.metrics import (
     CSV_COLUMNS,
     EstimateSeries,
@@ -19,16 +20,11 @@ PLOT_POINTS = 6000   # per line; longer runs are min/max decimated, so no spike 
 
 
 def write_csv(path: Path, series: EstimateSeries) -> None:
-    """One row per sample, ``%.17g`` (round-trips every float); empty where no truth."""
+    """One row per sample, 15 significant digits; empty fields where there is no truth."""
     cols = np.column_stack([series.column(c) for c in CSV_COLUMNS])
-    text = cols.astype("U25")
-    text[np.isnan(cols)] = ""
-    with open(path, "w") as fh:
-        fh.write(",".join(CSV_COLUMNS) + "\n")
-        block = 20000
-        for start in range(0, len(text), block):
-            fh.write("\n".join(",".join(row) for row in text[start:start + block].tolist()))
-            fh.write("\n")
+    with open(path, "wb") as fh:
+        fh.write((",".join(CSV_COLUMNS) + "\n").encode())
+        fh.write(format_rows(cols))
 
 
 def _decimate(t: np.ndarray, y: np.ndarray, points: int = PLOT_POINTS):

@@ -126,7 +126,13 @@ def _js(k: int, theta: float, omega: float, u: float, name: str = "seca_motor",
 
 def test_analyze_independent_bag_without_truth(simulated, tmp_path):
     _, sim = _read_csv(simulated / "estimates.csv")
-    msgs = [_js(k, sim[k, 1], sim[k, 2], sim[k, 3]) for k in range(len(sim))]
+    # exact samples of the simulate bag (rosbags reads them), rewritten by mcap_ros2
+    msgs = []
+    with AnyReader([simulated / "bag"]) as reader:
+        conns = [c for c in reader.connections if c.topic == "/seca/motor/state"]
+        for k, (conn, _t, raw) in enumerate(reader.messages(connections=conns)):
+            js = reader.deserialize(raw, conn.msgtype)
+            msgs.append(_js(k, js.position[0], js.velocity[0], js.effort[0]))
     bag = tmp_path / "indep.mcap"
     _independent_bag(bag, msgs)
     r = seca("analyze", str(bag), "--out", str(tmp_path / "rep"))
