@@ -192,10 +192,20 @@ class PlantSimNode(Node):
         return int(elapsed / self.scenario.sample_period) + 1
 
     def _plant_time(self) -> float:
-        """Seconds on the plant's clock: wall (monotonic) or the current sample time."""
+        """Now on the plant's clock [s]: monotonic (wall mode) or the current sample time."""
         if self.sim:
             return self.rig.k * self.scenario.sample_period
         return time.monotonic()
+
+    def _sample_time(self) -> float:
+        """The scheduled time of the sample about to be taken, on the same clock [s].
+
+        The command's age is judged at the sample's own time, not at the moment a
+        late tick gets round to it, so catching up after a stall of this process
+        does not by itself time out a command that was fresh at that sample.
+        """
+        t = self.rig.k * self.scenario.sample_period
+        return t if self.sim else self._t_start + t
 
     def _command(self) -> float | None:
         """None: the internal controller; else the held external voltage [V] or 0 V."""
@@ -204,7 +214,7 @@ class PlantSimNode(Node):
         if self.cmd is None:
             self.cmd_age_s = math.inf
         else:
-            self.cmd_age_s = self._plant_time() - self.cmd[1]
+            self.cmd_age_s = max(0.0, self._sample_time() - self.cmd[1])
         if self.cmd_age_s > self.cfg["cmd_timeout_s"]:
             self.cmd_timeouts += 1
             return 0.0

@@ -3,8 +3,9 @@
 
 Subscribes (raw, EventsExecutor, the contract's QoS) to ``--topics``, keeping per
 message the receive time (system clock, ns), the header stamp and the values;
-optionally records ``/diagnostics``, publishes a ``motor/voltage_cmd`` for a
-while, or sets one parameter of a node once some samples have arrived. Ends
+optionally records ``/diagnostics``, publishes ``motor/voltage_cmd`` at 100 Hz
+for ``--cmd-for`` seconds from the first motor-state sample on, or sets one
+parameter of a node once some samples have arrived. Ends
 after ``--count`` messages on every topic, ``--idle`` seconds without any, or
 ``--timeout``, and writes everything as JSON to ``--out``. Prints READY once
 its subscriptions exist.
@@ -41,8 +42,9 @@ def main() -> int:
     ap.add_argument("--diag", action="store_true")
     ap.add_argument("--cmd", type=float, default=None, help="voltage_cmd value [V]")
     ap.add_argument("--cmd-for", type=float, default=0.5, help="publish it this long [s]")
-    ap.add_argument("--set", default=None,
-                    help="NODE:NAME=VALUE, e.g. /seca/observer:observer.gamma0=-1")
+    ap.add_argument(
+        "--set", default=None, help="NODE:NAME=VALUE, e.g. /seca/observer:observer.gamma0=-1"
+    )
     ap.add_argument("--set-after", type=int, default=500, help="after this many first-topic msgs")
     args = ap.parse_args()
 
@@ -59,9 +61,14 @@ def main() -> int:
             js = cdr.decode_joint_state(raw)
             store["recv"].append(now)
             store["stamp"].append(js.stamp_ns)
-            store["v"].append([js.position[0] if js.position else None,
-                               js.velocity[0] if js.velocity else None,
-                               js.effort[0] if js.effort else None])
+            store["v"].append(
+                [
+                    js.position[0] if js.position else None,
+                    js.velocity[0] if js.velocity else None,
+                    js.effort[0] if js.effort else None,
+                ]
+            )
+
         return cb
 
     def on_wrench(store):
@@ -71,6 +78,7 @@ def main() -> int:
             store["recv"].append(now)
             store["stamp"].append(w.stamp_ns)
             store["v"].append([w.torque[2], w.force[2]])
+
         return cb
 
     for t in topics:
@@ -80,12 +88,14 @@ def main() -> int:
             node.create_subscription(WrenchStamped, t, on_wrench(data[t]), c.STREAM_QOS, raw=True)
 
     if args.diag:
+
         def on_diag(msg: DiagnosticArray) -> None:
             for st in msg.status:
                 d = diag.setdefault(st.name, {"levels": [], "messages": [], "last": {}})
                 d["levels"].append(c.level_of(st))
                 d["messages"].append(st.message)
                 d["last"] = c.diagnostic_values(st)
+
         node.create_subscription(DiagnosticArray, c.TOPIC_DIAGNOSTICS, on_diag, c.DIAGNOSTICS_QOS)
 
     cmd_pub = None
@@ -117,16 +127,22 @@ def main() -> int:
             total = sum(len(d["stamp"]) for d in data.values())
             if total != last_total:
                 last_total, last_change = total, now
-            if cmd_pub is not None:
-                if cmd_start is None:
+            if cmd_pub is not None and first is not None and first["stamp"]:
+                if cmd_start is None:  # command from the first motor-state sample on
                     cmd_start = now
-                if now - cmd_start < args.cmd_for:
-                    if now - out.get("_last_cmd", 0.0) >= 0.01:
-                        cmd_pub.publish(Float64(data=args.cmd))
-                        out["_last_cmd"] = now
-                        out["cmd_sent"] += 1
-            if (set_client is not None and set_future is None and first is not None
-                    and len(first["stamp"]) >= args.set_after and set_client.service_is_ready()):
+                if now - cmd_start < args.cmd_for and now - out.get("_last_cmd", 0.0) >= 0.01:
+                    cmd_pub.publish(Float64(data=args.cmd))
+                    out["_last_cmd"] = now
+                    out["cmd_last_ns"] = time.time_ns()
+                    out.setdefault("cmd_times_ns", []).append(out["cmd_last_ns"])
+                    out["cmd_sent"] += 1
+            if (
+                set_client is not None
+                and set_future is None
+                and first is not None
+                and len(first["stamp"]) >= args.set_after
+                and set_client.service_is_ready()
+            ):
                 req = SetParameters.Request()
                 req.parameters = [ParameterMsg(name=value.name, value=value.value)]
                 set_future = set_client.call_async(req)

@@ -1,0 +1,288 @@
+"""plant_sim, observer and ``seca demo`` as real rclpy processes over DDS on localhost.
+
+Every process runs with the ``ros_env`` environment (loopback discovery, a domain
+of the test's own) and is ended in ``finally`` with bounded waits. The watcher is
+``seca_probe.py``, an independent subscriber process.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from seca_ros import topics as T
+from seca_ros.estimation.bank import EstimatorBank
+from seca_ros.io.bag import BagReader
+from seca_ros.io.cdr import decode_joint_state, decode_wrench_stamped
+from seca_ros.nodes.common import ERROR, OK
+from seca_ros.params import load_params
+
+HERE = Path(__file__).resolve().parent
+PROBE = HERE / "seca_probe.py"
+STREAMS = (T.MOTOR_STATE, *T.TRUTH_TOPICS, *T.ESTIMATE_TOPICS)
+FAST_DIAG = ["-p", "diagnostics_period_s:=0.25"]
+
+
+def node_cmd(module: str, *ros_args: str) -> list[str]:
+    return [sys.executable, "-m", f"seca_ros.nodes.{module}", "--ros-args", *ros_args]
+
+
+@contextlib.contextmanager
+def processes(env: dict[str, str], tmp: Path, **cmds: list[str]):
+    """Start named processes (output to tmp/<name>.log); always end them, bounded."""
+    procs: dict[str, subprocess.Popen] = {}
+    try:
+        for name, cmd in cmds.items():
+            log = open(tmp / f"{name}.log", "w")  # noqa: SIM115 - owned by the process
+            procs[name] = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+        yield procs
+    finally:
+        for p in procs.values():
+            stop(p)
+
+
+def stop(p: subprocess.Popen) -> int | None:
+    for sig, wait in ((signal.SIGINT, 10.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+        if p.poll() is not None:
+            break
+        p.send_signal(sig)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            p.wait(wait)
+    return p.poll()
+
+
+def log_of(tmp: Path, name: str) -> str:
+    return (tmp / f"{name}.log").read_text()
+
+
+def probe_cmd(out: Path, *args: str) -> list[str]:
+    return [sys.executable, str(PROBE), "--out", str(out), *args]
+
+
+def offline(stamps, values) -> dict[str, np.ndarray]:
+    """The core's EstimatorBank over the same samples, in the same order."""
+    v = np.asarray(values, float)
+    res = EstimatorBank(load_params()).run_batch(
+        np.asarray(stamps, np.int64), v[:, 0], v[:, 1], v[:, 2]
+    )
+    return {
+        "rise_load": res.rise_load,
+        "pi_load": res.pi_load,
+        "rise_clutch": res.rise_clutch,
+        "pi_clutch": res.pi_clutch,
+        "rise_fn": res.rise_normal_force,
+        "pi_fn": res.pi_normal_force,
+    }
+
+
+def test_10s_at_1khz_across_processes_nothing_lost_bad_gain_refused(ros_env, tmp_path):
+    """10 000 samples plant -> observer -> probe: every sample once, in stamp order,
+    estimates equal to the offline core's; a bad gain set mid-run is refused."""
+    n = 10_000
+    topics = [T.MOTOR_STATE, *T.ESTIMATE_TOPICS]
+    out = tmp_path / "probe.json"
+    with processes(
+        ros_env,
+        tmp_path,
+        observer=node_cmd("observer", *FAST_DIAG),
+        probe=probe_cmd(
+            out,
+            "--topics",
+            ",".join(topics),
+            "--diag",
+            "--idle",
+            "2.0",
+            "--timeout",
+            "60",
+            "--set",
+            "/seca/observer:observer.gamma0=-1",
+            "--set-after",
+            "3000",
+        ),
+        plant=node_cmd(
+            "plant_sim",
+            "-p",
+            "scenario.duration:=10.0",
+            "-p",
+            "at_end:=exit",
+            "-p",
+            "min_subscribers:=2",
+            *FAST_DIAG,
+        ),
+    ) as procs:
+        assert procs["plant"].wait(60) == 0, log_of(tmp_path, "plant")
+        assert procs["probe"].wait(30) == 0, log_of(tmp_path, "probe")
+        assert stop(procs["observer"]) == 0, log_of(tmp_path, "observer")
+    res = json.loads(out.read_text())
+    state = res["topics"][T.MOTOR_STATE]
+    stamps = np.array(state["stamp"], np.int64)
+    assert len(stamps) == n  # 0 lost
+    assert np.all(np.diff(stamps) == 1_000_000)  # exactly t0 + k Ts
+    ref = offline(stamps, state["v"])
+    for topic, key in (
+        (T.RISE_LOAD, "rise_load"),
+        (T.PI_LOAD, "pi_load"),
+        (T.RISE_CLUTCH, "rise_clutch"),
+        (T.PI_CLUTCH, "pi_clutch"),
+    ):
+        got = res["topics"][topic]
+        assert got["stamp"] == state["stamp"], topic  # each sample once, in order
+        v = np.array(got["v"])
+        np.testing.assert_allclose(v[:, 0], ref[key], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        np.array(res["topics"][T.RISE_CLUTCH]["v"])[:, 1], ref["rise_fn"], rtol=1e-15, atol=1e-9
+    )
+    # the refused gain: a reason naming the key; the estimates above went on with the old
+    # gain (they equal the offline run on the file's gamma0 over all 10 000 samples)
+    assert res["set"] is not None and res["set"]["successful"] is False
+    assert "observer.gamma0" in res["set"]["reason"]
+    diag = res["diag"]["/seca/observer"]["last"]
+    assert int(diag["samples_processed"]) == n
+    assert int(diag["dropped"]) == 0 and int(diag["samples_rejected"]) == 0
+    assert int(diag["observer_resets"]) == 0
+    assert "gamma0=100.0" in diag["gains"]
+    plant = res["diag"]["/seca/plant_sim"]["last"]
+    assert int(plant["samples_published"]) == n
+
+
+def test_demo_nominal_bag_counts_and_live_equals_offline(ros_env, tmp_path):
+    out = tmp_path / "demo"
+    proc = subprocess.run(
+        [sys.executable, "-m", "seca_ros.cli", "demo", "--out", str(out)],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=110,
+    )
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    for name in ("estimates.csv", "estimates.png", "metrics.json"):
+        assert (out / name).is_file()
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["samples"] == 2500 and metrics["scenario"] == "nominal"
+    reader = BagReader(out / "bag")
+    for topic in STREAMS:
+        assert reader.topics[topic].count == 2500, topic
+    msgs: dict[str, list] = {t: [] for t in STREAMS}
+    for topic, _type, data, _log, _pub in reader.messages(list(STREAMS)):
+        dec = decode_joint_state if topic == T.MOTOR_STATE else decode_wrench_stamped
+        msgs[topic].append(dec(data))
+    state = msgs[T.MOTOR_STATE]
+    stamps = [m.stamp_ns for m in state]
+    assert np.all(np.diff(stamps) == 1_000_000)
+    ref = offline(stamps, [(m.position[0], m.velocity[0], m.effort[0]) for m in state])
+    for topic, key in (
+        (T.RISE_LOAD, "rise_load"),
+        (T.PI_LOAD, "pi_load"),
+        (T.RISE_CLUTCH, "rise_clutch"),
+        (T.PI_CLUTCH, "pi_clutch"),
+    ):
+        live = sorted(msgs[topic], key=lambda m: m.stamp_ns)
+        assert [m.stamp_ns for m in live] == stamps, topic
+        np.testing.assert_allclose([m.torque[2] for m in live], ref[key], rtol=0, atol=1e-12)
+    truth = sorted(msgs[T.TRUTH_CLUTCH], key=lambda m: m.stamp_ns)
+    assert truth[-1].torque[2] > 150.0  # engaged: Tc near 200 N m
+    assert all(m.frame_id == "seca_clutch" for m in truth)
+
+
+def test_bad_parameter_file_one_line_error_naming_the_key(ros_env, tmp_path, config_dir):
+    text = (config_dir / "seca_params.yaml").read_text()
+    bad_gain = tmp_path / "bad_gain.yaml"
+    bad_gain.write_text(text.replace("gamma0: 100.0", "gamma0: -5.0"))
+    assert "gamma0: -5.0" in bad_gain.read_text()
+    bad_rm = tmp_path / "bad_rm.yaml"
+    bad_rm.write_text(text.replace("Rm: 0.35", "Rm: fast"))
+    runs = {
+        "observer": subprocess.Popen(
+            node_cmd("observer", "--params-file", str(bad_gain)),
+            env=ros_env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        ),
+        "plant_sim": subprocess.Popen(
+            node_cmd("plant_sim", "--params-file", str(bad_rm)),
+            env=ros_env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        ),
+        "scenario": subprocess.Popen(
+            node_cmd("plant_sim", "-p", "scenario:=nope"),
+            env=ros_env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        ),
+    }
+    try:
+        results = {k: p.communicate(timeout=60) for k, p in runs.items()}
+    finally:
+        for p in runs.values():
+            stop(p)
+    expect = {"observer": "observer.gamma0", "plant_sim": "plant.Rm", "scenario": "'nope'"}
+    for name, (_stdout, stderr) in results.items():
+        assert runs[name].returncode == 2, (name, stderr)
+        lines = stderr.strip().splitlines()
+        assert len(lines) == 1, (name, stderr)
+        assert expect[name] in lines[0] and "error" in lines[0], (name, lines[0])
+
+
+def test_voltage_cmd_zero_order_hold_then_timeout_zero_volts_and_error(ros_env, tmp_path):
+    """External mode: 2 V held between 100 Hz commands; 50 ms after the last one 0 V + ERROR."""
+    out = tmp_path / "probe.json"
+    with processes(
+        ros_env,
+        tmp_path,
+        probe=probe_cmd(
+            out,
+            "--topics",
+            T.MOTOR_STATE,
+            "--diag",
+            "--cmd",
+            "2.0",
+            "--cmd-for",
+            "0.6",
+            "--idle",
+            "1.0",
+            "--timeout",
+            "40",
+        ),
+        plant=node_cmd(
+            "plant_sim",
+            "-p",
+            "control:=external",
+            "-p",
+            "scenario.duration:=2.0",
+            "-p",
+            "at_end:=hold",
+            *FAST_DIAG,
+        ),
+    ) as procs:
+        assert procs["probe"].wait(45) == 0, log_of(tmp_path, "probe")
+        assert procs["plant"].poll() is None, log_of(tmp_path, "plant")  # holds at the end
+    res = json.loads(out.read_text())
+    state = res["topics"][T.MOTOR_STATE]
+    stamps = np.array(state["stamp"], np.int64)
+    u = np.array(state["v"])[:, 2]
+    assert len(u) == 2000
+    on = np.flatnonzero(u == 2.0)
+    assert len(on) >= 400  # 0.6 s of commands, held between them
+    assert np.all(u[on[0] : on[-1] + 1] == 2.0)  # one block: ZOH never dropped to 0 in between
+    assert np.all(u[on[-1] + 1 :] == 0.0)  # after the timeout: exactly 0 V to the end
+    # the last 2 V sample is at most 50 ms (+ scheduling slack) after the last command sent
+    assert stamps[on[-1]] <= res["cmd_last_ns"] + 50_000_000 + 30_000_000
+    diag = res["diag"]["/seca/plant_sim"]
+    levels, messages = diag["levels"], diag["messages"]
+    fresh = [i for i, m in enumerate(messages) if levels[i] == OK and m.startswith("running")]
+    assert fresh, messages                    # OK while the commands came
+    stale = [i for i in range(fresh[-1], len(levels))
+             if levels[i] == ERROR and "voltage_cmd stale" in messages[i]]
+    assert stale, messages                    # then ERROR once they stopped
+    assert int(diag["last"]["cmd_timeouts"]) > 1000
+    assert diag["last"]["state"] == "done"
