@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import os
 import sys
 import time
 
@@ -96,7 +97,13 @@ def main() -> int:
     p.add_argument("--linger", type=float, default=0.5)
     p.add_argument("--timeout", type=float, default=30.0)
     p.add_argument("--out", default="")
+    p.add_argument("--rt", type=int, default=0, help="SCHED_FIFO priority of the subscriber")
     args = p.parse_args()
+    if args.rt:  # before rclpy.init: the DDS receive threads inherit the policy
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt))
+        except OSError as exc:
+            print(f"no SCHED_FIFO: {exc}", file=sys.stderr)
     rclpy.init()
     try:
         return pub(args) if args.mode == "pub" else sub(args)

@@ -1,0 +1,106 @@
+"""Replay timing measured by an independent subscriber process over DDS (localhost)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from seca_ros.io import cdr
+from seca_ros.io.bag import BagWriter
+
+pytestmark = pytest.mark.ros
+
+HERE = Path(__file__).resolve().parent
+ROSPROC = str(HERE / "rosproc.py")
+REPLAY = [
+    sys.executable,
+    "-c",
+    "import sys; from seca_ros.nodes.replay import main; sys.exit(main())",
+]
+T0 = 1_700_000_000_000_000_000
+MS = 1_000_000
+
+
+def _bag(path: Path, n: int) -> Path:
+    """n motor states 1 ms apart (position = index) plus a truth topic to exclude."""
+    with BagWriter(path) as w:
+        w.add_topic("/seca/motor/state", "sensor_msgs/msg/JointState")
+        w.add_topic("/seca/truth/clutch", "geometry_msgs/msg/WrenchStamped")
+        for k in range(n):
+            t = T0 + k * MS
+            js = cdr.encode_joint_state(t, "seca_motor", ["seca_motor"], [float(k)], [0.0], [0.0])
+            w.write("/seca/motor/state", js, t)
+            w.write("/seca/truth/clutch", cdr.encode_wrench_stamped(t, "seca_clutch"), t + 1000)
+    return path
+
+
+def _replay_and_receive(env, bag: Path, n: int, topic: str, out: Path, *params: str):
+    sub = subprocess.Popen(
+        [sys.executable, ROSPROC, "sub", "--topic", topic, "--count", str(n), "--out", str(out),
+         "--timeout", "40", "--rt", "20"],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    rep = None
+    try:
+        assert sub.stdout.readline().strip() == "READY"
+        args = [*REPLAY, "--ros-args", "-p", f"bag:={bag}", "-p", "exclude:=['/seca/truth/clutch']"]
+        for p in params:
+            args += ["-p", p]
+        rep = subprocess.Popen(
+            args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
+        assert rep.wait(timeout=60) == 0
+        print(rep.stdout.read())  # the replay's own lateness count, shown on failure
+        assert sub.wait(timeout=60) == 0
+    finally:
+        for p in (sub, rep):
+            if p is not None:
+                if p.poll() is None:
+                    p.kill()
+                p.wait(timeout=10)
+                p.stdout.close()
+    rows = np.loadtxt(out, ndmin=2)
+    return rows[:, 0].astype(np.int64), rows[:, 1]
+
+
+def test_replay_timing_p99_within_1ms_at_1khz(tmp_path, ros_env):
+    n = 3000
+    bag = _bag(tmp_path / "bag", n)
+    # SCHED_FIFO (where permitted): on a loaded 2-core machine a normal process is
+    # preempted for whole 3-10 ms time slices (measured), which no pacing can hide
+    recv, pos = _replay_and_receive(
+        ros_env, bag, n, "/seca/motor/state", tmp_path / "rx.txt", "realtime_priority:=20"
+    )
+    assert len(pos) == n
+    np.testing.assert_array_equal(pos, np.arange(n))  # all, in order
+    scheduled = pos * 1e-3  # bag time of each message [s]
+    actual = (recv - recv[0]) / 1e9
+    dev = actual - scheduled
+    dev -= np.median(dev)  # the constant DDS latency is no timing error
+    p99 = np.percentile(np.abs(dev), 99)
+    assert p99 <= 1e-3, f"p99 |actual - scheduled| = {p99 * 1e3:.3f} ms"
+
+
+def test_rate_2_halves_wall_duration_and_namespace_moves(tmp_path, ros_env):
+    n = 2000
+    bag = _bag(tmp_path / "bag", n)
+    recv, pos = _replay_and_receive(
+        ros_env, bag, n, "/rig2/motor/state", tmp_path / "rx.txt",
+        "rate:=2.0", "namespace_to:=/rig2",
+    )  # fmt: skip
+    assert len(pos) == n
+    wall = (recv[-1] - recv[0]) / 1e9
+    assert wall == pytest.approx((n - 1) * 1e-3 / 2, rel=0.05)
+
+
+def test_missing_bag_is_a_one_line_error(tmp_path, ros_env):
+    proc = subprocess.run(
+        [*REPLAY, "--ros-args", "-p", f"bag:={tmp_path / 'nope'}"],
+        env=ros_env, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 2
+    assert "does not exist" in proc.stderr and proc.stderr.strip().count("\n") == 0, proc.stderr
