@@ -4,6 +4,7 @@
 in a plain virtual environment."""
 
 from glob import glob
+from os.path import isfile
 
 from setuptools import find_packages, setup
 
@@ -15,7 +16,8 @@ setup(
     packages=find_packages(exclude=["test", "test.*", "bench"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
-        (f"share/{PACKAGE}", ["package.xml", "README.md"]),
+        # README.md only where present: a build from a partial tree must not fail on docs
+        (f"share/{PACKAGE}", [f for f in ("package.xml", "README.md") if isfile(f)]),
         (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml") + glob("config/*.dbc"))),
     ],
     install_requires=["setuptools"],

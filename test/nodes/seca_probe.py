@@ -40,6 +40,7 @@ def main() -> int:
     ap.add_argument("--idle", type=float, default=0.0, help="stop after this long without data")
     ap.add_argument("--out", required=True)
     ap.add_argument("--diag", action="store_true")
+    ap.add_argument("--until-diag", default=None, help="stop once this status name was seen")
     ap.add_argument("--cmd", type=float, default=None, help="voltage_cmd value [V]")
     ap.add_argument("--cmd-for", type=float, default=0.5, help="publish it this long [s]")
     ap.add_argument(
@@ -87,6 +88,8 @@ def main() -> int:
         else:
             node.create_subscription(WrenchStamped, t, on_wrench(data[t]), c.STREAM_QOS, raw=True)
 
+    if args.until_diag:
+        args.diag = True
     if args.diag:
 
         def on_diag(msg: DiagnosticArray) -> None:
@@ -153,6 +156,8 @@ def main() -> int:
             if args.count and topics and all(len(d["stamp"]) >= args.count for d in data.values()):
                 break
             if args.idle and total and now - last_change > args.idle:
+                break
+            if args.until_diag and args.until_diag in diag:
                 break
     except KeyboardInterrupt:
         pass

@@ -1,0 +1,90 @@
+"""The ROS package: ``colcon build`` of a copy of the source into a temporary
+workspace, then what a ROS user relies on: ``colcon list`` sees an ament_python
+package, the sourced install is found by ament_index with its share files, the
+five executables sit in ``lib/seca_ros`` and one runs as ``ros2 run`` would start
+it (``--ros-args --params-file``), is reached over DDS and stops on SIGINT."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+PROBE = REPO / "test" / "nodes" / "seca_probe.py"
+EXECUTABLES = ("plant_sim", "observer", "recorder", "replay", "can_bridge")
+IGNORE = shutil.ignore_patterns(".git", ".venv", "build", "install", "log", "out", "test",
+                                "bench", "*.egg-info", "__pycache__", ".pytest_cache",
+                                ".ruff_cache", "*.nbi", "*.nbc")
+
+
+def sourced_env(setup: Path, base: dict[str, str]) -> dict[str, str]:
+    """The environment after ``source install/setup.bash``, as a ROS user's shell has it."""
+    out = subprocess.run(["bash", "-c", f'source "{setup}" && env -0'], env=base,
+                         capture_output=True, timeout=60, check=True).stdout
+    return dict(item.split("=", 1) for item in out.decode().split("\0") if "=" in item)
+
+
+def test_colcon_build_install_and_ros2_run(ros_env, tmp_path):
+    ws = tmp_path / "ws"
+    shutil.copytree(REPO, ws / "src" / "seca_ros", ignore=IGNORE, symlinks=False)
+    env = dict(ros_env)
+    env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
+    env.pop("AMENT_PREFIX_PATH", None)
+    env.pop("PYTHONPATH", None)
+
+    listed = subprocess.run(["colcon", "list"], cwd=ws, env=env, capture_output=True,
+                            text=True, timeout=60)
+    assert listed.returncode == 0, listed.stderr
+    assert "seca_ros" in listed.stdout and "(ros.ament_python)" in listed.stdout, listed.stdout
+
+    built = subprocess.run(["colcon", "build", "--packages-select", "seca_ros"], cwd=ws, env=env,
+                           capture_output=True, text=True, timeout=240)
+    assert built.returncode == 0, built.stdout + built.stderr
+    prefix = ws / "install" / "seca_ros"
+    for name in EXECUTABLES:
+        exe = prefix / "lib" / "seca_ros" / name
+        assert exe.is_file() and os.access(exe, os.X_OK), exe
+
+    senv = sourced_env(ws / "install" / "setup.bash", env)
+    assert str(prefix) in senv.get("AMENT_PREFIX_PATH", "").split(os.pathsep)
+    code = ("import json, seca_ros\n"
+            "from ament_index_python.packages import get_package_share_directory as s\n"
+            "print(json.dumps({'share': s('seca_ros'), 'module': seca_ros.__file__}))\n")
+    found = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=senv,
+                           capture_output=True, text=True, timeout=60)
+    assert found.returncode == 0, found.stderr
+    info = json.loads(found.stdout)
+    share = Path(info["share"])
+    assert share == prefix / "share" / "seca_ros"
+    assert Path(info["module"]).resolve().is_relative_to(prefix.resolve())  # the installed copy
+    for rel in ("package.xml", "config/seca_params.yaml", "config/seca_motor.dbc"):
+        assert (share / rel).is_file(), rel
+
+    # as `ros2 run seca_ros observer --ros-args --params-file ...` starts it
+    out = tmp_path / "probe.json"
+    node = subprocess.Popen([str(prefix / "lib" / "seca_ros" / "observer"), "--ros-args",
+                             "--params-file", str(share / "config" / "seca_params.yaml"),
+                             "-p", "diagnostics_period_s:=0.25"],
+                            cwd=tmp_path, env=senv, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        probe = subprocess.run([sys.executable, str(PROBE), "--topics", "", "--out", str(out),
+                                "--until-diag", "/seca/observer", "--timeout", "30"],
+                               env=senv, capture_output=True, text=True, timeout=60)
+        assert probe.returncode == 0, probe.stderr
+        diag = json.loads(out.read_text())["diag"]
+        assert "/seca/observer" in diag, diag                 # reached over DDS
+        assert "gamma0=100.0" in diag["/seca/observer"]["last"]["gains"]
+        assert node.poll() is None
+        node.send_signal(signal.SIGINT)
+        assert node.wait(15) == 0
+        assert "Traceback" not in node.stdout.read()
+    finally:
+        if node.poll() is None:
+            node.kill()
+            node.wait(10)
