@@ -211,3 +211,61 @@ def test_unknown_scenario_is_one_line_error(tmp_path):
     r = seca("simulate", "--scenario", "nope", "--out", str(tmp_path))
     assert r.returncode == 2 and "unknown scenario 'nope'" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_analyze_split_bag(simulated, tmp_path):
+    """The run rewritten by our writer split into several files analyzes to the same numbers."""
+    from seca_ros.io.bag import BagReader, BagWriter
+
+    src = BagReader(simulated / "bag")
+    split = tmp_path / "split"
+    with BagWriter(split, split_duration_s=0.5) as w:
+        for name, info in src.topics.items():
+            w.add_topic(name, info.msgtype)
+        for topic, _type, data, log_t, pub_t in src.messages():
+            w.write(topic, data, log_t, pub_t)
+    assert len(list(split.glob("*.mcap"))) == 5
+    r = seca("analyze", str(split), "--out", str(tmp_path / "rep"), "--scenario", "nominal")
+    assert r.returncode == 0, r.stderr
+    m_sim = json.loads((simulated / "metrics.json").read_text())
+    m = json.loads((tmp_path / "rep" / "metrics.json").read_text())
+    assert m["samples"] == NOMINAL_SAMPLES and m["estimators"] == m_sim["estimators"]
+
+
+_KILLED_WRITER = r"""
+import os, signal, sys
+from seca_ros.io.bag import BagReader, BagWriter
+src = BagReader(sys.argv[1])
+w = BagWriter(sys.argv[2], chunk_size=20_000, flush_period_s=0.01)
+for name, info in src.topics.items():
+    w.add_topic(name, info.msgtype)
+for i, (topic, _t, data, log_t, pub_t) in enumerate(src.messages()):
+    w.write(topic, data, log_t, pub_t)
+    if i == 12_000:
+        w.flush()
+        os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def test_analyze_bag_of_a_killed_writer_with_and_without_reindex(simulated, tmp_path):
+    killed = tmp_path / "killed"
+    r = subprocess.run([sys.executable, "-c", _KILLED_WRITER, str(simulated / "bag"),
+                        str(killed)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == -9
+    assert not (killed / "metadata.yaml").exists() or "message_count" in (
+        killed / "metadata.yaml").read_text()
+    r = seca("analyze", str(killed), "--out", str(tmp_path / "raw"))
+    assert r.returncode == 0, r.stderr
+    raw = json.loads((tmp_path / "raw" / "metrics.json").read_text())
+    # 12,001 messages written of 7 topics per sample: about 1,700 motor samples
+    assert 1500 <= raw["samples"] <= 1715
+    r = seca("reindex", str(killed))
+    assert r.returncode == 0, r.stderr
+    with AnyReader([killed]) as reader:           # rosbags needs the summary back
+        n_motor = sum(1 for c, _t, _r in reader.messages()
+                      if c.topic == "/seca/motor/state")
+    assert n_motor == raw["samples"]
+    r = seca("analyze", str(killed), "--out", str(tmp_path / "fixed"))
+    assert r.returncode == 0, r.stderr
+    fixed = json.loads((tmp_path / "fixed" / "metrics.json").read_text())
+    assert fixed == raw
