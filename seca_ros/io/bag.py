@@ -779,9 +779,19 @@ def _index_offsets(idx: bytes) -> np.ndarray | None:
     return np.frombuffer(idx, _IDX_DTYPE, n // 16, 4)["o"].astype(np.int64)
 
 
+def _rows(arr: np.ndarray, offs: np.ndarray, width: int) -> np.ndarray:
+    """``arr[o : o + width]`` for every offset, as one (n, width) uint8 array.
+    A sliding-window view indexed on its first axis copies whole rows; an
+    (n, width) fancy index would first build n * width int64 indices."""
+    windows = np.lib.stride_tricks.as_strided(
+        arr, shape=(arr.size - width + 1, width), strides=(1, 1), writeable=False
+    )
+    return windows[offs]
+
+
 def _gather_u64(arr: np.ndarray, offs: np.ndarray) -> np.ndarray:
     """Little-endian uint64 at each byte offset of ``arr`` (unaligned gather)."""
-    return np.ascontiguousarray(arr[offs[:, None] + np.arange(8)]).view("<u8")[:, 0]
+    return _rows(arr, offs, 8).view("<u8")[:, 0]
 
 
 def _chunk_messages(chunk: _Chunk) -> Iterator[tuple[int, int, int, int, bytes]]:
@@ -1057,7 +1067,7 @@ def _chunk_joint_states(
         rows = np.arange(n) if len(groups) == 1 else np.flatnonzero(dlen == L)
         if L < 4:
             continue  # too short for a CDR header: stays invalid
-        matrix = arr[(offs[rows] + 31)[:, None] + np.arange(L)]
+        matrix = _rows(arr, offs[rows] + 31, L)
         cdr.decode_matrix_into(matrix, L, rows, joint, out)
     return log_t, out
 
