@@ -27,6 +27,44 @@ def _f(x, d=4):
     return "—" if x is None else f"{x:.{d}f}"
 
 
+def memory_table(params) -> str:
+    """Beyond the paper: the same runs with the friction model with memory."""
+    from seca_ros.estimation.bank import EstimatorBank
+    from seca_ros.scenario.rig import run_scenario
+
+    rows = ["", "With `observer.friction_model: lugre` (friction with memory, beyond the paper; "
+            "τL errors in N·m, paper model → with memory):", "",
+            "| scenario | est. | free rms | slip rms | engaged mean |", "|---|---|---|---|---|"]
+    for name in SCENARIO_NAMES:
+        sc = get_scenario(name, params)
+        run = run_scenario(sc)
+        t = run.t
+        tc = t[np.argmax(run.normal_force > 0.0)]
+        te = sc.t_engaged
+        res = {}
+        mem = sc.nominal_params.with_group("observer", friction_model="lugre")
+        for label, prm in (("paper", sc.nominal_params), ("memory", mem)):
+            r = EstimatorBank(prm).run_batch(run.stamps_ns, run.theta_m, run.omega_m,
+                                             run.u_volts)
+            res[label] = r
+        for e in ("rise", "pi"):
+            cells = []
+            for window in ("free", "slip", "engaged"):
+                vals = []
+                for label in ("paper", "memory"):
+                    err = getattr(res[label], f"{e}_load") - run.tau_load
+                    if window == "free":
+                        v = np.sqrt(np.mean(err[t < tc] ** 2))
+                    elif window == "slip":
+                        v = np.sqrt(np.mean(err[(t >= tc) & (t < te)] ** 2))
+                    else:
+                        v = np.mean(err[t >= te])
+                    vals.append(f"{v:+.4f}" if window == "engaged" else f"{v:.4f}")
+                cells.append(" → ".join(vals))
+            rows.append(f"| {name} | {e.upper()} | " + " | ".join(cells) + " |")
+    return "\n".join(rows) + "\n"
+
+
 def main() -> None:
     head = ("| scenario | est. | τL free rms | τL slip rms | τL engaged rms | τL eng. mean "
             "| ramp mean | Tc free rms | Tc slip rms | Tc engaged rms | Tc final err "
@@ -58,6 +96,7 @@ def main() -> None:
     p = load_params()
     sc = get_scenario("nominal", p)
     text = "\n".join(rows) + "\n"
+    text += memory_table(p)
     note = (f"\nErrors are estimate − truth: τL in N·m at the motor shaft, Tc in N·m; "
             f"ramp mean = mean τL error over [tc + 0.05 s, tc + 0.5 s]; Tc final err at the "
             f"last sample. Gains γ0 = {p.observer.gamma0:g}, K0+1 = {p.observer.rise_ks:g}, "

@@ -52,6 +52,7 @@
       rise_alpha: 1.0          # RISE alpha [1/s]
       rise_k1: 29000.0          # RISE K1 [rad/s^3]
       gap_reset: 0.05           # a stamp gap longer than this resets both observers [s]
+      friction_model: static    # static: the paper's phi1 sgn(w) + phi2 w; lugre: with memory
     scenario:
       t_contact: 0.70          # tc [s]
       t_engaged: 1.70          # te [s]

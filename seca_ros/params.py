@@ -19,14 +19,15 @@ import yaml
 POSITIVE = "positive"
 NONNEGATIVE = "nonnegative"
 INTEGER = "integer"
+CHOICE = "choice"
 
 
 class ParamError(ValueError):
     """A bad parameter value; ``str()`` is a one-line message naming the key."""
 
 
-def _f(rule: str = POSITIVE) -> Any:
-    return field(metadata={"rule": rule})
+def _f(rule: str = POSITIVE, choices: tuple[str, ...] = ()) -> Any:
+    return field(metadata={"rule": rule, "choices": choices})
 
 
 @dataclass(frozen=True)
@@ -118,6 +119,9 @@ class ObserverParams:
     rise_alpha: float = _f()
     rise_k1: float = _f()
     gap_reset: float = _f()
+    # "static": the paper's Tf = φ1 sgn(ω) + φ2 ω; "lugre": friction with memory
+    # (nominal motor LuGre driven by the measured speed), beyond the paper.
+    friction_model: str = _f(CHOICE, ("static", "lugre"))
 
 
 @dataclass(frozen=True)
@@ -156,7 +160,15 @@ class SecaParams:
 
     def with_group(self, group: str, **changes: Any) -> SecaParams:
         """A copy with some values of one group changed, validated again."""
-        new = replace(self, **{group: replace(getattr(self, group), **changes)})
+        obj = getattr(self, group)
+        known = {f.name: f for f in fields(obj)}
+        checked = {}
+        for key, value in changes.items():
+            if key not in known:
+                raise ParamError(f"{group}.{key}: unknown parameter (value {value!r})")
+            meta = known[key].metadata
+            checked[key] = _coerce(f"{group}.{key}", meta["rule"], value, meta["choices"])
+        new = replace(self, **{group: replace(obj, **checked)})
         validate(new)
         return new
 
@@ -189,7 +201,11 @@ def default_params_file() -> Path:
     return default_config_dir() / "seca_params.yaml"
 
 
-def _coerce(key: str, rule: str, value: Any) -> float | int:
+def _coerce(key: str, rule: str, value: Any, choices: tuple[str, ...] = ()) -> float | int | str:
+    if rule == CHOICE:
+        if value not in choices:
+            raise ParamError(f"{key}: expected one of {', '.join(choices)}, got {value!r}")
+        return str(value)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParamError(f"{key}: expected a number, got {value!r}")
     if rule == INTEGER:
@@ -217,7 +233,8 @@ def _build_group(group: str, cls: type, raw: Any) -> Any:
     for name, f in known.items():
         if name not in raw:
             raise ParamError(f"{group}.{name}: missing")
-        values[name] = _coerce(f"{group}.{name}", f.metadata["rule"], raw[name])
+        values[name] = _coerce(f"{group}.{name}", f.metadata["rule"], raw[name],
+                               f.metadata["choices"])
     return cls(**values)
 
 

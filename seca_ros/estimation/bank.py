@@ -14,11 +14,22 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from seca_ros.estimation.observers import M_J, clutch_map, pack_model, pi_step, rise_step
+from seca_ros.estimation.observers import (
+    M_J,
+    PI_STATE,
+    RISE_STATE,
+    clutch_map,
+    lugre_friction,
+    pack_model,
+    pi_step,
+    rise_step,
+    static_friction,
+)
 from seca_ros.params import ObserverParams, ParamError, SecaParams
 
 # Gains vector of the kernel.
-G_GAMMA0, G_KS, G_ALPHA, G_K1, G_SIGN24, G_GAP, G_FN, G_TC = range(8)
+G_GAMMA0, G_KS, G_ALPHA, G_K1, G_SIGN24, G_GAP, G_FN, G_TC, G_LUGRE = range(9)
+FRICTION_MODELS = ("static", "lugre")
 # Status of one sample.
 OK, REJECT_NONFINITE, REJECT_ORDER, OK_AFTER_RESET = 0, 1, 2, 3
 STATUS_REASONS = {REJECT_NONFINITE: "nonfinite", REJECT_ORDER: "out_of_order"}
@@ -27,10 +38,14 @@ O_RISE_LOAD, O_RISE_TC, O_RISE_FN, O_PI_LOAD, O_PI_TC, O_PI_FN = range(6)
 
 
 @njit(cache=True)
-def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, last_ns: np.ndarray, g: np.ndarray,
-              m: np.ndarray, stamp_ns: int, theta: float, x2: float, u: float,
+def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns: np.ndarray,
+              g: np.ndarray, m: np.ndarray, stamp_ns: int, theta: float, x2: float, u: float,
               out: np.ndarray) -> int:
-    """One sample through both observers. Rejected samples leave every state as it was."""
+    """One sample through both observers. Rejected samples leave every state as it was.
+
+    Both observers see the same friction torque of the nominal model: the paper's
+    static Tf(ω) (default), or the LuGre model with memory (``friction_model: lugre``).
+    """
     if not (np.isfinite(theta) and np.isfinite(x2) and np.isfinite(u)):
         return REJECT_NONFINITE
     status = OK
@@ -41,13 +56,18 @@ def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, last_ns: np.ndarray, g: np
         if dt > g[G_GAP]:
             st_pi[:] = 0.0
             st_rise[:] = 0.0
+            st_fr[:] = 0.0
             status = OK_AFTER_RESET
     else:
         dt = 0.0
     last_ns[0] = stamp_ns
     last_ns[1] = 1
-    d_rise = rise_step(st_rise, g[G_KS], g[G_ALPHA], g[G_K1], g[G_SIGN24], dt, x2, u, m)
-    d_pi = pi_step(st_pi, g[G_GAMMA0], dt, x2, u, m)
+    if g[G_LUGRE] != 0.0:
+        tf = lugre_friction(st_fr, dt, x2, m)
+    else:
+        tf = static_friction(x2, m)
+    d_rise = rise_step(st_rise, g[G_KS], g[G_ALPHA], g[G_K1], g[G_SIGN24], dt, x2, u, tf, m)
+    d_pi = pi_step(st_pi, g[G_GAMMA0], dt, x2, u, tf, m)
     tau_rise = -m[M_J] * d_rise
     tau_pi = -m[M_J] * d_pi
     out[O_RISE_LOAD] = tau_rise
@@ -60,13 +80,14 @@ def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, last_ns: np.ndarray, g: np
 
 
 @njit(cache=True)
-def bank_run(st_pi: np.ndarray, st_rise: np.ndarray, last_ns: np.ndarray, g: np.ndarray,
-             m: np.ndarray, stamps_ns: np.ndarray, theta: np.ndarray, x2: np.ndarray,
-             u: np.ndarray, out: np.ndarray, status: np.ndarray) -> None:
+def bank_run(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns: np.ndarray,
+             g: np.ndarray, m: np.ndarray, stamps_ns: np.ndarray, theta: np.ndarray,
+             x2: np.ndarray, u: np.ndarray, out: np.ndarray, status: np.ndarray) -> None:
     """bank_step over arrays; rejected rows of ``out`` are NaN."""
     row = np.empty(6)
     for k in range(len(stamps_ns)):
-        s = bank_step(st_pi, st_rise, last_ns, g, m, stamps_ns[k], theta[k], x2[k], u[k], row)
+        s = bank_step(st_pi, st_rise, st_fr, last_ns, g, m, stamps_ns[k], theta[k], x2[k], u[k],
+                      row)
         status[k] = s
         if s == OK or s == OK_AFTER_RESET:
             out[k, :] = row
@@ -110,13 +131,14 @@ class EstimatorBank:
     def __init__(self, params: SecaParams, literal_eq24: bool = False):
         self.params = params
         self._m = pack_model(params.plant)
-        self._g = np.zeros(8)
+        self._g = np.zeros(9)
         self._g[G_SIGN24] = -1.0 if literal_eq24 else 1.0
         fn_per_tau, tc_per_tau = clutch_map(params.plant, params.observer.mu0)
         self._g[G_FN], self._g[G_TC] = fn_per_tau, tc_per_tau
         self._apply_gains(params.observer)
-        self._st_pi = np.zeros(5)
-        self._st_rise = np.zeros(8)
+        self._st_pi = np.zeros(PI_STATE)
+        self._st_rise = np.zeros(RISE_STATE)
+        self._st_fr = np.zeros(1)
         self._last = np.zeros(2, dtype=np.int64)
         self._row = np.zeros(6)
         self.samples = 0
@@ -128,6 +150,7 @@ class EstimatorBank:
         self.gains = ob
         self._g[G_GAMMA0], self._g[G_KS] = ob.gamma0, ob.rise_ks
         self._g[G_ALPHA], self._g[G_K1], self._g[G_GAP] = ob.rise_alpha, ob.rise_k1, ob.gap_reset
+        self._g[G_LUGRE] = 1.0 if ob.friction_model == "lugre" else 0.0
 
     def set_gains(self, **gains: float) -> None:
         """Change observer gains at run time; ParamError (old gains kept) if one is bad."""
@@ -147,6 +170,7 @@ class EstimatorBank:
         """Forget the observer states; the next sample starts them again."""
         self._st_pi[:] = 0.0
         self._st_rise[:] = 0.0
+        self._st_fr[:] = 0.0
         self._last[:] = 0
 
     def update(self, stamp_ns: int, theta_m: float, omega_m: float,
@@ -156,7 +180,8 @@ class EstimatorBank:
         Returns None for a rejected sample (non-finite value, stamp not after the
         previous one), counted in :attr:`rejected`; the observers are unchanged.
         """
-        s = bank_step(self._st_pi, self._st_rise, self._last, self._g, self._m, int(stamp_ns),
+        s = bank_step(self._st_pi, self._st_rise, self._st_fr, self._last, self._g, self._m,
+                      int(stamp_ns),
                       float(theta_m), float(omega_m), float(u_volts), self._row)
         if s == REJECT_NONFINITE or s == REJECT_ORDER:
             self.rejected[STATUS_REASONS[s]] += 1
@@ -178,7 +203,7 @@ class EstimatorBank:
         # C-contiguous and writeable: one compiled signature (a read-only view of a
         # decoded buffer would make numba compile a second one).
         req = ("C", "W")
-        bank_run(self._st_pi, self._st_rise, self._last, self._g, self._m,
+        bank_run(self._st_pi, self._st_rise, self._st_fr, self._last, self._g, self._m,
                  np.require(stamps_ns, np.int64, req), np.require(theta_m, np.float64, req),
                  np.require(omega_m, np.float64, req), np.require(u_volts, np.float64, req),
                  out, status)

@@ -26,50 +26,79 @@ from numba import njit
 
 from seca_ros.params import PlantParams
 
-# Nominal-model vector: J̄m, p, q, φ1, φ2.
-M_J, M_P, M_Q, M_PHI1, M_PHI2 = range(5)
+# Nominal-model vector: J̄m, p, q, φ1, φ2, then the motor's LuGre σ0m, fcm, fsm, ωms.
+M_J, M_P, M_Q, M_PHI1, M_PHI2, M_S0, M_FC, M_FS, M_WS = range(9)
 
-# PI state: z, d̂, x2_{k−1}, u_{k−1}, started flag.
-PI_Z, PI_D, PI_X2, PI_U, PI_ON = range(5)
-# RISE state: x̂2, ∫, e2(0), d̂, x2_{k−1}, u_{k−1}, started flag, last e2.
-R_XH, R_INT, R_E0, R_D, R_X2, R_U, R_ON, R_E = range(8)
+# PI state: z, d̂, x2_{k−1}, u_{k−1}, started flag, Tf_{k−1}.
+PI_Z, PI_D, PI_X2, PI_U, PI_ON, PI_TF = range(6)
+PI_STATE = 6
+# RISE state: x̂2, ∫, e2(0), d̂, x2_{k−1}, u_{k−1}, started flag, last e2, Tf_{k−1}.
+R_XH, R_INT, R_E0, R_D, R_X2, R_U, R_ON, R_E, R_TF = range(9)
+RISE_STATE = 9
 
 
 def pack_model(plant: PlantParams) -> np.ndarray:
-    """Nominal model (18)-(19): J̄m = Jm + Ja/Ng², p = kt/Rm, q = kt km/Rm, φ1 = fcm, φ2 = σ2m."""
-    return np.array([plant.J_bar, plant.p, plant.q, plant.fcm, plant.sigma2m])
+    """Nominal model (18)-(19): J̄m = Jm + Ja/Ng², p = kt/Rm, q = kt km/Rm, φ1 = fcm, φ2 = σ2m;
+    plus the nominal motor LuGre parameters for the optional friction with memory."""
+    return np.array([plant.J_bar, plant.p, plant.q, plant.fcm, plant.sigma2m, plant.sigma0m,
+                     plant.fcm, plant.fsm, plant.omega_ms])
 
 
 @njit(cache=True)
-def f2(x2: float, u: float, m: np.ndarray) -> float:
-    """(19): f2 = (p u − q x2 − φ1 sgn(x2) − φ2 x2) / J̄m, with sgn(0) = 0."""
+def static_friction(x2: float, m: np.ndarray) -> float:
+    """(19): Tf(ω) = φ1 sgn(ω) + φ2 ω, with sgn(0) = 0 (the paper's model)."""
     sgn = 1.0 if x2 > 0.0 else (-1.0 if x2 < 0.0 else 0.0)
-    return (m[M_P] * u - m[M_Q] * x2 - m[M_PHI1] * sgn - m[M_PHI2] * x2) / m[M_J]
+    return m[M_PHI1] * sgn + m[M_PHI2] * x2
 
 
 @njit(cache=True)
-def _f2_mean(x2_prev: float, x2: float, u_prev: float, m: np.ndarray) -> float:
+def lugre_friction(z: np.ndarray, dt: float, x2: float, m: np.ndarray) -> float:
+    """Friction with memory (beyond the paper): the nominal motor LuGre (2) driven by
+    the measured speed. ωk is the mean speed over the last interval, so the bristle
+    state takes the exact exponential step of ż = ω − |ω| z/g(ω) with ω = ωk frozen
+    (it is stiff: |ω| σ0/fc ≈ 1e5 1/s). Tf = σ0 z + σ2 ω; the σ1 ż term is left out:
+    from a quantized ω it would only inject noise. At rest z keeps its last value,
+    which is what carries the holding friction the static model cannot see."""
+    if dt > 0.0 and x2 != 0.0:
+        r = x2 / m[M_WS]
+        g = (m[M_FC] + (m[M_FS] - m[M_FC]) * math.exp(-r * r)) / m[M_S0]
+        zss = g if x2 > 0.0 else -g
+        z[0] = zss + (z[0] - zss) * math.exp(-abs(x2) * dt / g)
+    return m[M_S0] * z[0] + m[M_PHI2] * x2
+
+
+@njit(cache=True)
+def f2(x2: float, u: float, tf: float, m: np.ndarray) -> float:
+    """(19): f2 = (p u − q x2 − Tf) / J̄m for the friction torque Tf at x2."""
+    return (m[M_P] * u - m[M_Q] * x2 - tf) / m[M_J]
+
+
+@njit(cache=True)
+def _f2_mean(x2_prev: float, x2: float, u_prev: float, tf_prev: float, tf: float,
+             m: np.ndarray) -> float:
     """Mean of f2 over the interval: trapezoid in x2, exact in u (held at u_prev, ZOH)."""
-    return 0.5 * (f2(x2_prev, u_prev, m) + f2(x2, u_prev, m))
+    return 0.5 * (f2(x2_prev, u_prev, tf_prev, m) + f2(x2, u_prev, tf, m))
 
 
 @njit(cache=True)
-def pi_step(s: np.ndarray, gamma0: float, dt: float, x2: float, u: float, m: np.ndarray) -> float:
+def pi_step(s: np.ndarray, gamma0: float, dt: float, x2: float, u: float, tf: float,
+            m: np.ndarray) -> float:
     """PI observer (21)-(22): d̂ = γ0 (x2 − z), ż = f2(x2, u) + d̂. Returns d̂."""
     if s[PI_ON] == 0.0:
         s[PI_Z] = x2                      # z(0) = x2(0): d̂(0) = 0
         s[PI_ON] = 1.0
     else:
-        s[PI_Z] += dt * (_f2_mean(s[PI_X2], x2, s[PI_U], m) + s[PI_D])   # (22)
+        s[PI_Z] += dt * (_f2_mean(s[PI_X2], x2, s[PI_U], s[PI_TF], tf, m) + s[PI_D])  # (22)
     s[PI_D] = gamma0 * (x2 - s[PI_Z])                              # (21)
     s[PI_X2] = x2
     s[PI_U] = u
+    s[PI_TF] = tf
     return s[PI_D]
 
 
 @njit(cache=True)
 def rise_step(s: np.ndarray, ks: float, alpha: float, k1: float, sign24: float, dt: float,
-              x2: float, u: float, m: np.ndarray) -> float:
+              x2: float, u: float, tf: float, m: np.ndarray) -> float:
     """RISE observer (24)-(27). Returns d̂.
 
     (24) dx̂2/dt = f2(x2, u) + d̂ (``sign24 = +1``; the paper prints −d̂,
@@ -85,7 +114,8 @@ def rise_step(s: np.ndarray, ks: float, alpha: float, k1: float, sign24: float, 
         s[R_INT] = 0.0
         s[R_ON] = 1.0
     else:
-        s[R_XH] += dt * (_f2_mean(s[R_X2], x2, s[R_U], m) + sign24 * s[R_D])  # (24)
+        fm = _f2_mean(s[R_X2], x2, s[R_U], s[R_TF], tf, m)
+        s[R_XH] += dt * (fm + sign24 * s[R_D])                      # (24)
         e2 = x2 - s[R_XH]                                           # (26)
         sgn = 1.0 if e2 > 0.0 else (-1.0 if e2 < 0.0 else 0.0)
         s[R_INT] += dt * (ks * alpha * e2 + k1 * sgn)               # (27), integral
@@ -93,6 +123,7 @@ def rise_step(s: np.ndarray, ks: float, alpha: float, k1: float, sign24: float, 
     s[R_E] = e2
     s[R_X2] = x2
     s[R_U] = u
+    s[R_TF] = tf
     return s[R_D]
 
 
@@ -102,14 +133,15 @@ class PIObserver:
     def __init__(self, plant: PlantParams, gamma0: float):
         self.model = pack_model(plant)
         self.gamma0 = float(gamma0)
-        self.state = np.zeros(5)
+        self.state = np.zeros(PI_STATE)
 
     def reset(self) -> None:
         self.state[:] = 0.0
 
     def update(self, dt: float, omega_m: float, u_volts: float) -> float:
         """One sample; returns the load-torque estimate τ̂L [N m]."""
-        d_hat = pi_step(self.state, self.gamma0, dt, omega_m, u_volts, self.model)
+        tf = static_friction(omega_m, self.model)
+        d_hat = pi_step(self.state, self.gamma0, dt, omega_m, u_volts, tf, self.model)
         return -self.model[M_J] * d_hat
 
     @property
@@ -129,15 +161,16 @@ class RISEObserver:
         self.model = pack_model(plant)
         self.ks, self.alpha, self.k1 = float(ks), float(alpha), float(k1)
         self.sign24 = -1.0 if literal_eq24 else 1.0
-        self.state = np.zeros(8)
+        self.state = np.zeros(RISE_STATE)
 
     def reset(self) -> None:
         self.state[:] = 0.0
 
     def update(self, dt: float, omega_m: float, u_volts: float) -> float:
         """One sample; returns the load-torque estimate τ̂L [N m]."""
+        tf = static_friction(omega_m, self.model)
         d_hat = rise_step(self.state, self.ks, self.alpha, self.k1, self.sign24, dt, omega_m,
-                          u_volts, self.model)
+                          u_volts, tf, self.model)
         return -self.model[M_J] * d_hat
 
     @property

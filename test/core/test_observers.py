@@ -173,3 +173,20 @@ def test_theorem1_bound_exceeds_k1_on_nominal():
     assert 1.0e4 < th["rho1_raw"] < 3.0e4
     assert th["rho2_raw"] > th["rho2_band"] > 1.0e5
     assert not th["satisfied_raw"] and not th["satisfied_band"]
+
+
+def test_friction_with_memory_removes_the_standstill_floor():
+    """Beyond the paper: the nominal LuGre friction with memory in both observers."""
+    _, run, paper, _ = simulate("nominal")
+    params = load_params().with_group("observer", friction_model="lugre")
+    mem = EstimatorBank(params).run_batch(run.stamps_ns, run.theta_m, run.omega_m, run.u_volts)
+    engaged = run.t >= 1.7
+    for est in ("rise_load", "pi_load"):
+        bias_paper = abs(np.mean(getattr(paper, est)[engaged] - run.tau_load[engaged]))
+        bias_mem = abs(np.mean(getattr(mem, est)[engaged] - run.tau_load[engaged]))
+        assert bias_paper > 0.02 and bias_mem < bias_paper / 5, (est, bias_paper, bias_mem)
+    tc = run.t[np.argmax(run.normal_force > 0.0)]
+    slip = (run.t >= tc) & ~engaged
+    assert np.sqrt(np.mean((mem.rise_load - run.tau_load)[slip] ** 2)) <= 0.015
+    with pytest.raises(ParamError, match="observer.friction_model"):
+        load_params().with_group("observer", friction_model="coulomb")
