@@ -50,6 +50,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 
 from seca_ros import topics as T
+from seca_ros.io import cdr
 from seca_ros.params import GROUPS, ParamError, SecaParams, load_params, params_from_dict
 
 # --- names of the contract (shared/INTERFACES.md, seca_ros/topics.py), relative to the
@@ -278,6 +279,28 @@ def read_joint_state(msg: JointState) -> tuple[float, float, float] | str:
     if not (math.isfinite(theta) and math.isfinite(omega) and math.isfinite(u)):
         return "non_finite"
     return theta, omega, u
+
+
+def read_joint_state_raw(data: bytes) -> tuple[int, float, float, float] | str:
+    """``(stamp_ns, θm, ωm, u)`` of a serialized motor-state message, or the reason to
+    reject it. Non-finite values pass: the estimator bank rejects and counts them,
+    exactly as offline. Why raw: the CDR decoder is several times cheaper than
+    rclpy's deserialization (PLATFORM_NOTES.md: raw 36-48k vs 20-24k msgs/s)."""
+    try:
+        js = cdr.decode_joint_state(data)
+    except cdr.CdrError:
+        return "undecodable"
+    if js.names != (JOINT_NAME,):
+        return "wrong_joint_name"
+    if len(js.position) != 1 or len(js.velocity) != 1 or len(js.effort) != 1:
+        return "bad_array_length"
+    return js.stamp_ns, js.position[0], js.velocity[0], js.effort[0]
+
+
+def wrench_raw(stamp_ns: int, frame_id: str, torque_z: float, force_z: float = 0.0) -> bytes:
+    """Serialized truth/estimate ``WrenchStamped`` (publish the bytes: no rclpy serialization)."""
+    return cdr.encode_wrench_stamped(stamp_ns, frame_id, (0.0, 0.0, force_z),
+                                     (0.0, 0.0, torque_z))
 
 
 # --- diagnostics ---------------------------------------------------------------------

@@ -65,7 +65,7 @@ class ObserverNode(Node):
                                          ("rise_clutch", c.TOPIC_RISE_CLUTCH),
                                          ("pi_clutch", c.TOPIC_PI_CLUTCH))}
         self.sub = self.create_subscription(JointState, c.TOPIC_MOTOR_STATE, self.on_state,
-                                            c.MOTOR_STATE_QOS)
+                                            c.MOTOR_STATE_QOS, raw=True)
         period = 1.0 / rate
         self.loop = c.LoopMonitor(period)
         self.diag = c.NodeDiagnostics(self, self.cfg["diagnostics_period_s"], self.loop,
@@ -76,37 +76,38 @@ class ObserverNode(Node):
         self._reset_pending = False
 
     # -- callbacks: hand the data to the core -------------------------------------------
-    def on_state(self, msg: JointState) -> None:
+    def on_state(self, data: bytes) -> None:
         """Check the shape, queue the sample; estimation happens in :meth:`process`."""
         self.diag.note_input()
-        sample = c.read_joint_state(msg)
+        sample = c.read_joint_state_raw(data)
         if isinstance(sample, str):
             self.diag.drop(sample)
             return
-        self.queue.append((c.stamp_to_ns(msg.header.stamp), *sample))
+        self.queue.append(sample)
 
     def process(self) -> None:
         """Every queued sample through the bank, in arrival order, exactly once."""
         self.loop.tick()
-        q, bank, pubs = self.queue, self.bank, self.pubs
+        q, bank, wrench = self.queue, self.bank, c.wrench_raw
+        rise_load, pi_load = self.pubs["rise_load"], self.pubs["pi_load"]
+        rise_clutch, pi_clutch = self.pubs["rise_clutch"], self.pubs["pi_clutch"]
+        motor, clutch = c.FRAME_MOTOR, c.FRAME_CLUTCH
         while q:
             stamp_ns, theta, omega, u = q.popleft()
             est = bank.update(stamp_ns, theta, omega, u)
             if est is None:
-                continue  # counted by reason in bank.rejected
+                continue  # non-finite or not after the previous stamp: counted by the bank
             if est.reset:
                 self.resets += 1
                 self._reset_pending = True
                 self.get_logger().warn(
                     f"stamp gap > observer.gap_reset = {bank.gains.gap_reset} s: "
                     f"observers restarted at stamp {stamp_ns} ns")
-            stamp = c.ns_to_stamp(stamp_ns)
-            pubs["rise_load"].publish(c.wrench(stamp, c.FRAME_MOTOR, est.rise_load))
-            pubs["pi_load"].publish(c.wrench(stamp, c.FRAME_MOTOR, est.pi_load))
-            pubs["rise_clutch"].publish(c.wrench(stamp, c.FRAME_CLUTCH, est.rise_clutch,
-                                                 est.rise_normal_force))
-            pubs["pi_clutch"].publish(c.wrench(stamp, c.FRAME_CLUTCH, est.pi_clutch,
-                                               est.pi_normal_force))
+            # pre-serialized: the same bytes rclpy would make, at a fraction of the cost
+            rise_load.publish(wrench(stamp_ns, motor, est.rise_load))
+            pi_load.publish(wrench(stamp_ns, motor, est.pi_load))
+            rise_clutch.publish(wrench(stamp_ns, clutch, est.rise_clutch, est.rise_normal_force))
+            pi_clutch.publish(wrench(stamp_ns, clutch, est.pi_clutch, est.pi_normal_force))
         self.diag.processed = bank.samples
 
     def on_set_parameters(self, params: list[Parameter]):

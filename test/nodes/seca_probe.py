@@ -41,6 +41,8 @@ def main() -> int:
     ap.add_argument("--out", required=True)
     ap.add_argument("--diag", action="store_true")
     ap.add_argument("--until-diag", default=None, help="stop once this status name was seen")
+    ap.add_argument("--ready-when-published", default="",
+                    help="TOPICS: print READY only once each has a publisher in the graph")
     ap.add_argument("--cmd", type=float, default=None, help="voltage_cmd value [V]")
     ap.add_argument("--cmd-for", type=float, default=0.5, help="publish it this long [s]")
     ap.add_argument(
@@ -114,18 +116,28 @@ def main() -> int:
         value = Parameter(pname, value=float(pvalue)).to_parameter_msg()
 
     from rclpy.experimental import EventsExecutor
+    from rclpy.task import Future
 
     executor = EventsExecutor()
+    never = Future()
     executor.add_node(node)
     gc.freeze()
-    print("READY", flush=True)
     t_start = time.monotonic()
+    wait_for = [t for t in args.ready_when_published.split(",") if t]
+    if wait_for:
+        # publishers known from discovery: the subscriptions match them right after
+        while (time.monotonic() - t_start < args.timeout
+               and not all(node.count_publishers(t) >= 1 for t in wait_for)):
+            executor.spin_until_future_complete(never, timeout_sec=0.05)
+        executor.spin_until_future_complete(never, timeout_sec=0.3)
+    print("READY", flush=True)
     last_total, last_change = 0, time.monotonic()
     cmd_start = None
     first = data[topics[0]] if topics else None
     try:
         while time.monotonic() - t_start < args.timeout:
-            executor.spin_once(timeout_sec=0.005)
+            # a 5 ms slice handles every event in it (spin_once: one event per call)
+            executor.spin_until_future_complete(never, timeout_sec=0.005)
             now = time.monotonic()
             total = sum(len(d["stamp"]) for d in data.values())
             if total != last_total:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import select
 import signal
 import subprocess
 import sys
@@ -35,12 +36,20 @@ def node_cmd(module: str, *ros_args: str) -> list[str]:
 
 @contextlib.contextmanager
 def processes(env: dict[str, str], tmp: Path, **cmds: list[str]):
-    """Start named processes (output to tmp/<name>.log); always end them, bounded."""
+    """Start named processes in order (output to tmp/<name>.log); always end them, bounded.
+
+    A probe is waited for (its READY line, 60 s at most) before the next one starts,
+    so that the plant never publishes before the probe is subscribed."""
     procs: dict[str, subprocess.Popen] = {}
     try:
         for name, cmd in cmds.items():
             log = open(tmp / f"{name}.log", "w")  # noqa: SIM115 - owned by the process
-            procs[name] = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+            is_probe = str(PROBE) in cmd
+            procs[name] = subprocess.Popen(cmd, env=env, stderr=log, text=True,
+                                           stdout=subprocess.PIPE if is_probe else log)
+            if is_probe:
+                ready, _, _ = select.select([procs[name].stdout], [], [], 60.0)
+                assert ready and procs[name].stdout.readline().strip() == "READY", name
         yield procs
     finally:
         for p in procs.values():
@@ -95,6 +104,8 @@ def test_10s_at_1khz_across_processes_nothing_lost_bad_gain_refused(ros_env, tmp
             out,
             "--topics",
             ",".join(topics),
+            "--ready-when-published",
+            ",".join(T.ESTIMATE_TOPICS),
             "--diag",
             "--idle",
             "2.0",

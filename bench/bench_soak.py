@@ -1,0 +1,119 @@
+"""Soak: plant_sim -> observer -> an independent subscriber, 60 s at 1 kHz across processes.
+
+Claim: over a minute of real-time running nothing is lost or dropped: the
+subscriber (``test/nodes/seca_probe.py``) gets every sample of every stream
+(motor state, both truth topics, the four estimates), each stamp exactly
+t0 + k·Ts, and the observer's diagnostics show no drop, rejection or reset.
+Also printed: latency from sample stamp to estimate receipt (medians over the
+run's samples: p50, p99), the CPU of both nodes and the plant's largest
+catch-up burst (samples published in one late tick).
+
+    .venv/bin/python bench/bench_soak.py [--seconds 60]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+PROBE = REPO / "test" / "nodes" / "seca_probe.py"
+STREAMS = ("/seca/motor/state", "/seca/truth/load_torque", "/seca/truth/clutch",
+           "/seca/rise/load_torque", "/seca/pi/load_torque", "/seca/rise/clutch",
+           "/seca/pi/clutch")
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def stop(p: subprocess.Popen) -> None:
+    for sig, wait in ((signal.SIGINT, 10.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+        if p.poll() is not None:
+            return
+        p.send_signal(sig)
+        try:
+            p.wait(wait)
+        except subprocess.TimeoutExpired:
+            continue
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0)
+    args = ap.parse_args()
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env.setdefault("ROS_DOMAIN_ID", str(1 + (os.getpid() * 11) % 100))
+    n = int(round(args.seconds * 1000))
+    node = [sys.executable, "-m"]
+    procs: list[subprocess.Popen] = []
+    with tempfile.TemporaryDirectory() as td:
+        out = Path(td) / "probe.json"
+        try:
+            observer = subprocess.Popen([*node, "seca_ros.nodes.observer", "--ros-args",
+                                         "-p", "diagnostics_period_s:=0.5"], env=env)
+            procs.append(observer)
+            probe = subprocess.Popen([sys.executable, str(PROBE), "--topics", ",".join(STREAMS),
+                                      "--diag", "--out", str(out), "--idle", "2.0",
+                                      "--ready-when-published", ",".join(STREAMS[3:]),
+                                      "--timeout", str(args.seconds + 90)], env=env,
+                                     stdout=subprocess.PIPE, text=True)
+            procs.append(probe)
+            assert probe.stdout.readline().strip() == "READY"
+            plant = subprocess.Popen([*node, "seca_ros.nodes.plant_sim", "--ros-args",
+                                      "-p", f"scenario.duration:={args.seconds}",
+                                      "-p", "at_end:=exit", "-p", "min_subscribers:=2",
+                                      "-p", "min_truth_subscribers:=1",
+                                      "-p", "start_delay_s:=1.0",
+                                      "-p", "diagnostics_period_s:=0.5"], env=env)
+            procs.append(plant)
+            time.sleep(6.0)  # startup and matching, inside the plant's wait
+            c_obs0, c_pl0, t0 = cpu_s(observer.pid), cpu_s(plant.pid), time.monotonic()
+            c_obs1, c_pl1, t1 = c_obs0, c_pl0, t0
+            while plant.poll() is None and time.monotonic() - t0 < args.seconds + 60:
+                c_obs1, c_pl1, t1 = cpu_s(observer.pid), cpu_s(plant.pid), time.monotonic()
+                time.sleep(0.5)
+            assert plant.wait(30) == 0, "plant_sim failed"
+            probe.wait(60)
+        finally:
+            for p in reversed(procs):
+                stop(p)
+        res = json.loads(out.read_text())
+    counts = {t: len(res["topics"][t]["stamp"]) for t in STREAMS}
+    stamps = res["topics"][STREAMS[0]]["stamp"]
+    contiguous = all(b - a == 1_000_000 for a, b in zip(stamps, stamps[1:], strict=False))
+    same = all(res["topics"][t]["stamp"] == stamps for t in STREAMS)
+    est = res["topics"]["/seca/rise/load_torque"]
+    lat = sorted((r - s) / 1e6 for r, s in zip(est["recv"], est["stamp"], strict=True))
+    obs = res["diag"].get("/seca/observer", {}).get("last", {})
+    pl = res["diag"].get("/seca/plant_sim", {}).get("last", {})
+    lost = sum(n - c for c in counts.values())
+    dropped = int(obs.get("dropped", -1)) + int(obs.get("samples_rejected", -1))
+    dt = max(t1 - t0, 1e-9)
+    print(f"soak {args.seconds:g} s at 1 kHz: {n} samples expected per stream; received "
+          + ", ".join(f"{t.rsplit('/seca/', 1)[-1]} {c}" for t, c in counts.items()))
+    print(f"lost {lost}, observer dropped+rejected {dropped}, resets "
+          f"{obs.get('observer_resets')}, stamps contiguous {contiguous}, same stamps on "
+          f"every stream {same}")
+    print(f"latency stamp->estimate: p50 {lat[len(lat) // 2]:.2f} ms, "
+          f"p99 {lat[int(0.99 * len(lat))]:.2f} ms; CPU observer "
+          f"{100 * (c_obs1 - c_obs0) / dt:.1f} %, plant_sim {100 * (c_pl1 - c_pl0) / dt:.1f} %; "
+          f"plant max burst {pl.get('max_burst')} samples, observer timer overruns "
+          f"{obs.get('timer_overruns')}")
+    ok = lost == 0 and dropped == 0 and contiguous and same
+    print("claim (0 lost, 0 dropped): " + ("met" if ok else "NOT met"))
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
