@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mcap.exceptions import EndOfFile
 from mcap.reader import NonSeekingReader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader as RosbagsReader
@@ -40,22 +39,36 @@ def _start_recorder(out: Path, env: dict[str, str], *params: str) -> subprocess.
 
 
 def _wait_line(proc: subprocess.Popen, needle: str, timeout: float) -> str:
-    """Read the process's output until a line contains ``needle`` (or fail at timeout)."""
+    """Read the process's output until a line contains ``needle`` (or fail at timeout).
+    Reads raw bytes from the pipe, so a partial line can never block past the deadline."""
+    import os
     import selectors
 
+    fd = proc.stdout.fileno()
     sel = selectors.DefaultSelector()
-    sel.register(proc.stdout, selectors.EVENT_READ)
+    sel.register(fd, selectors.EVENT_READ)
     deadline = time.monotonic() + timeout
-    seen = []
-    while time.monotonic() < deadline:
-        if sel.select(timeout=0.2):
-            line = proc.stdout.readline()
-            if not line:
+    buf = getattr(proc, "_pending", b"")
+    seen = b""
+    try:
+        while True:
+            while b"\n" in buf:
+                line, buf = buf.split(b"\n", 1)
+                seen += line + b"\n"
+                if needle.encode() in line:
+                    proc._pending = buf
+                    return line.decode(errors="replace")
+            left = deadline - time.monotonic()
+            if left <= 0 or not sel.select(timeout=min(left, 0.2)) and proc.poll() is not None:
                 break
-            seen.append(line)
-            if needle in line:
-                return line
-    raise AssertionError(f"no {needle!r} within {timeout} s; output: {''.join(seen)[-2000:]}")
+            if sel.select(timeout=0):
+                chunk = os.read(fd, 65536)
+                if not chunk:
+                    break
+                buf += chunk
+    finally:
+        sel.close()
+    raise AssertionError(f"no {needle!r} within {timeout} s; output: {seen.decode()[-2000:]}")
 
 
 def _publisher(env: dict[str, str], count: int, rate: float = 1000.0) -> subprocess.Popen:
@@ -64,7 +77,6 @@ def _publisher(env: dict[str, str], count: int, rate: float = 1000.0) -> subproc
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
-        text=True,
     )
 
 
@@ -98,7 +110,7 @@ def _mcap_positions(mcap: Path) -> list[float]:
             for _s, ch, _m, msg in reader.iter_decoded_messages(log_time_order=False):
                 if ch.topic == "/seca/motor/state":
                     out.append(msg.position[0])
-        except EndOfFile:  # the truncated tail ends the stream
+        except Exception:  # noqa: BLE001 - EndOfFile or a codec error at the cut tail
             pass
     return out
 

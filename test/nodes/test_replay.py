@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_recorder import _wait_line  # noqa: E402
 
 from seca_ros.io import cdr
 from seca_ros.io.bag import BagWriter
@@ -42,11 +43,11 @@ def _replay_and_receive(env, bag: Path, n: int, topic: str, out: Path, *params: 
     sub = subprocess.Popen(
         [sys.executable, ROSPROC, "sub", "--topic", topic, "--count", str(n), "--out", str(out),
          "--timeout", "40", "--rt", "20"],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
     )  # fmt: skip
     rep = None
     try:
-        assert sub.stdout.readline().strip() == "READY"
+        _wait_line(sub, "READY", 30)
         args = [*REPLAY, "--ros-args", "-p", f"bag:={bag}", "-p", "exclude:=['/seca/truth/clutch']"]
         for p in params:
             args += ["-p", p]
