@@ -223,7 +223,7 @@ class MotorSample:
     ``stamp_s`` the reconstructed controller sample time [s] (receive-time clock);
     ``position_rad`` the unwrapped motor-shaft angle; ``velocity_rad_s`` the position
     difference to the previous published sample over the counter difference × period
-    (0.0 for the first sample); ``voltage_v`` [V], ``current_a`` [A]; ``status`` the
+    (0.0 for the first sample of a stream); ``voltage_v`` [V], ``current_a`` [A]; ``status`` the
     Status byte (no fault bit, else the sample would not exist); ``encoder_count`` the
     raw int32 count of the frame; ``stamp_ns`` the stamp in integer ns, exact on the
     sample grid (``stamp_s`` is it in float seconds, ~0.2 µs resolution at epoch times).
@@ -327,6 +327,11 @@ class MotorFrameDecoder:
         self.counts: dict[str, int] = dict.fromkeys(
             ("frames",) + FRAME_BUCKETS + FAULT_REASONS + SAMPLE_COUNTS, 0)
         self.last_receive_time_s: float | None = None
+        # the encoder unwrap survives stream resets (bus outage, counter restart): the
+        # shaft cannot turn 2^31 counts (half a million revolutions) during one, and
+        # the observers see a continuous position
+        self._last_raw_count: int | None = None
+        self._last_count = 0
         self._reset_stream()
 
     # -- public -----------------------------------------------------------------
@@ -436,7 +441,8 @@ class MotorFrameDecoder:
         return sum(bin(s.seen).count("1") for s in self._pending.values())
 
     def reset_stream(self) -> list[MotorSample]:
-        """Forget the stream (counter, clock, last position); keep the counts.
+        """Forget the stream (counter, clock, velocity history); keep the counts and
+        the encoder unwrap.
 
         Returns the samples still complete in the window. The bridge calls it when
         it reconnects to a bus: frames before and after an outage belong to no common
@@ -456,9 +462,7 @@ class MotorFrameDecoder:
         self._resolved: dict[int, int] = {}  # resolved counter -> kinds seen
         self._resolved_order: deque[int] = deque()
         self._stale_streak = 0
-        self._last_seq: int | None = None   # last published sample
-        self._last_raw_count = 0
-        self._last_count = 0                # unwrapped
+        self._last_seq: int | None = None   # last published sample of this stream
         self._last_stamp_ns = 0
         self._anchor_seq: int | None = None
         self._anchor_time = 0.0
@@ -575,14 +579,17 @@ class MotorFrameDecoder:
         # integer ns: the grid stays exact however far from the anchor
         stamp_ns = self._anchor_ns + (seq - self._anchor_seq) * self._period_ns  # type: ignore[operator]
         last_seq = self._last_seq
-        if last_seq is None:
+        if self._last_raw_count is None:
+            d = 0
             count = raw_count
-            velocity = 0.0
+        else:
+            d = ((raw_count - self._last_raw_count - INT32_MIN) % INT32_SPAN) + INT32_MIN
+            count = self._last_count + d
+        if last_seq is None:
+            velocity = 0.0  # first sample of a stream: no counter difference to divide by
         else:
             gap = seq - last_seq
             counts["lost_samples"] += gap - 1
-            d = ((raw_count - self._last_raw_count - INT32_MIN) % INT32_SPAN) + INT32_MIN
-            count = self._last_count + d
             velocity = d * self._rad_per_count / (gap * period)
             floor = self._last_stamp_ns + gap * self._period_ns // 2
             if stamp_ns < floor:

@@ -229,13 +229,24 @@ def main(args: list[str] | None = None) -> int:
     executor = make_executor()
     executor.add_node(node)
     try:
-        executor.spin()
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def spin(executor, context=None) -> None:
+    """Spin until the context shuts down (SIGINT does that).
+
+    ``spin_once`` in a loop rather than ``spin()``: the EventsExecutor of the Jazzy
+    rclpy wheels (7.1.x) never fires timers from ``spin()``, only from ``spin_once``.
+    """
+    context = context or rclpy.get_default_context()
+    while context.ok():
+        executor.spin_once(timeout_sec=0.1)
 
 
 if __name__ == "__main__":

@@ -417,3 +417,13 @@ def test_decoder_throughput_floor():
             d.feed(*f)
         best = min(best, time.perf_counter() - t)
     assert len(frames) / best > 3 * 7400
+
+
+def test_reset_stream_keeps_the_encoder_unwrap():
+    # a bus outage while the count wraps: position continuous, velocity restarts at 0
+    offset = INT32_MAX - 400
+    d, s = decode(stream(100, offset=offset, step=5))
+    d.reset_stream()
+    _, s2 = decode(stream(100, offset=offset, step=5, k0=200, t0=130.0), d)
+    assert s2[0].encoder_count < 0 and s2[0].velocity_rad_s == 0.0
+    check_samples(s2, offset=offset, step=5, k0=200)
