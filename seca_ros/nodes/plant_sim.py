@@ -12,15 +12,17 @@ Pacing (``time_mode``):
   publishes the backlog in one burst; the 1000-deep reliable queues hold 1 s.
 - ``sim``: the plant owns the clock. It publishes ``/clock`` = the stamp of each
   sample before the sample, t0 = ``sim_start_s``, at ``speed`` × real time
-  (0: as fast as flow control allows). Flow control: after each ``flow_chunk``
-  samples it waits until every matched reliable subscriber has acknowledged
-  them (``Publisher.wait_for_all_acked``) before publishing more. Why acks and
-  not just a rate: an ack means the sample sits in the subscriber's queue, so
-  the writer can never be more than ``flow_chunk`` (100) samples ahead of a
-  subscriber, far below the 1000-deep queue, whatever the speed. What it
-  cannot cover is a subscriber *application* that stops taking samples for
-  longer than the remaining 900 samples; at 1 kHz-class callbacks (µs each,
-  EventsExecutor) that margin is a stall of ~0.1 s even at 10× speed.
+  (0: as fast as flow control allows). Flow control, closed on the consumer:
+  the plant subscribes to the observer's output ``flow_topic``
+  (``rise/load_torque``) and never publishes sample k before the estimate of
+  sample k − ``flow_window`` (500) has come back. So no subscriber queue (1000
+  deep; the recorder's 10,000) can overflow, whatever the speed and however
+  long the observer process stalls: the plant simply waits. Why not DDS acks
+  (``Publisher.wait_for_all_acked``): Fast DDS acknowledges only on its
+  heartbeat, every 3 s (measured: each wait took 2-3 s), and an ack says the
+  sample reached the reader's history, not that the application took it. With
+  no publisher on ``flow_topic`` (no observer running) the plant falls back to
+  pure rate pacing, with a WARN; then only the queue depth protects.
 
 Control (``control``): ``internal`` (the rig's own position controller) or
 ``external``: ``motor/voltage_cmd`` (std_msgs/Float64 [V]) applied with
@@ -49,6 +51,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+from seca_ros.io import cdr
 from seca_ros.nodes import common as c
 from seca_ros.params import ParamError
 from seca_ros.scenario.rig import RigSample, SimulatedRig
@@ -59,7 +62,8 @@ PARAMS = {
     "time_mode": ("wall", "wall: real time on the system clock; sim: publish /clock"),
     "speed": (1.0, "sim mode: multiple of real time; 0 = as fast as flow control allows"),
     "sim_start_s": (0.0, "sim mode: /clock and the stamp of sample 0 [s]"),
-    "flow_chunk": (100, "sim mode: samples published between waits for subscriber acks"),
+    "flow_topic": ("rise/load_torque", "sim mode: estimates that close the flow control loop"),
+    "flow_window": (500, "sim mode: most samples published ahead of the last estimate"),
     "control": ("internal", "internal: the rig's position controller; external: voltage_cmd"),
     "cmd_timeout_s": (0.05, "external mode: older command -> 0 V and ERROR [s]"),
     "min_subscribers": (1, "matched motor/state subscriptions to wait for before starting"),
@@ -72,8 +76,7 @@ PARAMS = {
     "diagnostics_period_s": (1.0, "period of /diagnostics [s]"),
 }
 TICK_S = 1e-3          # pacing timer period [s]
-ACK_WAIT_S = 0.05      # longest block of one tick waiting for acks [s]
-END_ACK_WAIT_S = 5.0   # longest wait for the last acks before exiting [s]
+END_ACK_WAIT_S = 5.0   # longest wait for the last acks before exiting [s] (3 s heartbeat)
 
 
 def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
@@ -93,8 +96,8 @@ class PlantSimNode(Node):
         for key in ("speed", "cmd_timeout_s", "wait_timeout_s", "start_delay_s"):
             if not (math.isfinite(cfg[key]) and cfg[key] >= 0.0):
                 raise ParamError(f"{key}: must be finite and non-negative, got {cfg[key]!r}")
-        if cfg["flow_chunk"] < 1:
-            raise ParamError(f"flow_chunk: must be at least 1, got {cfg['flow_chunk']!r}")
+        if cfg["flow_window"] < 1:
+            raise ParamError(f"flow_window: must be at least 1, got {cfg['flow_window']!r}")
         self.params = c.declare_core_params(self)
         self.scenario = get_scenario(cfg["scenario"], self.params)  # ValueError if unknown
         self.rig = SimulatedRig(self.scenario)
@@ -113,15 +116,19 @@ class PlantSimNode(Node):
         if self.external:
             self.create_subscription(Float64, c.TOPIC_VOLTAGE_CMD, self.on_cmd, c.COMMAND_QOS)
         self.can = self._open_can(cfg["can_interface"], cfg["can_channel"])
+        if self.sim and cfg["flow_topic"]:
+            self.create_subscription(WrenchStamped, cfg["flow_topic"], self.on_flow,
+                                     c.ESTIMATE_QOS, raw=True)
 
         self.state = "waiting"        # -> running -> done
         self.done = Future()
         self.exit_code = 0
         self.cmd_timeouts = 0         # samples run at 0 V for want of a fresh command
         self.cmd_age_s = math.inf
-        self.ack_waits = 0            # ticks that found the subscribers still behind
+        self.flow_waits = 0           # ticks held back by the flow control
+        self.flow_k = -1              # newest sample whose estimate came back
+        self.flow = False             # flow control active (sim mode, observer present)
         self.max_burst = 0            # most samples published in one tick
-        self._need_ack = False
         self._t_wait = time.monotonic()
         self._matched_at: float | None = None
         self._t_start = 0.0
@@ -152,6 +159,14 @@ class PlantSimNode(Node):
         self.diag.note_input()
         self.cmd = (float(msg.data), self._plant_time())
 
+    def on_flow(self, data: bytes) -> None:
+        """An estimate came back: its sample has been taken and processed downstream."""
+        try:
+            k = (cdr.header_stamp_ns(data) - self.t0_ns) // self.ts_ns
+        except cdr.CdrError:
+            return
+        self.flow_k = max(self.flow_k, k)
+
     def tick(self) -> None:
         """One pacing step: wait for subscribers, or publish every sample now due."""
         self.loop.tick()
@@ -165,14 +180,12 @@ class PlantSimNode(Node):
             return
         k = self.rig.k
         if self.sim:
-            if self._need_ack:
-                if not all(p.wait_for_all_acked(Duration(seconds=ACK_WAIT_S))
-                           for p in self.streams):
-                    self.ack_waits += 1
-                    return
-                self._need_ack = False
             due = self.rig.n_samples if self.cfg["speed"] == 0.0 else self._due()
-            due = min(due, k + self.cfg["flow_chunk"])
+            if self.flow:
+                limit = self.flow_k + 1 + self.cfg["flow_window"]
+                if due > limit:
+                    self.flow_waits += 1
+                    due = limit
         else:
             due = self._due()
         due = min(due, self.rig.n_samples)
@@ -180,8 +193,6 @@ class PlantSimNode(Node):
         for _ in range(n):
             self._publish_sample(self.rig.step(self._command()))
         self.max_burst = max(self.max_burst, n)
-        if self.sim and n > 0:
-            self._need_ack = True
         self.diag.processed = self.rig.k
 
     # -- the work -------------------------------------------------------------------------
@@ -255,6 +266,12 @@ class PlantSimNode(Node):
 
     def _start(self) -> None:
         self.state = "running"
+        if self.sim and self.cfg["flow_topic"]:
+            topic = self.resolve_topic_name(self.cfg["flow_topic"])
+            self.flow = self.count_publishers(topic) > 0
+            if not self.flow:
+                self.get_logger().warn(f"no publisher on {topic}: no flow control, rate pacing "
+                                       f"only (x{self.cfg['speed']:g})")
         self._t_start = time.monotonic()
         if self.sim:
             self.t0_ns = int(round(self.cfg["sim_start_s"] * c.NS_PER_S))
@@ -270,11 +287,11 @@ class PlantSimNode(Node):
         self.state = "done"
         self.diag.processed = self.rig.k
         self.get_logger().info(f"scenario done: {self.rig.k} samples published")
+        self.diag.publish()  # the final counts, now rather than at the next period
         if self.cfg["at_end"] == "exit":
             # the last samples must reach the subscribers before the writers go away
             for p in self.streams:
                 p.wait_for_all_acked(Duration(seconds=END_ACK_WAIT_S))
-            self.diag.publish()
             self.done.set_result(True)
 
     # -- diagnostics ----------------------------------------------------------------------
@@ -288,7 +305,8 @@ class PlantSimNode(Node):
         yield "truth_subscribers", truth
         yield "max_burst", self.max_burst
         if self.sim:
-            yield "ack_waits", self.ack_waits
+            yield "flow_control", self.flow
+            yield "flow_waits", self.flow_waits
         if self.external:
             yield "cmd_age_s", f"{self.cmd_age_s:.3f}"
             yield "cmd_timeouts", self.cmd_timeouts

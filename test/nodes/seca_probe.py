@@ -40,9 +40,13 @@ def main() -> int:
     ap.add_argument("--idle", type=float, default=0.0, help="stop after this long without data")
     ap.add_argument("--out", required=True)
     ap.add_argument("--diag", action="store_true")
+    ap.add_argument("--clock", action="store_true", help="count /clock messages, keep the last")
     ap.add_argument("--until-diag", default=None, help="stop once this status name was seen")
-    ap.add_argument("--ready-when-published", default="",
-                    help="TOPICS: print READY only once each has a publisher in the graph")
+    ap.add_argument(
+        "--ready-when-published",
+        default="",
+        help="TOPICS: print READY only once each has a publisher in the graph",
+    )
     ap.add_argument("--cmd", type=float, default=None, help="voltage_cmd value [V]")
     ap.add_argument("--cmd-for", type=float, default=0.5, help="publish it this long [s]")
     ap.add_argument(
@@ -103,6 +107,16 @@ def main() -> int:
 
         node.create_subscription(DiagnosticArray, c.TOPIC_DIAGNOSTICS, on_diag, c.DIAGNOSTICS_QOS)
 
+    if args.clock:
+        from rosgraph_msgs.msg import Clock
+
+        out["clock"] = {"count": 0, "last_ns": None}
+
+        def on_clock(msg: Clock) -> None:
+            out["clock"]["count"] += 1
+            out["clock"]["last_ns"] = c.stamp_to_ns(msg.clock)
+        node.create_subscription(Clock, c.TOPIC_CLOCK, on_clock, c.CLOCK_QOS)
+
     cmd_pub = None
     if args.cmd is not None:
         cmd_pub = node.create_publisher(Float64, "/seca/motor/voltage_cmd", c.COMMAND_QOS)
@@ -126,8 +140,9 @@ def main() -> int:
     wait_for = [t for t in args.ready_when_published.split(",") if t]
     if wait_for:
         # publishers known from discovery: the subscriptions match them right after
-        while (time.monotonic() - t_start < args.timeout
-               and not all(node.count_publishers(t) >= 1 for t in wait_for)):
+        while time.monotonic() - t_start < args.timeout and not all(
+            node.count_publishers(t) >= 1 for t in wait_for
+        ):
             executor.spin_until_future_complete(never, timeout_sec=0.05)
         executor.spin_until_future_complete(never, timeout_sec=0.3)
     print("READY", flush=True)

@@ -45,8 +45,9 @@ def processes(env: dict[str, str], tmp: Path, **cmds: list[str]):
         for name, cmd in cmds.items():
             log = open(tmp / f"{name}.log", "w")  # noqa: SIM115 - owned by the process
             is_probe = str(PROBE) in cmd
-            procs[name] = subprocess.Popen(cmd, env=env, stderr=log, text=True,
-                                           stdout=subprocess.PIPE if is_probe else log)
+            procs[name] = subprocess.Popen(
+                cmd, env=env, stderr=log, text=True, stdout=subprocess.PIPE if is_probe else log
+            )
             if is_probe:
                 ready, _, _ = select.select([procs[name].stdout], [], [], 60.0)
                 assert ready and procs[name].stdout.readline().strip() == "READY", name
@@ -160,6 +161,42 @@ def test_10s_at_1khz_across_processes_nothing_lost_bad_gain_refused(ros_env, tmp
     assert "gamma0=100.0" in diag["gains"]
     plant = res["diag"]["/seca/plant_sim"]["last"]
     assert int(plant["samples_published"]) == n
+    # the plant has gone: no input for longer than the 0.5 s timeout is an ERROR
+    obs = res["diag"]["/seca/observer"]
+    assert obs["levels"][-1] == ERROR and "no motor state" in obs["messages"][-1]
+
+
+def test_sim_time_faster_than_real_time_loses_nothing(ros_env, tmp_path):
+    """time_mode sim at full speed: /clock published, stamps exactly k Ts from 0, every
+    sample and estimate delivered (flow control on the observer's estimates)."""
+    n = 6000
+    out = tmp_path / "probe.json"
+    topics = [T.MOTOR_STATE, T.TRUTH_CLUTCH, *T.ESTIMATE_TOPICS]
+    with processes(
+        ros_env, tmp_path,
+        observer=node_cmd("observer", *FAST_DIAG),
+        probe=probe_cmd(out, "--topics", ",".join(topics), "--ready-when-published",
+                        ",".join(T.ESTIMATE_TOPICS), "--clock", "--diag", "--idle", "2.0",
+                        "--timeout", "60"),
+        plant=node_cmd("plant_sim", "-p", "time_mode:=sim", "-p", "speed:=0.0",
+                       "-p", f"scenario.duration:={n / 1000}", "-p", "at_end:=exit",
+                       "-p", "min_subscribers:=2", *FAST_DIAG),
+    ) as procs:
+        assert procs["plant"].wait(60) == 0, log_of(tmp_path, "plant")
+        assert procs["probe"].wait(30) == 0, log_of(tmp_path, "probe")
+    res = json.loads(out.read_text())
+    state = res["topics"][T.MOTOR_STATE]
+    assert state["stamp"] == [k * 1_000_000 for k in range(n)]
+    for topic in topics:
+        assert res["topics"][topic]["stamp"] == state["stamp"], topic
+    recv = res["topics"][T.RISE_LOAD]["recv"]
+    assert (recv[-1] - recv[0]) * 1e-9 < n / 1000                 # faster than real time
+    ref = offline(state["stamp"], state["v"])
+    np.testing.assert_allclose(np.array(res["topics"][T.PI_LOAD]["v"])[:, 0], ref["pi_load"],
+                               rtol=0, atol=1e-12)
+    assert res["clock"]["count"] > 0 and res["clock"]["last_ns"] == (n - 1) * 1_000_000
+    plant = res["diag"]["/seca/plant_sim"]["last"]
+    assert plant["flow_control"] == "True"
 
 
 def test_demo_nominal_bag_counts_and_live_equals_offline(ros_env, tmp_path):
@@ -291,9 +328,12 @@ def test_voltage_cmd_zero_order_hold_then_timeout_zero_volts_and_error(ros_env, 
     diag = res["diag"]["/seca/plant_sim"]
     levels, messages = diag["levels"], diag["messages"]
     fresh = [i for i, m in enumerate(messages) if levels[i] == OK and m.startswith("running")]
-    assert fresh, messages                    # OK while the commands came
-    stale = [i for i in range(fresh[-1], len(levels))
-             if levels[i] == ERROR and "voltage_cmd stale" in messages[i]]
-    assert stale, messages                    # then ERROR once they stopped
+    assert fresh, messages  # OK while the commands came
+    stale = [
+        i
+        for i in range(fresh[-1], len(levels))
+        if levels[i] == ERROR and "voltage_cmd stale" in messages[i]
+    ]
+    assert stale, messages  # then ERROR once they stopped
     assert int(diag["last"]["cmd_timeouts"]) > 1000
     assert diag["last"]["state"] == "done"
