@@ -25,9 +25,8 @@ from __future__ import annotations
 import math
 import struct
 from collections import deque
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import cantools
 
@@ -65,6 +64,19 @@ def _crc8_table(poly: int) -> tuple[int, ...]:
 
 #: CRC-8/SAE-J1850 (poly 0x1D, MSB first: the contract's "no reflection").
 CRC8_SAE_J1850_TABLE = _crc8_table(0x1D)
+# Two bytes per lookup for the decoder's hot path (64 KiB of ints, built once):
+# _CRC2[(crc ^ a) << 8 | b] is the CRC after bytes a, b.
+_CRC2 = tuple(CRC8_SAE_J1850_TABLE[CRC8_SAE_J1850_TABLE[x >> 8] ^ (x & 0xFF)]
+              for x in range(1 << 16))
+
+
+def _crc8_frame(d: bytes | bytearray) -> int:
+    """CRC-8/SAE-J1850 of bytes 0-6 of a frame, unrolled (the decoder's hot path)."""
+    t2 = _CRC2
+    c = t2[((0xFF ^ d[0]) << 8) | d[1]]
+    c = t2[((c ^ d[2]) << 8) | d[3]]
+    c = t2[((c ^ d[4]) << 8) | d[5]]
+    return CRC8_SAE_J1850_TABLE[c ^ d[6]] ^ 0xFF
 
 
 def crc8_sae_j1850(data: bytes | bytearray | memoryview) -> int:
@@ -215,8 +227,7 @@ def wrap_int32(value: int) -> int:
 # --------------------------------------------------------------------------- decoder
 
 
-@dataclass(frozen=True, slots=True)
-class MotorSample:
+class MotorSample(NamedTuple):
     """One controller sample built from an encoder and a voltage frame of one counter.
 
     ``seq`` is the unwrapped sample counter (the frames carry ``seq & 0xFF``);
@@ -323,6 +334,7 @@ class MotorFrameDecoder:
         self._rad_per_count = 2.0 * math.pi / self.counts_per_rev
         self._period_ns = round(self.sample_period_s * 1e9)
         self._enc_id = self.codec.encoder_id
+        self._fast = self.codec.fast
         self._volt_id = self.codec.voltage_id
         self.counts: dict[str, int] = dict.fromkeys(
             ("frames",) + FRAME_BUCKETS + FAULT_REASONS + SAMPLE_COUNTS, 0)
@@ -336,7 +348,7 @@ class MotorFrameDecoder:
 
     # -- public -----------------------------------------------------------------
     def feed(self, arbitration_id: int, data: bytes | bytearray, dlc: int,
-             is_extended: bool, receive_time_s: float, *,
+             is_extended: bool, receive_time_s: float,
              is_remote: bool = False, is_error: bool = False) -> list[MotorSample]:
         """Take one received frame; return the samples it completes (usually 0 or 1).
 
@@ -361,17 +373,16 @@ class MotorFrameDecoder:
         if dlc != FRAME_LENGTH or len(data) != FRAME_LENGTH:
             counts["wrong_length"] += 1
             return []
-        if kind == _ENC:
-            count, counter, status, crc = self.codec.decode_encoder(data)
-        else:
-            voltage, current, counter, status, crc = self.codec.decode_voltage(data)
-        table = CRC8_SAE_J1850_TABLE
-        c = 0xFF
-        for byte in data[:7]:
-            c = table[c ^ byte]
-        if c ^ 0xFF != crc:
+        if _crc8_frame(data) != data[7]:
             counts["bad_crc"] += 1
             return []
+        if kind == _ENC:
+            if self._fast:
+                count, counter, status, _, _ = _ENCODER_STRUCT.unpack(data)
+            else:
+                count, counter, status, _ = self.codec.decode_encoder(data)
+        else:
+            voltage, current, counter, status, _ = self.codec.decode_voltage(data)
         self.last_receive_time_s = receive_time_s
 
         seq = self._unwrap_counter(counter, receive_time_s)
@@ -413,7 +424,10 @@ class MotorFrameDecoder:
             slot.enc = (count, status)
         else:
             slot.volt = (voltage, current, status)
-        return self._release(self._newest)  # type: ignore[arg-type]
+        if slot.rejected or len(self._pending) > 1 or (
+                slot.enc is not None and slot.volt is not None):
+            return self._release(self._newest)  # type: ignore[arg-type]
+        return []  # the common case: first frame of a pair, nothing else waiting
 
     def _count_fault(self, status: int) -> None:
         counts = self.counts
@@ -425,8 +439,7 @@ class MotorFrameDecoder:
     def feed_message(self, msg: Any) -> list[MotorSample]:
         """:meth:`feed` for a ``can.Message`` (duck-typed: no python-can import here)."""
         return self.feed(msg.arbitration_id, msg.data, msg.dlc, msg.is_extended_id,
-                         msg.timestamp, is_remote=msg.is_remote_frame,
-                         is_error=msg.is_error_frame)
+                         msg.timestamp, msg.is_remote_frame, msg.is_error_frame)
 
     def flush(self) -> list[MotorSample]:
         """End of stream: release complete samples, count frames still waiting."""
