@@ -228,3 +228,15 @@ def test_can_decode_errors(tmp_path):
         _run([str(good), "--out", str(tmp_path / "b")])
     with pytest.raises(ValueError, match="DBC file not found"):
         _run([str(good), "--out", str(tmp_path / "c"), "--dbc", str(tmp_path / "no.dbc")])
+
+
+def test_seca_cli_one_line_errors(tmp_path, capsys):
+    from seca_ros.cli import main
+
+    assert main(["can-decode", str(tmp_path / "nope.blf")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"seca: error: no such CAN log: {tmp_path / 'nope.blf'}"]
+    log = tmp_path / "ok.log"
+    write_candump(log)
+    assert main(["can-decode", str(log), "--out", str(tmp_path / "bag")]) == 0
+    assert (tmp_path / "bag" / "metadata.yaml").is_file()
