@@ -337,3 +337,23 @@ def test_voltage_cmd_zero_order_hold_then_timeout_zero_volts_and_error(ros_env, 
     assert stale, messages  # then ERROR once they stopped
     assert int(diag["last"]["cmd_timeouts"]) > 1000
     assert diag["last"]["state"] == "done"
+
+
+def test_demo_errors_are_one_line_and_non_zero(ros_env, tmp_path, config_dir):
+    unknown = subprocess.run([sys.executable, "-m", "seca_ros.cli", "demo", "--scenario", "nope",
+                              "--out", str(tmp_path / "a")], env=ros_env, capture_output=True,
+                             text=True, timeout=60)
+    assert unknown.returncode == 2
+    assert unknown.stderr.strip().splitlines() == [unknown.stderr.strip()]
+    assert "unknown scenario 'nope'" in unknown.stderr
+    # a node that fails at start (here the recorder, on a bad value in its own section)
+    bad = tmp_path / "bad_recorder.yaml"
+    bad.write_text((config_dir / "seca_params.yaml").read_text()
+                   + "/**/recorder:\n  ros__parameters:\n    compression: bogus\n")
+    failed = subprocess.run([sys.executable, "-m", "seca_ros.cli", "demo", "--params", str(bad),
+                             "--out", str(tmp_path / "b")], env=ros_env, capture_output=True,
+                            text=True, timeout=90)
+    assert failed.returncode == 1
+    lines = failed.stderr.strip().splitlines()
+    assert len(lines) == 1 and "recorder exited with status 2" in lines[0], failed.stderr
+    assert "compression" in lines[0]
