@@ -150,7 +150,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=3, help="1 kHz repetitions (at least 1)")
     ap.add_argument("--seconds", type=float, default=8.0, help="feed time of the 1 kHz runs")
-    ap.add_argument("--sweep-seconds", type=float, default=4.0)
+    ap.add_argument("--sweep-seconds", type=float, default=4.0, help="0: no rate sweep")
+    ap.add_argument("--process-rate", type=float, default=1000.0,
+                    help="the observer's process_rate_hz (queue-draining timer) [Hz]")
     ap.add_argument("--feed", type=float, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.feed is not None:
@@ -158,7 +160,8 @@ def main() -> int:
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env = ros_env()
     observer = subprocess.Popen([sys.executable, "-m", "seca_ros.nodes.observer", "--ros-args",
-                                 "-p", "diagnostics_period_s:=0.25"], env=env,
+                                 "-p", "diagnostics_period_s:=0.25",
+                                 "-p", f"process_rate_hz:={args.process_rate}"], env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         time.sleep(3.0)  # imports and the numba cache
@@ -170,7 +173,7 @@ def main() -> int:
                 runs.append(r)
                 print(f"1 kHz run {i + 1}: {json.dumps(r)}", flush=True)
             sweep = []
-            for rate in RATES:
+            for rate in RATES if args.sweep_seconds > 0 else ():
                 before = runs[-1] if not sweep else sweep[-1]
                 r = one_run(env, observer.pid, rate, args.sweep_seconds, tmp)
                 # where a loss happened: the observer's input (in) or after it (processed)
@@ -186,7 +189,8 @@ def main() -> int:
     med = {k: statistics.median(r[k] for r in runs) for k in ("p50_ms", "p99_ms", "cpu_pct")}
     lossless = [r["rate"] for r in sweep if not (r["lost"] or r["dropped"] or r["rejected"])]
     total_lost = sum(r["lost"] for r in runs)
-    print(f"observer node at 1 kHz ({args.reps} x {args.seconds:g} s, medians): "
+    print(f"observer node at 1 kHz input, process_rate_hz {args.process_rate:g} "
+          f"({args.reps} x {args.seconds:g} s, medians): "
           f"latency stamp->estimate p50 {med['p50_ms']:.2f} ms, p99 {med['p99_ms']:.2f} ms, "
           f"CPU {med['cpu_pct']:.1f} %, lost {total_lost}")
     print(f"highest swept input rate with 0 lost/dropped: "
