@@ -13,10 +13,10 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo simulate test lint bench results clean
 
-$(STAMP): requirements.txt requirements-dev.txt setup.py package.xml
+$(STAMP): requirements.txt requirements-dev.txt constraints.txt setup.py package.xml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --upgrade pip
-	$(PY) -m pip install -r requirements-dev.txt
+	$(PY) -m pip install -c constraints.txt -r requirements-dev.txt
 	$(PY) -m pip install --no-deps -e .
 	touch $(STAMP)
 
