@@ -7,7 +7,7 @@ offline analyzer's batch path ends in, and publishes the four estimates stamped
 with their sample's stamp. Why a queue and a timer rather than estimating in the
 callback: the executor may deliver several samples per wake-up after a stall
 (PLATFORM_NOTES.md: single late ticks of 3-85 ms); the timer drains every
-backlog in one go, in arrival order, each sample exactly once.
+backlog in one go, sorted by stamp, each sample exactly once.
 
 The bank rejects non-finite values and stamps not after the previous one
 (duplicates, out of order), counted by reason; a stamp gap longer than
@@ -41,6 +41,10 @@ PARAMS = {
     "diagnostics_period_s": (1.0, "period of /diagnostics [s]"),
 }
 RUNTIME_GAINS = {f"observer.{g}": g for g in GAIN_NAMES}
+
+
+def _stamp(sample: tuple[int, float, float, float]) -> int:
+    return sample[0]
 
 
 class ObserverNode(Node):
@@ -86,14 +90,20 @@ class ObserverNode(Node):
         self.queue.append(sample)
 
     def process(self) -> None:
-        """Every queued sample through the bank, in arrival order, exactly once."""
+        """Every queued sample through the bank, in stamp order, exactly once."""
         self.loop.tick()
         q, bank, wrench = self.queue, self.bank, c.wrench_raw
         rise_load, pi_load = self.pubs["rise_load"], self.pubs["pi_load"]
         rise_clutch, pi_clutch = self.pubs["rise_clutch"], self.pubs["pi_clutch"]
         motor, clutch = c.FRAME_MOTOR, c.FRAME_CLUTCH
-        while q:
-            stamp_ns, theta, omega, u = q.popleft()
+        if not q:
+            self.diag.processed = bank.samples
+            return
+        # Stamp order within what has arrived since the last tick (a swapped pair is
+        # estimated, not dropped); a stamp older than one already estimated is dropped.
+        batch = sorted(q, key=_stamp) if len(q) > 1 else list(q)
+        q.clear()
+        for stamp_ns, theta, omega, u in batch:
             est = bank.update(stamp_ns, theta, omega, u)
             if est is None:
                 continue  # non-finite or not after the previous stamp: counted by the bank
