@@ -6,16 +6,16 @@ messages) and publishes message k at
 
     t_wall(k) = t_start + (log_time(k) - log_time(first) - start_offset) / rate
 
-where ``t_start`` is the moment every publisher has its subscribers (bounded by
-``wait_for_subscribers_s``). Pacing: ``time.sleep`` to ~1 ms before the target,
-then a busy-wait, because a plain sleep overshoots by 0.1-1 ms on these machines
-and at 1 kHz that is the whole budget (p99 |actual - scheduled| <= 1 ms is the
-target). The whole bag is loaded first so that no chunk decompression
-(milliseconds) happens between two scheduled messages. The loop runs in the
-main thread with no executor beside it: a second Python thread (an executor
-spinning) takes the GIL for up to its 5 ms switch interval, which measured as
-5-10 ms late bursts. Nothing needs spinning: publishers work without it and
-``/diagnostics`` is published from the loop.
+where ``t_start`` is the moment every publisher has ``min_subscribers`` matched
+subscriptions (bounded by ``wait_for_subscribers_s``). Pacing: ``time.sleep`` to
+~1 ms before the target, then a busy-wait, because a plain sleep overshoots by
+0.1-1 ms on these machines and at 1 kHz that is the whole budget (p99 |actual -
+scheduled| <= 1 ms is the target). The whole bag is loaded first so that no
+chunk decompression (milliseconds) happens between two scheduled messages. The
+loop runs in the main thread with no executor beside it: a second Python thread
+(an executor spinning) takes the GIL for up to its 5 ms switch interval, which
+measured as 5-10 ms late bursts. Nothing needs spinning: publishers work without
+it and ``/diagnostics`` is published from the loop.
 
 QoS per topic: reliability and durability from the bag's
 ``offered_qos_profiles`` (reliable, volatile where absent), keep-last 1000.
@@ -63,6 +63,7 @@ PARAMS: dict[str, tuple[Any, str]] = {
     "publish_clock": (False, "publish /clock from the bag's log time"),
     "clock_rate_hz": (100.0, "highest /clock rate [Hz]"),
     "wait_for_subscribers_s": (5.0, "longest wait for every topic to have a subscriber [s]"),
+    "min_subscribers": (1, "matched subscriptions each topic waits for (observer + recorder: 2)"),
     "queue_depth": (1000, "keep-last depth of each publisher [messages]"),
     "realtime_priority": (0, "SCHED_FIFO priority 1-99 for the pacing loop; 0: normal"),
 }
@@ -126,8 +127,8 @@ class Replay(Node):
         for key in ("start_offset_s", "wait_for_subscribers_s"):
             if p[key] < 0:
                 raise ParamError(f"{key}: {p[key]!r} must be >= 0")
-        if not p["clock_rate_hz"] > 0 or not p["queue_depth"] > 0:
-            raise ParamError("clock_rate_hz and queue_depth must be positive")
+        if not p["clock_rate_hz"] > 0 or not p["queue_depth"] > 0 or not p["min_subscribers"] > 0:
+            raise ParamError("clock_rate_hz, queue_depth and min_subscribers must be positive")
         self.params = p
         try:
             reader = BagReader(p["bag"])
@@ -179,11 +180,13 @@ class Replay(Node):
     def _wait_for_subscribers(self) -> None:
         deadline = time.monotonic() + self.params["wait_for_subscribers_s"]
         pubs = list(self._pubs.values())
+        need = int(self.params["min_subscribers"])
         while rclpy.ok() and time.monotonic() < deadline:
-            if all(pub.get_subscription_count() > 0 for pub in pubs):
+            if all(pub.get_subscription_count() >= need for pub in pubs):
                 return
             time.sleep(0.01)
-        missing = [t for t, pub in self._pubs.items() if pub.get_subscription_count() == 0]
+        missing = [f"{t} ({pub.get_subscription_count()}/{need})"
+                   for t, pub in self._pubs.items() if pub.get_subscription_count() < need]
         if missing:
             self.get_logger().warning(f"starting without subscribers on {', '.join(missing)}")
 
