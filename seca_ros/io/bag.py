@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import errno
 import heapq
+import itertools
 import os
 import struct
 import time
@@ -37,6 +38,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from seca_ros import __version__
@@ -62,6 +64,7 @@ _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
 _REC = struct.Struct("<BQ")  # opcode, record length
 _MSG = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_MSG_RECORD = struct.Struct("<BQHIQQ")  # a whole Message record header: opcode .. publish time
 _CHUNK = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed crc
 _FOOTER = struct.Struct("<QQI")
 
@@ -239,6 +242,84 @@ class _CountingFile:
         self.raw.close()
 
 
+class _FastMessageIndex(MessageIndex):
+    """A MessageIndex written with one ``struct.pack`` (mcap's: two calls per message)."""
+
+    def write(self, stream: Any) -> None:
+        n = len(self.records)
+        stream.start_record(OP_MESSAGE_INDEX)
+        stream.write(struct.pack(f"<HI{2 * n}Q", self.channel_id, 16 * n,
+                                 *itertools.chain.from_iterable(self.records)))  # fmt: skip
+        stream.finish_record()
+
+
+class _FastWriter(Writer):
+    """``mcap.Writer`` whose :meth:`add_message` appends a message to the open chunk
+    as one packed header plus the payload.
+
+    Why: ``mcap``'s own path builds a ``Message`` object and writes it with eight
+    small writes and a seek back to patch the length: :meth:`BagWriter.write` took
+    about 10 µs a message with it, 3-4 µs with this one (the recorder process: about
+    25 -> 19 µs of CPU a message at 30-40k msgs/s, bench/bench_recorder.py). Same
+    bytes, same message index, same statistics (a test compares the files byte for
+    byte). It reaches into the writer's private state (mcap 1.x);
+    :data:`_WRITER_CLASS` falls back to the plain writer when that is not there.
+    """
+
+    def add_message(
+        self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0
+    ) -> None:
+        st = self._Writer__statistics
+        cb = self._Writer__chunk_builder
+        if st.message_count == 0 or log_time < st.message_start_time:
+            st.message_start_time = log_time
+        if log_time > st.message_end_time:
+            st.message_end_time = log_time
+        st.channel_message_counts[channel_id] += 1
+        st.message_count += 1
+        if cb.num_messages == 0 or log_time < cb.message_start_time:
+            cb.message_start_time = log_time
+        if log_time > cb.message_end_time:
+            cb.message_end_time = log_time
+        index = cb.message_indices.get(channel_id)
+        if index is None:
+            index = cb.message_indices[channel_id] = _FastMessageIndex(channel_id, [])
+        buf = cb.record_writer._buffer
+        offset = buf.tell()
+        index.records.append((log_time, offset))
+        cb.num_messages += 1
+        buf.write(
+            _MSG_RECORD.pack(
+                OP_MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time
+            )
+        )
+        buf.write(data)
+        if offset + 31 + len(data) > self._Writer__chunk_size:
+            self._Writer__maybe_finalize_chunk()
+
+
+def _fast_writer_works() -> bool:
+    """Whether this ``mcap`` has the private state :class:`_FastWriter` relies on."""
+    import io
+
+    try:
+        w = _FastWriter(io.BytesIO(), chunk_size=1 << 20, compression=CompressionType.NONE)
+        cb = w._Writer__chunk_builder
+        w._Writer__statistics.channel_message_counts  # noqa: B018 - attribute probes
+        w._Writer__maybe_finalize_chunk  # noqa: B018
+        return (
+            w._Writer__chunk_size == 1 << 20
+            and hasattr(cb.record_writer._buffer, "tell")
+            and isinstance(cb.message_indices, dict)
+            and cb.num_messages == 0
+        )
+    except (AttributeError, TypeError):
+        return False
+
+
+_WRITER_CLASS = _FastWriter if _fast_writer_works() else Writer
+
+
 def _default_opener(path: Path) -> Any:
     return open(path, "xb", buffering=0)
 
@@ -313,7 +394,7 @@ class BagWriter:
         name = f"{self.path.name}_{len(self.files)}.mcap"
         file_path = self.path / name
         stream = _CountingFile(self._opener(file_path), file_path)
-        writer = Writer(
+        writer = _WRITER_CLASS(
             stream, chunk_size=self.chunk_size, compression=_COMPRESSION[self.compression]
         )
         stats = _FileStats(name)
@@ -421,17 +502,30 @@ class BagWriter:
             self._write_metadata()
             f = self._open_next()
         seq = self._sequence[topic] = self._sequence[topic] + 1
-        self._guard(
-            f.writer.add_message,
-            f.channels[topic],
-            log_time_ns,
-            data,
-            log_time_ns if publish_time_ns is None else publish_time_ns,
-            seq & 0xFFFFFFFF,
-        )
+        try:  # _guard inlined: this is the per-message path
+            f.writer.add_message(
+                f.channels[topic],
+                log_time_ns,
+                data,
+                log_time_ns if publish_time_ns is None else publish_time_ns,
+                seq & 0xFFFFFFFF,
+            )
+        except BagWriteError as exc:
+            self._failed = exc
+            self.errors += 1
+            raise
+        except OSError as exc:
+            self._failed = BagWriteError(f"cannot write bag {self.path}: {exc}")
+            self.errors += 1
+            raise self._failed from exc
         info.count += 1
         self.topic_bytes[topic] += len(data)
-        f.stats.add(log_time_ns)
+        stats = f.stats
+        stats.count += 1
+        if stats.start_ns is None or log_time_ns < stats.start_ns:
+            stats.start_ns = log_time_ns
+        if stats.end_ns is None or log_time_ns > stats.end_ns:
+            stats.end_ns = log_time_ns
         if self._split_bytes is not None and f.stream.count >= self._split_bytes:
             self._split_due = True  # rotate at the next message: no empty trailing file
         if time.monotonic() - self._last_flush >= self.flush_period_s:

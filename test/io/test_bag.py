@@ -339,3 +339,38 @@ def test_seca_reindex_command_errors(tmp_path):
     )
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "does not exist" in proc.stderr
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd"])
+def test_fast_writer_writes_the_same_bytes_as_mcap(compression):
+    """The recorder's per-message fast path (:class:`_FastWriter`) produces exactly the
+    file ``mcap.Writer`` produces: chunks, message indexes, statistics, summary."""
+    import io
+    import random
+
+    from mcap.writer import Writer
+
+    from seca_ros.io import bag as bagmod
+
+    assert bagmod._WRITER_CLASS is bagmod._FastWriter, "mcap changed: fast path disabled"
+    rng = random.Random(7)
+    msgs = []
+    for k in range(5000):
+        t = T0 + k * MS + rng.randrange(-3 * MS, 3 * MS)  # log times out of order
+        data = bytes(rng.randrange(256) for _ in range(rng.randrange(0, 120)))
+        msgs.append((rng.randrange(3), t, data, t - 5000, k & 0xFFFF))
+
+    def write(cls) -> bytes:
+        out = io.BytesIO()
+        w = cls(out, chunk_size=16_384, compression=bagmod._COMPRESSION[compression])
+        w.start("ros2", "test")
+        sid = w.register_schema(JS, "ros2msg", full_definition(JS).encode())
+        chans = [w.register_channel(f"/t{i}", "cdr", sid, {"k": str(i)}) for i in range(3)]
+        for i, (c, t, data, pub, seq) in enumerate(msgs):
+            w.add_message(chans[c], t, data, pub, seq)
+            if i == 2500:
+                w.flush()
+        w.finish()
+        return out.getvalue()
+
+    assert write(bagmod._FastWriter) == write(Writer)
