@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import statistics
 import subprocess
 import sys
@@ -26,10 +25,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from seca_ros.procs import cpu_seconds as cpu_s
+from seca_ros.procs import stop_process as stop
+
 REPO = Path(__file__).resolve().parent.parent
 PROBE = REPO / "test" / "nodes" / "seca_probe.py"
 RATES = (1000, 2000, 5000, 10000, 20000)
-CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
 def ros_env() -> dict[str, str]:
@@ -80,22 +81,6 @@ def feed(rate: float, seconds: float) -> int:
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
-
-
-def cpu_s(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / CLK_TCK
-
-
-def stop(p: subprocess.Popen) -> None:
-    for sig, wait in ((signal.SIGINT, 10.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-        if p.poll() is not None:
-            return
-        p.send_signal(sig)
-        try:
-            p.wait(wait)
-        except subprocess.TimeoutExpired:
-            continue
 
 
 def percentile(xs: list[float], q: float) -> float:

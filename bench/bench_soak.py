@@ -16,35 +16,20 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from seca_ros.procs import cpu_seconds as cpu_s
+from seca_ros.procs import stop_process as stop
+
 REPO = Path(__file__).resolve().parent.parent
 PROBE = REPO / "test" / "nodes" / "seca_probe.py"
 STREAMS = ("/seca/motor/state", "/seca/truth/load_torque", "/seca/truth/clutch",
            "/seca/rise/load_torque", "/seca/pi/load_torque", "/seca/rise/clutch",
            "/seca/pi/clutch")
-CLK_TCK = os.sysconf("SC_CLK_TCK")
-
-
-def cpu_s(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / CLK_TCK
-
-
-def stop(p: subprocess.Popen) -> None:
-    for sig, wait in ((signal.SIGINT, 10.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-        if p.poll() is not None:
-            return
-        p.send_signal(sig)
-        try:
-            p.wait(wait)
-        except subprocess.TimeoutExpired:
-            continue
 
 
 def main() -> int:

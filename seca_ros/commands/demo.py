@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -27,6 +26,7 @@ import numpy as np
 
 from seca_ros import topics as T
 from seca_ros.params import default_params_file, load_params
+from seca_ros.procs import stop_process
 from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
 
 HELP = "run plant_sim, observer and recorder as ROS processes and report the live estimates"
@@ -87,17 +87,7 @@ class Processes:
 
     def stop(self, name: str) -> int | None:
         """SIGINT, bounded wait, then SIGTERM, then SIGKILL; returns the exit status."""
-        p = self.procs[name]
-        for sig, wait in ((signal.SIGINT, STOP_TIMEOUT_S), (signal.SIGTERM, 5.0),
-                          (signal.SIGKILL, 5.0)):
-            if p.poll() is not None:
-                break
-            p.send_signal(sig)
-            try:
-                p.wait(wait)
-            except subprocess.TimeoutExpired:
-                continue
-        return p.poll()
+        return stop_process(self.procs[name], STOP_TIMEOUT_S)
 
     def stop_all(self) -> dict[str, int | None]:
         codes = {name: self.stop(name) for name in reversed(list(self.procs))}

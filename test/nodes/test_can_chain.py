@@ -20,12 +20,10 @@ for the tolerances).
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
 import select
-import signal
 import subprocess
 import sys
 import time
@@ -36,6 +34,7 @@ import pytest
 
 from seca_ros.estimation.bank import EstimatorBank
 from seca_ros.params import load_params
+from seca_ros.procs import stop_process
 
 pytestmark = pytest.mark.ros
 
@@ -72,14 +71,8 @@ MEAN_WINDOW = 50               # samples (50 ms)
 
 
 def stop(p: subprocess.Popen) -> int | None:
-    """SIGINT, then SIGTERM, then SIGKILL, each with a bounded wait."""
-    for sig, wait in ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
-        if p.poll() is not None:
-            break
-        p.send_signal(sig)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            p.wait(wait)
-    return p.poll()
+    return stop_process(p, 5.0, 3.0, 3.0)
+
 
 
 def wait_line(p: subprocess.Popen, expect: str, timeout: float) -> bool:

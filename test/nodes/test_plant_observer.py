@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import json
 import select
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -23,6 +22,7 @@ from seca_ros.io.bag import BagReader
 from seca_ros.io.cdr import decode_joint_state, decode_wrench_stamped
 from seca_ros.nodes.common import ERROR, OK
 from seca_ros.params import load_params
+from seca_ros.procs import stop_process as stop
 
 HERE = Path(__file__).resolve().parent
 PROBE = HERE / "seca_probe.py"
@@ -56,15 +56,6 @@ def processes(env: dict[str, str], tmp: Path, **cmds: list[str]):
         for p in procs.values():
             stop(p)
 
-
-def stop(p: subprocess.Popen) -> int | None:
-    for sig, wait in ((signal.SIGINT, 10.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-        if p.poll() is not None:
-            break
-        p.send_signal(sig)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            p.wait(wait)
-    return p.poll()
 
 
 def log_of(tmp: Path, name: str) -> str:

@@ -15,9 +15,7 @@ Every process runs with the ``ros_env`` environment and is ended in ``finally``
 
 from __future__ import annotations
 
-import contextlib
 import re
-import signal
 import subprocess
 import sys
 import time
@@ -30,6 +28,7 @@ from seca_ros import topics as T
 from seca_ros.estimation.bank import EstimatorBank
 from seca_ros.io.session import read_run
 from seca_ros.params import load_params
+from seca_ros.procs import stop_process as stop
 
 pytestmark = pytest.mark.ros
 
@@ -53,16 +52,6 @@ def node_cmd(name: str, *ros_args: str) -> list[str]:
     exe = [str(script)] if script.is_file() else [sys.executable, "-m", f"seca_ros.nodes.{name}"]
     return [*exe, "--ros-args", *ros_args]
 
-
-def stop(p: subprocess.Popen) -> int | None:
-    """SIGINT, then SIGTERM, then SIGKILL, each with a bounded wait; the exit status."""
-    for sig, wait in ((signal.SIGINT, 10.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-        if p.poll() is not None:
-            break
-        p.send_signal(sig)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            p.wait(wait)
-    return p.poll()
 
 
 def demo_out(env: dict[str, str], tmp_path_factory) -> Path:
