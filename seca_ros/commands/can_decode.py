@@ -10,6 +10,7 @@ import argparse
 import shutil
 from pathlib import Path
 
+from seca_ros import topics as T
 from seca_ros.cli import CommandError
 from seca_ros.io import can_diag
 from seca_ros.io.can_codec import MotorCodec, MotorFrameDecoder
@@ -18,12 +19,12 @@ from seca_ros.io.can_source import LOG_SUFFIXES, read_log
 HELP = ("decode a CAN log (candump .log, Vector .asc, .blf) into a bag with "
         "/seca/motor/state")
 
-MOTOR_STATE = "/seca/motor/state"
-DIAGNOSTICS = "/diagnostics"
-JOINT_STATE = "sensor_msgs/msg/JointState"
-DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
-MOTOR_JOINT = ("seca_motor",)
-MOTOR_FRAME = "seca_motor"
+MOTOR_STATE = T.MOTOR_STATE
+DIAGNOSTICS = T.DIAGNOSTICS
+JOINT_STATE = T.JOINT_STATE
+DIAGNOSTIC_ARRAY = T.DIAGNOSTIC_ARRAY
+MOTOR_JOINT = (T.MOTOR_JOINT,)
+MOTOR_FRAME = T.MOTOR_FRAME
 STATUS_NAME = "seca can-decode: CAN motor frames"
 
 

@@ -35,15 +35,17 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
+from seca_ros import topics as T
 from seca_ros.io import can_diag
 from seca_ros.io.can_codec import MotorCodec, MotorFrameDecoder, MotorSample
 from seca_ros.io.can_source import BusReader, BusStatus, listen_only_supported, open_bus
 
-MOTOR_STATE_TOPIC = "motor/state"  # relative: /seca/motor/state in the default namespace
-DIAGNOSTICS_TOPIC = "/diagnostics"
-MOTOR_JOINT = "seca_motor"
-MOTOR_FRAME = "seca_motor"
 DEFAULT_NAMESPACE = "/seca"
+# relative: /seca/motor/state in the default namespace, moved by __ns
+MOTOR_STATE_TOPIC = T.MOTOR_STATE.removeprefix(DEFAULT_NAMESPACE + "/")
+DIAGNOSTICS_TOPIC = T.DIAGNOSTICS
+MOTOR_JOINT = T.MOTOR_JOINT
+MOTOR_FRAME = T.MOTOR_FRAME
 
 
 @dataclass(frozen=True)
