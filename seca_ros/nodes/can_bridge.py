@@ -187,7 +187,7 @@ class CanBridge(Node):
         else:
             level, message = can_diag.OK, "ok"
         values = [("input_rate_hz", f"{rate:.1f}"),
-                  ("last_input_age_s", "" if age is None else f"{age:.3f}")]
+                  ("last_input_age_s", "inf" if age is None else f"{age:.3f}")]
         values += can_diag.decoder_values(counts)
         values += [("bus_state", bus.state), ("bus_errors", str(bus.bus_errors)),
                    ("bus_error_frames", str(bus.error_frames)),

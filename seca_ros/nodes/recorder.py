@@ -226,7 +226,9 @@ class Recorder(Node):
             except BagWriteError as exc:
                 self._fail(exc)
                 return
-            diag_holder.diagnostics.samples_in += 1
+            diag = diag_holder.diagnostics
+            diag.note_input()          # count and age of the last input on /diagnostics
+            diag.processed += 1        # written to the bag
 
         return on_message
 
