@@ -170,7 +170,7 @@ def test_theorem1_bound_exceeds_k1_on_nominal():
     _, run, _, _ = simulate("nominal")
     p = load_params()
     th = theorem1_check(run.t, run.tau_load, p.plant, p.observer.rise_k1)
-    assert 1.0e4 < th["rho1_raw"] < 3.0e4
+    assert th["rho1_raw"] > 1.0e4 and th["rho1_raw"] < 3.0e4
     assert th["rho2_raw"] > th["rho2_band"] > 1.0e5
     assert not th["satisfied_raw"] and not th["satisfied_band"]
 
