@@ -5,7 +5,8 @@ Python's float formatting costs about 1 µs a value here, so a 10-minute bag
 with 15 significant digits, positional where that is short (``0.00123``,
 ``199.5``), scientific otherwise (``-1.23456789012345e-7``),
 enough to keep 1e-12 comparisons meaningful; NaN becomes an empty field (no
-truth); ``±inf`` is written as ``inf``/``-inf``; exact zeros as ``0``.
+truth); ``±inf`` is written as ``inf``/``-inf``; exact zeros as ``0``. The kernel
+releases the GIL, so the report renders its figure while the CSV is formatted.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ _WIDTH = _DIGITS + 26              # sign, up to 20 leading zeros or 'e-308', ',
 _POW10 = np.array([float(f"1e{k}") for k in range(309)])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _emit(buf: np.ndarray, pos: int, x: float, digits: np.ndarray, pow10: np.ndarray) -> int:
     if np.isnan(x):
         return pos
@@ -103,7 +104,7 @@ def _emit(buf: np.ndarray, pos: int, x: float, digits: np.ndarray, pow10: np.nda
     return pos
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _format(data: np.ndarray, buf: np.ndarray, pow10: np.ndarray) -> int:
     digits = np.empty(_DIGITS, np.uint8)
     pos = 0

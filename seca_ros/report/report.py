@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -98,8 +99,11 @@ def write_report(out_dir: str | Path, series: EstimateSeries, meta: ReportMeta,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     metrics = compute_metrics(series, meta)
-    write_csv(out / "estimates.csv", series)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    write_plot(out / "estimates.png", series, meta,
-               title or f"SECA load- and clutch-torque estimates ({meta.scenario or 'bag'})")
+    # The CSV formatter runs without the GIL: format it beside the figure.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        csv_done = pool.submit(write_csv, out / "estimates.csv", series)
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        write_plot(out / "estimates.png", series, meta,
+                   title or f"SECA load- and clutch-torque estimates ({meta.scenario or 'bag'})")
+        csv_done.result()
     return metrics
