@@ -443,14 +443,16 @@ class BagWriter:
             raise self._failed
         try:
             return fn(*args)
-        except BagWriteError as exc:
-            self._failed = exc
-            self.errors += 1
-            raise
-        except OSError as exc:
-            self._failed = BagWriteError(f"cannot write bag {self.path}: {exc}")
-            self.errors += 1
-            raise self._failed from exc
+        except (BagWriteError, OSError) as exc:
+            raise self._record_failure(exc) from exc
+
+    def _record_failure(self, exc: Exception) -> BagWriteError:
+        """Remember the first write failure (every later call raises it) and count it."""
+        if not isinstance(exc, BagWriteError):
+            exc = BagWriteError(f"cannot write bag {self.path}: {exc}")
+        self._failed = exc
+        self.errors += 1
+        return exc
 
     # -- API
     def add_topic(self, topic: str, msgtype: str, qos_yaml: str | None = None) -> None:
@@ -510,14 +512,8 @@ class BagWriter:
                 log_time_ns if publish_time_ns is None else publish_time_ns,
                 seq & 0xFFFFFFFF,
             )
-        except BagWriteError as exc:
-            self._failed = exc
-            self.errors += 1
-            raise
-        except OSError as exc:
-            self._failed = BagWriteError(f"cannot write bag {self.path}: {exc}")
-            self.errors += 1
-            raise self._failed from exc
+        except (BagWriteError, OSError) as exc:  # inline, not _guard: the per-message path
+            raise self._record_failure(exc) from exc
         info.count += 1
         self.topic_bytes[topic] += len(data)
         stats = f.stats

@@ -126,6 +126,20 @@ def one_line(exc: BaseException) -> str:
     return text.splitlines()[0] if text else type(exc).__name__
 
 
+def teardown(executor: Any, *nodes: Node | None) -> None:
+    """Shut the executor down, destroy the nodes, shut rclpy down; each step tolerant
+    of a context that is already gone."""
+    if executor is not None:
+        try:
+            executor.shutdown()
+        except Exception:  # noqa: BLE001 - context already gone
+            pass
+    for node in nodes:
+        if node is not None:
+            node.destroy_node()
+    rclpy.try_shutdown()
+
+
 def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
              prog: str | None = None) -> int:
     """``main()`` of every node: init, construct, spin, destroy, shutdown.
@@ -175,14 +189,7 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     except ExternalShutdownException:
         code = 0
     finally:
-        if executor is not None:
-            try:
-                executor.shutdown()
-            except Exception:  # noqa: BLE001 - context already gone
-                pass
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        teardown(executor, node)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return code

@@ -136,15 +136,7 @@ def main() -> int:
         print("SUMMARY " + json.dumps(summary), flush=True)
         code = 0 if drained else 3
     finally:
-        if executor is not None:
-            try:
-                executor.shutdown()
-            except Exception:  # noqa: BLE001 - context already gone
-                pass
-        for node in (plant, bridge):
-            if node is not None:
-                node.destroy_node()
-        rclpy.try_shutdown()
+        c.teardown(executor, plant, bridge)
     return code
 
 
