@@ -10,7 +10,7 @@ value. SI units throughout (REP-103).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -20,14 +20,21 @@ POSITIVE = "positive"
 NONNEGATIVE = "nonnegative"
 INTEGER = "integer"
 CHOICE = "choice"
+FLOAT_LIST = "float_list"   # a non-empty list of finite numbers
+TEXT = "text"               # any string (e.g. a file path; may be empty)
 
 
 class ParamError(ValueError):
     """A bad parameter value; ``str()`` is a one-line message naming the key."""
 
 
-def _f(rule: str = POSITIVE, choices: tuple[str, ...] = ()) -> Any:
-    return field(metadata={"rule": rule, "choices": choices})
+def _f(rule: str = POSITIVE, choices: tuple[str, ...] = (), default: Any = MISSING) -> Any:
+    if default is MISSING:
+        return field(metadata={"rule": rule, "choices": choices})
+    if isinstance(default, list):
+        return field(default_factory=lambda: tuple(default),
+                     metadata={"rule": rule, "choices": choices})
+    return field(default=default, metadata={"rule": rule, "choices": choices})
 
 
 @dataclass(frozen=True)
@@ -139,6 +146,40 @@ class SimulationParams:
     internal_rate_hz: float = _f()
 
 
+@dataclass(frozen=True)
+class FusionParams:
+    """Fused clutch-torque estimator of SECA_MODEL.md §7 (beyond the paper).
+
+    Every field has a default, so parameter files without a ``fusion`` group stay valid.
+    Thresholds are in units of the measured noise of the load estimate, not absolute.
+    """
+
+    # Contact gate: opens when the load estimate rises gate_sigma standard deviations of
+    # its own free-motion noise above the free-motion level, for gate_samples samples.
+    gate_sigma: float = _f(default=6.0)
+    gate_samples: int = _f(INTEGER, default=5)
+    # Time constant of the free-motion level and noise estimate [s].
+    free_tau_s: float = _f(default=0.1)
+    # Low-pass time constant of the plate speed estimate ωm/Ng for the plate friction [s].
+    plate_speed_tau_s: float = _f(default=0.01)
+    # Touch-point fit: the load rise over this much plate travel after the gate opens [m].
+    # Long enough that the observer's response to the contact kink (a few 1/(K0+1))
+    # averages out; a third of the reference rig's engagement travel.
+    fit_travel: float = _f(default=5.0e-4)
+    fit_min_samples: int = _f(INTEGER, default=20)
+    # A learned kiss point further than this from the current one needs a second
+    # engagement that agrees with it (one bad engagement cannot move it) [m].
+    kiss_jump: float = _f(default=5.0e-5)
+    # μ̂ = T̂c / (Rc F̂n) only where F̂n is at least this [N].
+    mu_min_force: float = _f(default=1000.0)
+    # Pack characteristic: "linear" (plant.kp) or "table" (force over penetration).
+    pack_model: str = _f(CHOICE, ("linear", "table"), default="linear")
+    pack_travel: tuple = _f(FLOAT_LIST, default=[0.0, 1.0e-3])       # [m], increasing
+    pack_force: tuple = _f(FLOAT_LIST, default=[0.0, 5000.0])        # [N]
+    # Where the observer node keeps the learned kiss point ("" = no persistence).
+    state_file: str = _f(TEXT, default="")
+
+
 GROUPS: dict[str, type] = {
     "plant": PlantParams,
     "sensor": SensorParams,
@@ -146,6 +187,7 @@ GROUPS: dict[str, type] = {
     "observer": ObserverParams,
     "scenario": ScenarioParams,
     "simulation": SimulationParams,
+    "fusion": FusionParams,
 }
 
 
@@ -157,6 +199,7 @@ class SecaParams:
     observer: ObserverParams
     scenario: ScenarioParams
     simulation: SimulationParams
+    fusion: FusionParams = field(default_factory=FusionParams)
 
     def with_group(self, group: str, **changes: Any) -> SecaParams:
         """A copy with some values of one group changed, validated again."""
@@ -178,7 +221,8 @@ class SecaParams:
         for group in GROUPS:
             obj = getattr(self, group)
             for f in fields(obj):
-                out[f"{group}.{f.name}"] = getattr(obj, f.name)
+                v = getattr(obj, f.name)
+                out[f"{group}.{f.name}"] = list(v) if isinstance(v, tuple) else v
         return out
 
 
@@ -201,7 +245,15 @@ def default_params_file() -> Path:
     return default_config_dir() / "seca_params.yaml"
 
 
-def _coerce(key: str, rule: str, value: Any, choices: tuple[str, ...] = ()) -> float | int | str:
+def _coerce(key: str, rule: str, value: Any, choices: tuple[str, ...] = ()) -> Any:
+    if rule == TEXT:
+        if not isinstance(value, str):
+            raise ParamError(f"{key}: expected a string, got {value!r}")
+        return value
+    if rule == FLOAT_LIST:
+        if not isinstance(value, (list, tuple)) or not value:
+            raise ParamError(f"{key}: expected a non-empty list of numbers, got {value!r}")
+        return tuple(_coerce(f"{key}[{i}]", NONNEGATIVE, v) for i, v in enumerate(value))
     if rule == CHOICE:
         if value not in choices:
             raise ParamError(f"{key}: expected one of {', '.join(choices)}, got {value!r}")
@@ -232,6 +284,8 @@ def _build_group(group: str, cls: type, raw: Any) -> Any:
     values = {}
     for name, f in known.items():
         if name not in raw:
+            if f.default is not MISSING or f.default_factory is not MISSING:
+                continue                      # optional: the dataclass default
             raise ParamError(f"{group}.{name}: missing")
         values[name] = _coerce(f"{group}.{name}", f.metadata["rule"], raw[name],
                                f.metadata["choices"])
@@ -262,6 +316,17 @@ def validate(params: SecaParams) -> None:
     if not 0.0 < sc.t_contact < sc.t_engaged <= sc.duration:
         raise ParamError(f"scenario.t_engaged: need 0 < t_contact < t_engaged <= duration, got "
                          f"{sc.t_contact!r}, {sc.t_engaged!r}, {sc.duration!r}")
+    fu = params.fusion
+    if fu.pack_model == "table":
+        xs, fs = fu.pack_travel, fu.pack_force
+        if len(xs) != len(fs) or len(xs) < 2:
+            raise ParamError(f"fusion.pack_force: needs as many values as fusion.pack_travel "
+                             f"(at least 2), got {len(fs)} and {len(xs)}")
+        if any(b <= a for a, b in zip(xs, xs[1:])) or any(b < a for a, b in zip(fs, fs[1:])):
+            raise ParamError(f"fusion.pack_travel: must increase and fusion.pack_force must "
+                             f"not decrease, got {list(xs)!r} / {list(fs)!r}")
+        if fs[1] <= fs[0]:
+            raise ParamError(f"fusion.pack_force: the first segment must rise, got {list(fs)!r}")
     if params.simulation.internal_rate_hz * params.sensor.sample_period < 1.0 - 1e-9:
         raise ParamError(f"simulation.internal_rate_hz: {params.simulation.internal_rate_hz!r} "
                          f"is below the sample rate")
@@ -277,6 +342,10 @@ def params_from_dict(section: dict[str, Any]) -> SecaParams:
     groups = {}
     for group, cls in GROUPS.items():
         if group not in section:
+            if all(f.default is not MISSING or f.default_factory is not MISSING
+                   for f in fields(cls)):
+                groups[group] = cls()           # an optional group: all defaults
+                continue
             raise ParamError(f"{group}: missing parameter group")
         groups[group] = _build_group(group, cls, section[group])
     params = SecaParams(**groups)

@@ -9,6 +9,7 @@ stamped t0 + k Ts sees exactly the dt of an offline run stamped k Ts.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,6 +26,24 @@ from seca_ros.estimation.observers import (
     rise_step,
     static_friction,
 )
+from seca_ros.estimation.fusion import (
+    F_ACCEPTED,
+    F_ENG,
+    F_KISS,
+    F_LEARNED,
+    F_REJECTED,
+    U_EVENT,
+    U_FN,
+    U_GATE,
+    U_KISS,
+    U_MU,
+    U_SIZE,
+    U_TC,
+    fusion_step,
+    initial_state,
+    pack_fusion,
+    reset_dynamics,
+)
 from seca_ros.params import ObserverParams, ParamError, SecaParams
 
 # Gains vector of the kernel.
@@ -33,18 +52,25 @@ FRICTION_MODELS = ("static", "lugre")
 # Status of one sample.
 OK, REJECT_NONFINITE, REJECT_ORDER, OK_AFTER_RESET = 0, 1, 2, 3
 STATUS_REASONS = {REJECT_NONFINITE: "nonfinite", REJECT_ORDER: "out_of_order"}
-# Output vector: τ̂L, T̂c, F̂n for RISE then PI.
+# Output vector: τ̂L, T̂c, F̂n for RISE then PI (the paper's map (12)), then the fused
+# estimator: its τ̂L, T̂c, F̂n, μ̂ (NaN where undefined), x̂kiss, gate, fit event.
 O_RISE_LOAD, O_RISE_TC, O_RISE_FN, O_PI_LOAD, O_PI_TC, O_PI_FN = range(6)
+O_FU_LOAD = 6
+O_FU = 7                     # fusion_step's outputs start here (U_* offsets)
+N_OUT = O_FU + U_SIZE
 
 
 @njit(cache=True)
 def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns: np.ndarray,
-              g: np.ndarray, m: np.ndarray, stamp_ns: int, theta: float, x2: float, u: float,
-              out: np.ndarray) -> int:
-    """One sample through both observers. Rejected samples leave every state as it was.
+              g: np.ndarray, m: np.ndarray, st_fu_rise: np.ndarray, st_fu_fr: np.ndarray,
+              st_fu: np.ndarray, fg: np.ndarray, px: np.ndarray, pf: np.ndarray,
+              stamp_ns: int, theta: float, x2: float, u: float, out: np.ndarray) -> int:
+    """One sample through all three estimators. Rejected samples leave every state as it was.
 
-    Both observers see the same friction torque of the nominal model: the paper's
-    static Tf(ω) (default), or the LuGre model with memory (``friction_model: lugre``).
+    RISE and PI see the same friction torque of the nominal model: the paper's static
+    Tf(ω) (default), or the LuGre model with memory (``friction_model: lugre``). The
+    fused estimator has its own RISE observer, always with the friction with memory
+    (SECA_MODEL.md §7: a standstill bias of τ̂L costs 570 times as much in T̂c).
     """
     if not (np.isfinite(theta) and np.isfinite(x2) and np.isfinite(u)):
         return REJECT_NONFINITE
@@ -57,9 +83,14 @@ def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns
             st_pi[:] = 0.0
             st_rise[:] = 0.0
             st_fr[:] = 0.0
+            st_fu_rise[:] = 0.0
+            st_fu_fr[:] = 0.0
+            reset_dynamics(st_fu)
             status = OK_AFTER_RESET
     else:
         dt = 0.0
+    # The fused estimator restarts after a gap exactly as at the first sample.
+    dt_fu = 0.0 if status == OK_AFTER_RESET else dt
     last_ns[0] = stamp_ns
     last_ns[1] = 1
     if g[G_LUGRE] != 0.0:
@@ -76,18 +107,25 @@ def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns
     out[O_PI_LOAD] = tau_pi
     out[O_PI_TC] = g[G_TC] * tau_pi
     out[O_PI_FN] = g[G_FN] * tau_pi
+    tf_fu = lugre_friction(st_fu_fr, dt_fu, x2, m)
+    d_fu = rise_step(st_fu_rise, g[G_KS], g[G_ALPHA], g[G_K1], 1.0, dt_fu, x2, u, tf_fu, m)
+    tau_fu = -m[M_J] * d_fu
+    out[O_FU_LOAD] = tau_fu
+    fusion_step(st_fu, fg, px, pf, dt_fu, theta, x2, tau_fu, out[O_FU:])
     return status
 
 
 @njit(cache=True)
 def bank_run(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns: np.ndarray,
-             g: np.ndarray, m: np.ndarray, stamps_ns: np.ndarray, theta: np.ndarray,
-             x2: np.ndarray, u: np.ndarray, out: np.ndarray, status: np.ndarray) -> None:
+             g: np.ndarray, m: np.ndarray, st_fu_rise: np.ndarray, st_fu_fr: np.ndarray,
+             st_fu: np.ndarray, fg: np.ndarray, px: np.ndarray, pf: np.ndarray,
+             stamps_ns: np.ndarray, theta: np.ndarray, x2: np.ndarray, u: np.ndarray,
+             out: np.ndarray, status: np.ndarray) -> None:
     """bank_step over arrays; rejected rows of ``out`` are NaN."""
-    row = np.empty(6)
+    row = np.empty(out.shape[1])
     for k in range(len(stamps_ns)):
-        s = bank_step(st_pi, st_rise, st_fr, last_ns, g, m, stamps_ns[k], theta[k], x2[k], u[k],
-                      row)
+        s = bank_step(st_pi, st_rise, st_fr, last_ns, g, m, st_fu_rise, st_fu_fr, st_fu, fg,
+                      px, pf, stamps_ns[k], theta[k], x2[k], u[k], row)
         status[k] = s
         if s == OK or s == OK_AFTER_RESET:
             out[k, :] = row
@@ -97,7 +135,9 @@ def bank_run(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns:
 
 @dataclass(frozen=True)
 class Estimates:
-    """Load torque τ̂L [N m], clutch torque T̂c [N m] and normal force F̂n [N] of both."""
+    """Load torque τ̂L [N m], clutch torque T̂c [N m] and normal force F̂n [N] of RISE and PI
+    (the paper's map (12)) and of the fused estimator (SECA_MODEL.md §7), μ̂ (NaN where
+    undefined) and the kiss point x̂kiss [m] of plate travel."""
 
     rise_load: float
     rise_clutch: float
@@ -106,6 +146,13 @@ class Estimates:
     pi_clutch: float
     pi_normal_force: float
     reset: bool = False
+    fused_load: float = math.nan
+    fused_clutch: float = math.nan
+    fused_normal_force: float = math.nan
+    mu_hat: float = math.nan
+    kiss_point: float = math.nan
+    gate_open: bool = False
+    kiss_changed: bool = False
 
 
 @dataclass
@@ -120,15 +167,24 @@ class BatchResult:
     pi_normal_force: np.ndarray
     status: np.ndarray
     counts: dict[str, int] = field(default_factory=dict)
+    fused_load: np.ndarray | None = None
+    fused_clutch: np.ndarray | None = None
+    fused_normal_force: np.ndarray | None = None
+    mu_hat: np.ndarray | None = None
+    kiss_hat: np.ndarray | None = None
+    gate: np.ndarray | None = None
+    fit_event: np.ndarray | None = None
 
 
 GAIN_NAMES = ("gamma0", "rise_ks", "rise_alpha", "rise_k1", "gap_reset")
 
 
 class EstimatorBank:
-    """RISE and PI on the nominal model, one shared input check and clock."""
+    """RISE and PI on the nominal model and the fused estimator, one shared input check
+    and clock. ``kiss`` starts the fused estimator from a learned kiss point [m]."""
 
-    def __init__(self, params: SecaParams, literal_eq24: bool = False):
+    def __init__(self, params: SecaParams, literal_eq24: bool = False,
+                 kiss: float | None = None):
         self.params = params
         self._m = pack_model(params.plant)
         self._g = np.zeros(9)
@@ -139,8 +195,12 @@ class EstimatorBank:
         self._st_pi = np.zeros(PI_STATE)
         self._st_rise = np.zeros(RISE_STATE)
         self._st_fr = np.zeros(1)
+        self._st_fu_rise = np.zeros(RISE_STATE)
+        self._st_fu_fr = np.zeros(1)
+        self._fg, self._px, self._pf = pack_fusion(params)
+        self._st_fu = initial_state(self._fg, kiss)
         self._last = np.zeros(2, dtype=np.int64)
-        self._row = np.zeros(6)
+        self._row = np.zeros(N_OUT)
         self.samples = 0
         self.resets = 0
         self.rejected: dict[str, int] = {r: 0 for r in STATUS_REASONS.values()}
@@ -165,12 +225,37 @@ class EstimatorBank:
 
         self._apply_gains(replace(self.gains, **{k: float(v) for k, v in gains.items()}))
 
+    # -- fused estimator -----------------------------------------------------
+    @property
+    def kiss_point(self) -> float:
+        """The fused estimator's current kiss point x̂kiss [m] of plate travel."""
+        return float(self._st_fu[F_KISS])
+
+    @property
+    def kiss_learned(self) -> bool:
+        """True once a kiss point was learned (or loaded from a state file)."""
+        return bool(self._st_fu[F_LEARNED])
+
+    @property
+    def engagements(self) -> int:
+        """Contact-gate openings seen so far."""
+        return int(self._st_fu[F_ENG])
+
+    @property
+    def kiss_fits(self) -> tuple[int, int]:
+        """(accepted, rejected) touch-point fits so far."""
+        return int(self._st_fu[F_ACCEPTED]), int(self._st_fu[F_REJECTED])
+
     # -- per sample ----------------------------------------------------------
     def reset(self) -> None:
-        """Forget the observer states; the next sample starts them again."""
+        """Forget the observer states; the next sample starts them again. What the
+        fused estimator learned (kiss point, engagements) is kept."""
         self._st_pi[:] = 0.0
         self._st_rise[:] = 0.0
         self._st_fr[:] = 0.0
+        self._st_fu_rise[:] = 0.0
+        self._st_fu_fr[:] = 0.0
+        reset_dynamics(self._st_fu)
         self._last[:] = 0
 
     def update(self, stamp_ns: int, theta_m: float, omega_m: float,
@@ -180,30 +265,35 @@ class EstimatorBank:
         Returns None for a rejected sample (non-finite value, stamp not after the
         previous one), counted in :attr:`rejected`; the observers are unchanged.
         """
+        kiss_before = self._st_fu[F_KISS]
         s = bank_step(self._st_pi, self._st_rise, self._st_fr, self._last, self._g, self._m,
-                      int(stamp_ns),
-                      float(theta_m), float(omega_m), float(u_volts), self._row)
+                      self._st_fu_rise, self._st_fu_fr, self._st_fu, self._fg, self._px,
+                      self._pf, int(stamp_ns), float(theta_m), float(omega_m), float(u_volts),
+                      self._row)
         if s == REJECT_NONFINITE or s == REJECT_ORDER:
             self.rejected[STATUS_REASONS[s]] += 1
             return None
         self.samples += 1
         if s == OK_AFTER_RESET:
             self.resets += 1
-        r = self._row
-        return Estimates(float(r[0]), float(r[1]), float(r[2]), float(r[3]), float(r[4]),
-                         float(r[5]), s == OK_AFTER_RESET)
+        r = self._row.tolist()
+        return Estimates(r[0], r[1], r[2], r[3], r[4], r[5], s == OK_AFTER_RESET,
+                         r[O_FU_LOAD], r[O_FU + U_TC], r[O_FU + U_FN], r[O_FU + U_MU],
+                         r[O_FU + U_KISS], r[O_FU + U_GATE] != 0.0,
+                         r[O_FU + U_KISS] != kiss_before)
 
     # -- offline -------------------------------------------------------------
     def run_batch(self, stamps_ns: np.ndarray, theta_m: np.ndarray, omega_m: np.ndarray,
                   u_volts: np.ndarray) -> BatchResult:
         """All samples in one compiled loop, continuing from the current state."""
         n = len(stamps_ns)
-        out = np.empty((n, 6))
+        out = np.empty((n, N_OUT))
         status = np.empty(n, dtype=np.int8)
         # C-contiguous and writeable: one compiled signature (a read-only view of a
         # decoded buffer would make numba compile a second one).
         req = ("C", "W")
         bank_run(self._st_pi, self._st_rise, self._st_fr, self._last, self._g, self._m,
+                 self._st_fu_rise, self._st_fu_fr, self._st_fu, self._fg, self._px, self._pf,
                  np.require(stamps_ns, np.int64, req), np.require(theta_m, np.float64, req),
                  np.require(omega_m, np.float64, req), np.require(u_volts, np.float64, req),
                  out, status)
@@ -215,5 +305,8 @@ class EstimatorBank:
         self.samples += n - sum(counts.values())
         self.resets += n_reset
         counts["resets"] = n_reset
-        return BatchResult(out[:, 0].copy(), out[:, 1].copy(), out[:, 2].copy(),
-                           out[:, 3].copy(), out[:, 4].copy(), out[:, 5].copy(), status, counts)
+        col = [out[:, i].copy() for i in range(N_OUT)]
+        return BatchResult(col[0], col[1], col[2], col[3], col[4], col[5], status, counts,
+                           col[O_FU_LOAD], col[O_FU + U_TC], col[O_FU + U_FN],
+                           col[O_FU + U_MU], col[O_FU + U_KISS], col[O_FU + U_GATE],
+                           col[O_FU + U_EVENT])

@@ -1,0 +1,265 @@
+"""Fused clutch-torque estimator of SECA_MODEL.md §7 (beyond the paper): normal force
+from position, clutch torque and μ from the plate balance, the kiss point learned from
+the load estimate's rise. Neither μ nor the kiss point has to be known.
+
+Per sample, from the measured motor angle θm and the load estimate τ̂L of the fused
+estimator's own RISE observer (friction with memory, so no standstill bias reaches T̂c):
+
+    θ̂a = θm/Ng − Ng τ̂L/ka                     link compliance (4), Ta = Ng τL
+    x̂p = β θ̂a                                 plate travel (8)
+    F̂n = kp max(0, x̂p − x̂kiss)               pack (9), or a force-over-travel table
+    T̂c = β F̂n − Ng τ̂L + T̂fa                  plate balance (10) without Ja ω̇a
+    μ̂  = T̂c / (Rc F̂n)                        where F̂n ≥ fusion.mu_min_force
+
+T̂fa is the nominal plate LuGre (5) driven by the low-passed plate speed ωm/Ng: it is
+what the link carries in free motion, so the free-motion load level is T̂fa/Ng.
+
+Contact gate. The residual r = τ̂L − T̂fa/Ng − b (b: slow mean of the residual while the
+clutch is open, i.e. what the friction model misses) is noise around 0 in free motion
+and rises linearly with travel once the disks touch: Ta = ξ(μ) kp (xp − xkiss) + Tfa.
+The gate opens when r exceeds gate_sigma times its own free-motion standard deviation
+(never less than the RISE chatter step K1 Ts J̄m) for gate_samples samples, and closes
+when r falls below half that for as many samples. While it is closed, T̂c = F̂n = 0.
+
+Touch-point learning. From the opening sample, the pairs (x̂p, r) over the next
+fusion.fit_travel of plate travel are fitted by least squares (running sums, no
+buffer): r = s (x̂p − x̂kiss) ⇒ x̂kiss = −c/s for the line r = s x̂p + c, i.e. the rise
+extrapolated back to the free-motion level. The slope s = ξ(μ) kp/Ng is neither needed
+nor assumed, only checked against the range the configured μ and pack allow. The
+first good fit is taken; later ones move x̂kiss when within fusion.kiss_jump of it, or
+when two in a row agree with each other (one bad engagement cannot move it). A gap
+reset during the fit discards it.
+
+The kernel is numba-compiled and called by the same bank step live and offline.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from seca_ros.params import SecaParams
+
+# Configuration vector.
+(FG_BETA, FG_NG, FG_KA, FG_RC, FG_FCA, FG_FSA, FG_WAS, FG_S0A, FG_S2A, FG_SIGMA, FG_FLOOR,
+ FG_NGATE, FG_FREE_TAU, FG_WA_TAU, FG_FIT_TRAVEL, FG_FIT_MIN, FG_JUMP, FG_MU_MIN_F,
+ FG_SLOPE_MIN, FG_SLOPE_MAX, FG_KISS0) = range(21)
+FG_SIZE = 21
+
+# State vector.
+(F_KISS, F_LEARNED, F_PENDING, F_HAS_PENDING, F_B, F_VAR, F_NFREE, F_GATE, F_NABOVE,
+ F_NBELOW, F_WA, F_ZA, F_FIT, F_X0, F_SX, F_SY, F_SXX, F_SXY, F_N, F_ENG, F_THR,
+ F_ACCEPTED, F_REJECTED, F_LAST_KISS_FIT, F_YF, F_TAU_PREV, F_TWIST, F_SLOPE) = range(28)
+F_SIZE = 28
+
+# Outputs written by fusion_step.
+U_TC, U_FN, U_MU, U_KISS, U_GATE, U_EVENT = range(6)
+U_SIZE = 6
+# Event codes (U_EVENT): a fit ended this sample.
+EV_NONE, EV_KISS_ACCEPTED, EV_KISS_PENDING, EV_FIT_REJECTED = 0, 1, 2, 3
+
+
+def pack_fusion(params: SecaParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(configuration vector, pack travel table [m], pack force table [N]).
+
+    The linear pack is the two-point table (0, 0), (1 mm, kp · 1 mm), extrapolated.
+    """
+    pl, fu, ob = params.plant, params.fusion, params.observer
+    if fu.pack_model == "table":
+        px = np.array(fu.pack_travel, dtype=np.float64)
+        pf = np.array(fu.pack_force, dtype=np.float64)
+    else:
+        px = np.array([0.0, 1.0e-3])
+        pf = np.array([0.0, pl.kp * 1.0e-3])
+    k_first = (pf[1] - pf[0]) / (px[1] - px[0])          # initial pack stiffness [N/m]
+    g = np.zeros(FG_SIZE)
+    g[FG_BETA], g[FG_NG], g[FG_KA], g[FG_RC] = pl.beta, pl.Ng, pl.ka, pl.Rc
+    g[FG_FCA], g[FG_FSA], g[FG_WAS] = pl.fca, pl.fsa, pl.omega_as
+    g[FG_S0A], g[FG_S2A] = pl.sigma0a, pl.sigma2a
+    g[FG_SIGMA] = fu.gate_sigma
+    # The sign term of (27) steps d̂ by K1 Ts a sample: the load estimate's noise is
+    # never below half that step, whatever the data say.
+    g[FG_FLOOR] = 0.5 * ob.rise_k1 * params.sensor.sample_period * pl.J_bar
+    g[FG_NGATE] = fu.gate_samples
+    g[FG_FREE_TAU], g[FG_WA_TAU] = fu.free_tau_s, fu.plate_speed_tau_s
+    g[FG_FIT_TRAVEL], g[FG_FIT_MIN], g[FG_JUMP] = fu.fit_travel, fu.fit_min_samples, fu.kiss_jump
+    g[FG_MU_MIN_F] = fu.mu_min_force
+    # Slope of the load rise over travel, s = ξ(μ) k / Ng, over the configured μ range,
+    # with a factor 2 either way for the pack stiffness (a fit outside is not a contact).
+    g[FG_SLOPE_MIN] = 0.5 * pl.xi(pl.mu_max) * k_first / pl.Ng
+    g[FG_SLOPE_MAX] = 2.0 * pl.xi(pl.mu_min) * k_first / pl.Ng
+    g[FG_KISS0] = pl.x_kiss
+    return g, px, pf
+
+
+def initial_state(g: np.ndarray, kiss: float | None = None) -> np.ndarray:
+    """Fresh state; ``kiss`` a learned kiss point to start from (else the configured)."""
+    s = np.zeros(F_SIZE)
+    s[F_KISS] = g[FG_KISS0] if kiss is None else kiss
+    s[F_LEARNED] = 0.0 if kiss is None else 1.0
+    s[F_VAR] = g[FG_FLOOR] ** 2
+    return s
+
+
+@njit(cache=True)
+def pack_force(pen: float, px: np.ndarray, pf: np.ndarray) -> float:
+    """Pack force [N] at penetration ``pen`` [m]: the table, linear beyond its ends."""
+    if pen <= 0.0:
+        return 0.0
+    n = len(px)
+    if pen >= px[n - 1]:
+        k = (pf[n - 1] - pf[n - 2]) / (px[n - 1] - px[n - 2])
+        return pf[n - 1] + k * (pen - px[n - 1])
+    i = 1
+    while px[i] < pen:
+        i += 1
+    w = (pen - px[i - 1]) / (px[i] - px[i - 1])
+    return pf[i - 1] + w * (pf[i] - pf[i - 1])
+
+
+@njit(cache=True)
+def reset_dynamics(s: np.ndarray) -> None:
+    """After a gap: the observer restarts, so the gate, the fit and the noise statistics
+    do too; what was learned (kiss point, engagements) is kept."""
+    s[F_B] = 0.0
+    s[F_NFREE] = 0.0
+    s[F_GATE] = 0.0
+    s[F_NABOVE] = 0.0
+    s[F_NBELOW] = 0.0
+    s[F_WA] = 0.0
+    s[F_ZA] = 0.0
+    s[F_TWIST] = 0.0
+    s[F_FIT] = 0.0
+    s[F_YF] = 0.0
+
+
+@njit(cache=True)
+def _finish_fit(s: np.ndarray, g: np.ndarray) -> int:
+    """Kiss point from the running least-squares sums; returns the event code."""
+    s[F_FIT] = 0.0
+    n = s[F_N]
+    det = n * s[F_SXX] - s[F_SX] * s[F_SX]
+    if n < g[FG_FIT_MIN] or det <= 0.0:
+        s[F_REJECTED] += 1.0
+        return EV_FIT_REJECTED
+    slope = (n * s[F_SXY] - s[F_SX] * s[F_SY]) / det
+    s[F_SLOPE] = slope
+    if not (g[FG_SLOPE_MIN] <= slope <= g[FG_SLOPE_MAX]):
+        s[F_REJECTED] += 1.0
+        return EV_FIT_REJECTED
+    icpt = (s[F_SY] - slope * s[F_SX]) / n
+    kiss = s[F_X0] - icpt / slope          # x was centred on the opening point
+    s[F_LAST_KISS_FIT] = kiss
+    if s[F_LEARNED] == 0.0 or abs(kiss - s[F_KISS]) <= g[FG_JUMP] or (
+            s[F_HAS_PENDING] != 0.0 and abs(kiss - s[F_PENDING]) <= g[FG_JUMP]):
+        s[F_KISS] = kiss
+        s[F_LEARNED] = 1.0
+        s[F_HAS_PENDING] = 0.0
+        s[F_ACCEPTED] += 1.0
+        return EV_KISS_ACCEPTED
+    s[F_PENDING] = kiss
+    s[F_HAS_PENDING] = 1.0
+    return EV_KISS_PENDING
+
+
+@njit(cache=True)
+def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt: float,
+                theta: float, x2: float, tau: float, out: np.ndarray) -> None:
+    """One accepted sample: θm [rad], ωm [rad/s], τ̂L [N m] of the fused observer."""
+    ng = g[FG_NG]
+    # Plate speed ω̂a: ωm/Ng low-passed (the link twist rate and the quantization of ωm
+    # would otherwise make the plate friction flip sign sample by sample).
+    if dt > 0.0:
+        a = dt / (g[FG_WA_TAU] + dt)
+        s[F_WA] += a * (x2 / ng - s[F_WA])
+    wa = s[F_WA]
+    # The plate is slower than ωm/Ng by the twist rate of the link, Ng τ̇L/ka (≈ 40 %
+    # during engagement): it enters the viscous term, low-passed alike. The bristle
+    # state keeps ωm/Ng, whose sign is robust at rest.
+    if dt > 0.0:
+        rate = ng * (tau - s[F_TAU_PREV]) / (g[FG_KA] * dt)
+        s[F_TWIST] += a * (rate - s[F_TWIST])
+    s[F_TAU_PREV] = tau
+    # Plate LuGre (5) with memory: exact bristle step for frozen ω̂a (as the plant does).
+    if dt > 0.0 and wa != 0.0:
+        r_ = wa / g[FG_WAS]
+        ga = (g[FG_FCA] + (g[FG_FSA] - g[FG_FCA]) * math.exp(-r_ * r_)) / g[FG_S0A]
+        zss = ga if wa > 0.0 else -ga
+        s[F_ZA] = zss + (s[F_ZA] - zss) * math.exp(-abs(wa) * dt / ga)
+    tfa = g[FG_S0A] * s[F_ZA] + g[FG_S2A] * (wa - s[F_TWIST])
+    # Plate travel from position through the link compliance (4), (8).
+    xp = g[FG_BETA] * (theta / ng - ng * tau / g[FG_KA])
+    resid = tau - tfa / ng
+    event = EV_NONE
+    y = resid - s[F_B]
+    # The gate looks at the residual low-passed over gate_samples samples: RISE's
+    # chatter and the speed quantization are white-ish, a contact is a steady rise.
+    if dt > 0.0:
+        s[F_YF] += (y - s[F_YF]) / g[FG_NGATE]
+    else:
+        s[F_YF] = 0.0
+    yf = s[F_YF]
+    if s[F_GATE] == 0.0:
+        # Clutch open: track the free-motion level and the noise of the low-passed
+        # residual, from inliers only (a rise must not be learned as the free level).
+        n_free = g[FG_FREE_TAU] / dt if dt > 0.0 else 1.0
+        s[F_NFREE] += 1.0
+        w = 1.0 / min(s[F_NFREE], max(n_free, 1.0))
+        thr = g[FG_SIGMA] * max(math.sqrt(s[F_VAR]), g[FG_FLOOR])
+        s[F_THR] = thr
+        warm = dt > 0.0 and s[F_NFREE] >= n_free
+        if not warm or abs(yf) < 0.5 * thr:
+            s[F_B] += w * y
+            s[F_VAR] += w * (yf * yf - s[F_VAR])
+        if warm and yf > thr:
+            s[F_GATE] = 1.0
+            s[F_NBELOW] = 0.0
+            s[F_ENG] += 1.0
+            # Fit from here, against the free level frozen now.
+            s[F_FIT] = 1.0
+            s[F_X0] = xp
+            s[F_SX] = 0.0
+            s[F_SY] = 0.0
+            s[F_SXX] = 0.0
+            s[F_SXY] = 0.0
+            s[F_N] = 0.0
+    if s[F_GATE] != 0.0:
+        if s[F_FIT] != 0.0:
+            # Centre x on the opening point: the sums stay well conditioned.
+            xc = xp - s[F_X0]
+            s[F_SX] += xc
+            s[F_SY] += y
+            s[F_SXX] += xc * xc
+            s[F_SXY] += xc * y
+            s[F_N] += 1.0
+            if xc >= g[FG_FIT_TRAVEL]:
+                event = _finish_fit(s, g)
+        if yf < 0.5 * s[F_THR]:
+            s[F_NBELOW] += 1.0
+        else:
+            s[F_NBELOW] = 0.0
+        if s[F_NBELOW] >= g[FG_NGATE]:
+            # Clutch open again. A fit the plate travel did not complete (a short
+            # engagement) is still used if it covered half the travel.
+            if s[F_FIT] != 0.0 and s[F_SX] / max(s[F_N], 1.0) >= 0.25 * g[FG_FIT_TRAVEL]:
+                event = _finish_fit(s, g)
+            s[F_GATE] = 0.0
+            s[F_NABOVE] = 0.0
+            s[F_FIT] = 0.0
+    if s[F_GATE] != 0.0:
+        fn = pack_force(xp - s[F_KISS], px, pf)
+        tc = g[FG_BETA] * fn - ng * tau + tfa
+        if tc < 0.0:
+            tc = 0.0
+        out[U_TC] = tc
+        out[U_FN] = fn
+        out[U_MU] = tc / (g[FG_RC] * fn) if fn >= g[FG_MU_MIN_F] else np.nan
+    else:
+        out[U_TC] = 0.0
+        out[U_FN] = 0.0
+        out[U_MU] = np.nan
+    out[U_KISS] = s[F_KISS]
+    out[U_GATE] = s[F_GATE]
+    out[U_EVENT] = event
