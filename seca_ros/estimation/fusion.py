@@ -18,7 +18,7 @@ Contact gate. The residual r = τ̂L − T̂fa/Ng − b (b: slow mean of the res
 clutch is open, i.e. what the friction model misses) is noise around 0 in free motion
 and rises linearly with travel once the disks touch: Ta = ξ(μ) kp (xp − xkiss) + Tfa.
 The gate opens when r exceeds gate_sigma times its own free-motion standard deviation
-(never less than the RISE chatter step K1 Ts J̄m) for gate_samples samples, and closes
+(never less than the RISE chatter step K1 Ts J̄m) while the plate advances, and closes
 when r falls below half that for as many samples. While it is closed, T̂c = F̂n = 0.
 
 Touch-point learning. From the opening sample, the pairs (x̂p, r) over the next
@@ -213,7 +213,9 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
         if not warm or abs(yf) < 0.5 * thr:
             s[F_B] += w * y
             s[F_VAR] += w * (yf * yf - s[F_VAR])
-        if warm and yf > thr:
+        # A contact can only start while the plate advances: a rise at rest or while
+        # releasing is a friction transient, not a touch.
+        if warm and yf > thr and wa > g[FG_WAS]:
             s[F_GATE] = 1.0
             s[F_NBELOW] = 0.0
             s[F_ENG] += 1.0

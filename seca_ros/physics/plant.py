@@ -199,3 +199,18 @@ class SecaPlant:
     @property
     def theta_m(self) -> float:
         return float(self.x[TH_M])
+
+    @property
+    def mu(self) -> float:
+        """The clutch friction coefficient in force now."""
+        return float(self._P[P_MU])
+
+    @property
+    def x_kiss(self) -> float:
+        """The kiss point in force now [m of plate travel]."""
+        return float(self._P[P_XK])
+
+    def set_condition(self, mu: float, x_kiss: float) -> None:
+        """Change μ (heat) and the kiss point (wear) from the next advance on."""
+        self._P[P_MU] = float(mu)
+        self._P[P_XK] = float(x_kiss)

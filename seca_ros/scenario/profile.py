@@ -70,3 +70,77 @@ class ReferenceProfile:
         dth = c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))
         ddth = 2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))
         return th, dth, ddth
+
+
+@dataclass(frozen=True)
+class CycleTiming:
+    """One engage/hold/release cycle [s]: approach to the kiss point, engagement, hold,
+    release back to the open position, dwell there."""
+
+    approach: float = 0.5
+    engage: float = 1.0
+    hold: float = 0.8
+    release: float = 0.5
+    dwell: float = 0.5
+
+    @property
+    def period(self) -> float:
+        return self.approach + self.engage + self.hold + self.release + self.dwell
+
+
+@dataclass(frozen=True)
+class CycleProfile:
+    """``cycles`` engage/hold/release cycles, each the two quintics of
+    :class:`ReferenceProfile` (approach arriving at θk with speed vc, engagement to θf)
+    followed by a hold at θf and a rest-to-rest quintic back to the open angle
+    θo = open_fraction θk. The first approach starts from 0 and lasts ``first_approach``."""
+
+    segments: tuple[tuple[float, float, tuple[float, ...]], ...]   # (t0, t1, coefficients)
+    holds: tuple[tuple[float, float, float], ...]                   # (t0, t1, angle)
+    contact_times: tuple[float, ...]                                # nominal contact per cycle
+    engaged_times: tuple[float, ...]
+    duration: float
+
+    @classmethod
+    def design(cls, plant: PlantParams, sc: ScenarioParams, cycles: int,
+               timing: CycleTiming = CycleTiming(), open_fraction: float = 0.5) -> CycleProfile:
+        base = ReferenceProfile.design(plant, sc)
+        theta_k, theta_f = base.theta_kiss, base.theta_final
+        theta_o = open_fraction * theta_k
+        segs, holds, tcs, tes = [], [], [], []
+        t = 0.0
+        start = 0.0
+        for i in range(cycles):
+            approach = sc.t_contact if i == 0 else timing.approach
+            vc = 2.0 * (theta_f - theta_k) / timing.engage
+            tc, te = t + approach, t + approach + timing.engage
+            segs.append((t, tc, tuple(_quintic(t, tc, (start, 0.0, 0.0), (theta_k, vc, 0.0)))))
+            segs.append((tc, te, tuple(_quintic(tc, te, (theta_k, vc, 0.0),
+                                                (theta_f, 0.0, 0.0)))))
+            th = te + timing.hold
+            holds.append((te, th, theta_f))
+            tr = th + timing.release
+            segs.append((th, tr, tuple(_quintic(th, tr, (theta_f, 0.0, 0.0),
+                                                (theta_o, 0.0, 0.0)))))
+            td = tr + timing.dwell
+            holds.append((tr, td, theta_o))
+            tcs.append(tc)
+            tes.append(te)
+            t, start = td, theta_o
+        return cls(tuple((a, b, tuple(float(x) for x in c)) for a, b, c in segs), tuple(holds),
+                   tuple(tcs), tuple(tes), t)
+
+    def __call__(self, t: float) -> tuple[float, float, float]:
+        if t <= 0.0:
+            return 0.0, 0.0, 0.0
+        for t0, t1, c in self.segments:
+            if t0 <= t < t1:
+                tau = t - t0
+                th = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
+                dth = c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))
+                ddth = 2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))
+                return th, dth, ddth
+        for t0, t1, angle in self.holds:
+            if t0 <= t < t1:
+                return angle, 0.0, 0.0
+        return self.holds[-1][2], 0.0, 0.0

@@ -13,7 +13,6 @@ import numpy as np
 
 from seca_ros.physics.plant import SecaPlant
 from seca_ros.scenario.controller import Encoder, PositionController, VoltageSensor
-from seca_ros.scenario.profile import ReferenceProfile
 from seca_ros.scenario.scenarios import Scenario
 
 
@@ -30,6 +29,8 @@ class RigSample:
     normal_force: float     # truth [N]
     current: float          # truth [A]
     u_applied: float        # the voltage really applied (before measurement noise) [V]
+    kiss_point: float = 0.0  # truth: the plant's kiss point now [m of plate travel]
+    mu: float = 0.0          # truth: the plant's μ now
 
 
 class SimulatedRig:
@@ -39,7 +40,7 @@ class SimulatedRig:
         self.sample_period = scenario.sample_period
         self.n_samples = scenario.n_samples
         self.plant = SecaPlant(tp.plant, tp.simulation.internal_rate_hz)
-        self.profile = ReferenceProfile.design(nom.plant, nom.scenario)
+        self.profile = scenario.profile()
         self.controller = PositionController(nom.plant, nom.controller, self.sample_period)
         self.encoder = Encoder(tp.sensor)
         self.voltmeter = VoltageSensor(tp.sensor)
@@ -52,6 +53,8 @@ class SimulatedRig:
     def step(self, u_command: float | None = None) -> RigSample:
         """Take sample k, apply u_k over one period; None: the internal controller."""
         t = self.k * self.sample_period
+        if self.scenario.condition is not None:
+            self.plant.set_condition(*self.scenario.plant_condition(t))
         count, theta_q, omega = self.encoder.measure(self.plant.theta_m)
         truth = self.plant.outputs()
         if u_command is None:
@@ -61,7 +64,7 @@ class SimulatedRig:
             u = min(max(float(u_command), -u_max), u_max)
         sample = RigSample(self.k, t, theta_q, omega, self.voltmeter.measure(u), count,
                            truth.tau_load, truth.clutch_torque, truth.normal_force,
-                           truth.current, u)
+                           truth.current, u, self.plant.x_kiss, self.plant.mu)
         self.plant.advance(u, self.sample_period)
         self.k += 1
         return sample
@@ -82,6 +85,8 @@ class ScenarioRun:
     normal_force: np.ndarray
     current: np.ndarray
     u_applied: np.ndarray
+    kiss_point: np.ndarray | None = None
+    mu: np.ndarray | None = None
 
 
 def run_scenario(scenario: Scenario) -> ScenarioRun:
@@ -96,4 +101,4 @@ def run_scenario(scenario: Scenario) -> ScenarioRun:
     return ScenarioRun(np.arange(len(rows), dtype=np.int64) * ts_ns, col("t"), col("theta_m"),
                        col("omega_m"), col("u_volts"), col("encoder_count", np.int64),
                        col("tau_load"), col("clutch_torque"), col("normal_force"),
-                       col("current"), col("u_applied"))
+                       col("current"), col("u_applied"), col("kiss_point"), col("mu"))

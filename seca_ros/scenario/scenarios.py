@@ -4,10 +4,15 @@ nominal parameters, as a real rig would."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from seca_ros.params import SecaParams
+from seca_ros.scenario.profile import CycleProfile, CycleTiming, ReferenceProfile
+
+# A plant condition over time: t [s] -> (μ, x_kiss [m]). None: constant.
+Condition = Callable[[float], tuple[float, float]]
 
 
 @dataclass(frozen=True)
@@ -16,6 +21,8 @@ class Scenario:
     description: str
     true_params: SecaParams      # the simulated plant and sensor
     nominal_params: SecaParams   # observers, controller design, reference profile
+    cycles: int = 1              # engage/hold/release cycles (1: the paper's single engagement)
+    condition: Condition | None = None   # μ and kiss point drifting over the run
 
     @property
     def sample_period(self) -> float:
@@ -23,7 +30,26 @@ class Scenario:
 
     @property
     def n_samples(self) -> int:
-        return int(round(self.true_params.scenario.duration / self.sample_period))
+        return int(round(self.duration / self.sample_period))
+
+    @property
+    def duration(self) -> float:
+        if self.cycles > 1:
+            return self.profile().duration
+        return self.true_params.scenario.duration
+
+    def profile(self) -> ReferenceProfile | CycleProfile:
+        """The reference of the run, designed from the nominal parameters."""
+        nom = self.nominal_params
+        if self.cycles > 1:
+            return CycleProfile.design(nom.plant, nom.scenario, self.cycles, CycleTiming())
+        return ReferenceProfile.design(nom.plant, nom.scenario)
+
+    def plant_condition(self, t: float) -> tuple[float, float]:
+        """(μ, x_kiss) of the plant at time t."""
+        if self.condition is None:
+            return self.true_params.plant.mu, self.true_params.plant.x_kiss
+        return self.condition(t)
 
     @property
     def t_contact(self) -> float:
@@ -55,11 +81,49 @@ _BUILDERS: dict[str, tuple[str, Callable[[SecaParams], tuple[SecaParams, SecaPar
                       lambda p: (p.with_group("sensor", voltage_noise_rms=0.05), p)),
 }
 
-SCENARIO_NAMES: tuple[str, ...] = tuple(_BUILDERS)
+# `cycles`: endurance-like run, the clutch heating up and wearing (SECA_MODEL.md §7).
+CYCLES = 8
+CYCLES_MU = (0.32, 0.25)            # μ fades linearly over the run (heat)
+CYCLES_WEAR = 6.0e-5                # kiss point +0.06 mm over the run, a step per cycle [m]
+
+
+def _cycles(p: SecaParams) -> Scenario:
+    timing = CycleTiming()
+    first = p.scenario.t_contact + timing.period - timing.approach
+    duration = first + (CYCLES - 1) * timing.period
+    x0 = p.plant.x_kiss
+    mu0, mu1 = CYCLES_MU
+    # Valid for the whole range: the plant's own params are those at t = 0.
+    true = p.with_group("plant", mu=mu0)
+
+    def condition(t: float) -> tuple[float, float]:
+        frac = min(max(t / duration, 0.0), 1.0)
+        # Wear shows at each new approach: cycle i (i = 0 .. CYCLES-1) has i steps.
+        i = 0 if t < first else min(CYCLES - 1, 1 + int(math.floor((t - first) / timing.period)))
+        return mu0 + (mu1 - mu0) * frac, x0 + CYCLES_WEAR * i / (CYCLES - 1)
+
+    return Scenario("cycles", f"{CYCLES} engage/hold/release cycles, plant mu {mu0} -> {mu1} "
+                    f"(heat), kiss point +{CYCLES_WEAR * 1e3:.2f} mm (wear)", true, p,
+                    cycles=CYCLES, condition=condition)
+
+
+_BUILDERS.update({
+    "hot_worn": ("hot and worn clutch: plant mu = 0.25, kiss point +0.10 mm",
+                 lambda p: (p.with_group("plant", mu=0.25, x_kiss=p.plant.x_kiss + 1.0e-4), p)),
+    "cold_new": ("cold new clutch: plant mu = 0.35, kiss point -0.10 mm",
+                 lambda p: (p.with_group("plant", mu=0.35, x_kiss=p.plant.x_kiss - 1.0e-4), p)),
+})
+_SPECIAL: dict[str, tuple[str, Callable[[SecaParams], Scenario]]] = {
+    "cycles": ("8 cycles, mu 0.32 -> 0.25, kiss +0.06 mm", _cycles),
+}
+
+SCENARIO_NAMES: tuple[str, ...] = (*_BUILDERS, *_SPECIAL)
 
 
 def get_scenario(name: str, params: SecaParams) -> Scenario:
     """The named scenario built on ``params`` (the nominal rig); ValueError if unknown."""
+    if name in _SPECIAL:
+        return _SPECIAL[name][1](params)
     if name not in _BUILDERS:
         raise ValueError(f"unknown scenario {name!r} (known: {', '.join(SCENARIO_NAMES)})")
     description, build = _BUILDERS[name]
