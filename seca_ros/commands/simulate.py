@@ -11,6 +11,7 @@ import numpy as np
 from seca_ros.estimation.bank import EstimatorBank
 from seca_ros.estimation.observers import theorem1_check
 from seca_ros.params import load_params
+from seca_ros.report.fusion_metrics import fused_fields
 from seca_ros.report.metrics import EstimateSeries, ReportMeta, ramp_lag
 from seca_ros.report.report import write_report
 from seca_ros.report.tables import print_summary
@@ -37,7 +38,9 @@ def simulate(scenario_name: str, params_file: str | None = None):
     est = bank.run_batch(run.stamps_ns, run.theta_m, run.omega_m, run.u_volts)
     series = EstimateSeries(run.t - run.t[0], run.theta_m, run.omega_m, run.u_volts,
                             est.rise_load, est.pi_load, est.rise_clutch, est.pi_clutch,
-                            run.tau_load, run.clutch_torque, run.normal_force)
+                            run.tau_load, run.clutch_torque, run.normal_force,
+                            **fused_fields(est, scenario.nominal_params, run.clutch_torque,
+                                           run.normal_force, run.kiss_point))
     return scenario, run, est, series
 
 

@@ -14,10 +14,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-ESTIMATORS = ("rise", "pi")
+ESTIMATORS = ("rise", "pi", "fused")
 WINDOWS = ("free", "slip", "engaged")
 CSV_COLUMNS = ("t", "theta_m", "omega_m", "u", "rise_load", "pi_load", "rise_clutch",
-               "pi_clutch", "truth_load", "truth_clutch")
+               "pi_clutch", "truth_load", "truth_clutch", "fused_load", "fused_clutch",
+               "fused_normal_force", "mu_hat", "kiss_hat", "truth_normal_force", "truth_mu",
+               "truth_kiss")
 
 
 @dataclass
@@ -36,6 +38,14 @@ class EstimateSeries:
     truth_load: np.ndarray | None = None
     truth_clutch: np.ndarray | None = None
     truth_normal_force: np.ndarray | None = None
+    fused_load: np.ndarray | None = None
+    fused_clutch: np.ndarray | None = None
+    fused_normal_force: np.ndarray | None = None
+    mu_hat: np.ndarray | None = None
+    kiss_hat: np.ndarray | None = None
+    truth_mu: np.ndarray | None = None
+    truth_kiss: np.ndarray | None = None
+    fused_gate: np.ndarray | None = None     # the fused estimator's contact gate (not in the CSV)
 
     def column(self, name: str) -> np.ndarray:
         v = getattr(self, name)
@@ -116,14 +126,24 @@ def settling_time(t: np.ndarray, err: np.ndarray, truth: np.ndarray, tc: float,
 
 def compute_metrics(series: EstimateSeries, meta: ReportMeta) -> dict:
     """metrics.json content, exactly the keys of INTERFACES.md."""
+    from seca_ros.report.fusion_metrics import engagement_windows, fusion_block
+
     t = np.asarray(series.t, float)
-    rate = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else None
+    step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    rate = 1.0 / step if step > 0.0 else None       # duplicated stamps: no rate
     tc = contact_time(series, meta)
     te = meta.t_engaged
     masks = _window_masks(t, tc, te)
+    runs = engagement_windows(series)
+    if len(runs.runs) > 1:
+        # Several engagements: the windows of SECA_MODEL.md §7 for every estimator.
+        masks = runs.masks
+        te = runs.runs[0].t_engaged
     has_truth = series.has_truth
     estimators = {}
     for name in ESTIMATORS:
+        if name == "fused" and series.fused_load is None:
+            continue
         entry: dict = {}
         for quantity, est_col, truth_col in (("load_torque", f"{name}_load", "truth_load"),
                                              ("clutch_torque", f"{name}_clutch", "truth_clutch")):
@@ -138,7 +158,7 @@ def compute_metrics(series: EstimateSeries, meta: ReportMeta) -> dict:
         else:
             entry["settling_time_s"] = None
         estimators[name] = entry
-    return {
+    out = {
         "scenario": meta.scenario,
         "samples": int(len(t)),
         "rate_hz": round(rate, 6) if rate is not None else None,
@@ -146,6 +166,9 @@ def compute_metrics(series: EstimateSeries, meta: ReportMeta) -> dict:
         "engaged_time_s": _json_num(te) if te is not None else None,
         "estimators": estimators,
     }
+    if series.fused_load is not None:
+        out["fusion"] = fusion_block(series, runs, masks)
+    return out
 
 
 def ramp_lag(series: EstimateSeries, tc: float, start: float = 0.05,
