@@ -226,6 +226,7 @@ def run_processes(out: Path, scenario_name: str, n_samples: int, params_file: Pa
 def run(args: argparse.Namespace) -> int:
     from seca_ros.estimation.bank import EstimatorBank
     from seca_ros.io.session import read_run
+    from seca_ros.report.fusion_metrics import fused_fields_from_topics
     from seca_ros.report.metrics import EstimateSeries, ReportMeta
     from seca_ros.report.report import write_report
     from seca_ros.report.tables import print_summary
@@ -241,28 +242,31 @@ def run(args: argparse.Namespace) -> int:
         print(f"seca: error: {exc}", file=sys.stderr)
         return 1
     data = read_run(out / "bag")
-    missing = [k for k in ("rise_load", "pi_load", "rise_clutch", "pi_clutch")
-               if data.get(k) is None]
+    live_keys = ("rise_load", "pi_load", "rise_clutch", "pi_clutch", "fused_load",
+                 "fused_clutch")
+    missing = [k for k in live_keys if data.get(k) is None]
     if missing:
         print(f"seca: error: the bag has no live estimates ({', '.join(missing)})",
               file=sys.stderr)
         return 1
+    # The same bank over the same samples: the live estimates must equal it to the bit,
+    # and it gives the contact gate (not a topic) for the report's windows.
+    offline = EstimatorBank(params).run_batch(data.stamps_ns, data.theta_m, data.omega_m,
+                                              data.u_volts)
     series = EstimateSeries((data.stamps_ns - data.stamps_ns[0]) * 1e-9, data.theta_m,
                             data.omega_m, data.u_volts, data.get("rise_load"),
                             data.get("pi_load"), data.get("rise_clutch"),
                             data.get("pi_clutch"), data.get("truth_load"),
-                            data.get("truth_clutch"), data.get("truth_normal_force"))
+                            data.get("truth_clutch"), data.get("truth_normal_force"),
+                            **fused_fields_from_topics(data, params, offline.gate))
     metrics = write_report(out, series, ReportMeta(scenario.name, scenario.t_contact,
                                                    scenario.t_engaged),
                            title=f"seca demo: live estimates ({scenario.name})")
-    offline = EstimatorBank(params).run_batch(data.stamps_ns, data.theta_m, data.omega_m,
-                                              data.u_volts)
     n = len(data.stamps_ns)
     counts = {k: int(np.count_nonzero(np.isfinite(data.get(k))))
-              for k in ("truth_load", "truth_clutch", "rise_load", "pi_load",
-                        "rise_clutch", "pi_clutch") if data.get(k) is not None}
+              for k in ("truth_load", "truth_clutch", *live_keys) if data.get(k) is not None}
     diff = max(float(np.nanmax(np.abs(data.get(k) - getattr(offline, k))))
-               for k in ("rise_load", "pi_load", "rise_clutch", "pi_clutch"))
+               for k in (*live_keys, "fused_normal_force"))
     complete = n == scenario.n_samples and all(v == n for v in counts.values())
     lines = [
         f"{n}/{scenario.n_samples} motor-state samples in the bag; aligned messages: "

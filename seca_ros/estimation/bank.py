@@ -15,17 +15,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from seca_ros.estimation.observers import (
-    M_J,
-    PI_STATE,
-    RISE_STATE,
-    clutch_map,
-    lugre_friction,
-    pack_model,
-    pi_step,
-    rise_step,
-    static_friction,
-)
 from seca_ros.estimation.fusion import (
     F_ACCEPTED,
     F_ENG,
@@ -43,6 +32,17 @@ from seca_ros.estimation.fusion import (
     initial_state,
     pack_fusion,
     reset_dynamics,
+)
+from seca_ros.estimation.observers import (
+    M_J,
+    PI_STATE,
+    RISE_STATE,
+    clutch_map,
+    lugre_friction,
+    pack_model,
+    pi_step,
+    rise_step,
+    static_friction,
 )
 from seca_ros.params import ObserverParams, ParamError, SecaParams
 

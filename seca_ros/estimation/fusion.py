@@ -51,8 +51,9 @@ FG_SIZE = 21
 # State vector.
 (F_KISS, F_LEARNED, F_PENDING, F_HAS_PENDING, F_B, F_VAR, F_NFREE, F_GATE, F_NABOVE,
  F_NBELOW, F_WA, F_ZA, F_FIT, F_X0, F_SX, F_SY, F_SXX, F_SXY, F_N, F_ENG, F_THR,
- F_ACCEPTED, F_REJECTED, F_LAST_KISS_FIT, F_YF, F_TAU_PREV, F_TWIST, F_SLOPE) = range(28)
-F_SIZE = 28
+ F_ACCEPTED, F_REJECTED, F_LAST_KISS_FIT, F_YF, F_TAU_PREV, F_TWIST, F_SLOPE,
+ F_RESTARTED) = range(29)
+F_SIZE = 29
 
 # Outputs written by fusion_step.
 U_TC, U_FN, U_MU, U_KISS, U_GATE, U_EVENT = range(6)
@@ -133,6 +134,7 @@ def reset_dynamics(s: np.ndarray) -> None:
     s[F_TWIST] = 0.0
     s[F_FIT] = 0.0
     s[F_YF] = 0.0
+    s[F_RESTARTED] = 1.0
 
 
 @njit(cache=True)
@@ -210,12 +212,26 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
         thr = g[FG_SIGMA] * max(math.sqrt(s[F_VAR]), g[FG_FLOOR])
         s[F_THR] = thr
         warm = dt > 0.0 and s[F_NFREE] >= n_free
-        if not warm or abs(yf) < 0.5 * thr:
+        if warm and s[F_NFREE] < n_free + 1.0 and s[F_RESTARTED] != 0.0:
+            # First warm sample after a gap reset: if the position says the disks are
+            # pressed (past the kiss point by half the fit travel), this is an engagement
+            # in progress. The level just learned is the engaged load, not the free one:
+            # fall back on the friction model's free level and open without a fit.
+            s[F_RESTARTED] = 0.0
+            if xp - s[F_KISS] > 0.5 * g[FG_FIT_TRAVEL]:
+                s[F_B] = 0.0
+                s[F_YF] = 0.0
+                s[F_GATE] = 1.0
+                s[F_NBELOW] = 0.0
+                s[F_ENG] += 1.0
+                s[F_FIT] = 0.0
+        if s[F_GATE] == 0.0 and (not warm or yf < 0.5 * thr):
+            # A drop below the level is learned (a new free level after a release);
+            # a rise is not. The noise sees at most the threshold, so one step of the
+            # level does not blind the gate for long.
             s[F_B] += w * y
-            s[F_VAR] += w * (yf * yf - s[F_VAR])
-        # A contact can only start while the plate advances: a rise at rest or while
-        # releasing is a friction transient, not a touch.
-        if warm and yf > thr and wa > g[FG_WAS]:
+            s[F_VAR] += w * (min(yf * yf, thr * thr) - s[F_VAR])
+        if s[F_GATE] == 0.0 and warm and yf > thr and wa > g[FG_WAS]:
             s[F_GATE] = 1.0
             s[F_NBELOW] = 0.0
             s[F_ENG] += 1.0

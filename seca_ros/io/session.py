@@ -12,7 +12,10 @@ import numpy as np
 
 from seca_ros import topics as T
 from seca_ros.io import cdr
-from seca_ros.io.bag import BagError, BagReader, BagWriter
+from seca_ros.io.bag import BagError, BagReader, BagWriter, qos_profile_yaml
+
+# The kiss-point topics are latched (transient-local, keep-last 1), as the nodes offer them.
+LATCHED_QOS = qos_profile_yaml(durability="transient_local", depth=1)
 
 
 class RunDataError(BagError):
@@ -29,14 +32,32 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
     Returns the number of messages written.
     """
     has_truth = getattr(run, "tau_load", None) is not None
+    truth_kiss = getattr(run, "kiss_point", None) if has_truth else None
+    fused = est is not None and getattr(est, "fused_load", None) is not None
     with BagWriter(path, compression=compression) as bag:
         bag.add_topic(T.MOTOR_STATE, T.JOINT_STATE)
         if has_truth:
             bag.add_topic(T.TRUTH_LOAD, T.WRENCH_STAMPED)
             bag.add_topic(T.TRUTH_CLUTCH, T.WRENCH_STAMPED)
+        if truth_kiss is not None:
+            bag.add_topic(T.TRUTH_KISS, T.POINT_STAMPED, LATCHED_QOS)
         if est is not None:
             for topic in T.ESTIMATE_TOPICS:
                 bag.add_topic(topic, T.WRENCH_STAMPED)
+        if fused:
+            for topic in T.FUSED_TOPICS:
+                bag.add_topic(topic, T.WRENCH_STAMPED)
+            bag.add_topic(T.FUSED_KISS, T.POINT_STAMPED, LATCHED_QOS)
+        last_kiss = {T.TRUTH_KISS: None, T.FUSED_KISS: None}
+
+        def latch(topic: str, value: float, stamp: int) -> int:
+            # published at start and whenever it changes, as the nodes do
+            if value == last_kiss[topic] or not np.isfinite(value):
+                return 0
+            last_kiss[topic] = value
+            bag.write(topic, cdr.encode_point_stamped(stamp, T.CLUTCH_FRAME,
+                                                      (float(value), 0.0, 0.0)), stamp)
+            return 1
         n = 0
         joint = [T.MOTOR_JOINT]
         ws = cdr.encode_wrench_stamped
@@ -53,6 +74,16 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
                                             torque=(0.0, 0.0, float(run.clutch_torque[k]))),
                           stamp)
                 n += 2
+                if truth_kiss is not None:
+                    n += latch(T.TRUTH_KISS, float(truth_kiss[k]), stamp)
+            if fused and np.isfinite(est.fused_load[k]):
+                bag.write(T.FUSED_LOAD, ws(stamp, T.MOTOR_FRAME,
+                                           torque=(0.0, 0.0, float(est.fused_load[k]))), stamp)
+                bag.write(T.FUSED_CLUTCH, ws(stamp, T.CLUTCH_FRAME,
+                                             force=(0.0, 0.0, float(est.fused_normal_force[k])),
+                                             torque=(0.0, 0.0, float(est.fused_clutch[k]))),
+                          stamp)
+                n += 2 + latch(T.FUSED_KISS, float(est.kiss_hat[k]), stamp)
             if est is not None and np.isfinite(est.rise_load[k]):
                 for topic, tau, tc, fn in (
                         (T.RISE_LOAD, est.rise_load[k], None, None),
@@ -95,7 +126,24 @@ _WRENCH_FIELDS = {
     T.PI_LOAD: (("pi_load", "tz"),),
     T.RISE_CLUTCH: (("rise_clutch", "tz"), ("rise_normal_force", "fz")),
     T.PI_CLUTCH: (("pi_clutch", "tz"), ("pi_normal_force", "fz")),
+    T.FUSED_LOAD: (("fused_load", "tz"),),
+    T.FUSED_CLUTCH: (("fused_clutch", "tz"), ("fused_normal_force", "fz")),
 }
+# latched PointStamped topics -> key; their value holds from its stamp on
+_POINT_FIELDS = {T.TRUTH_KISS: "truth_kiss", T.FUSED_KISS: "kiss_hat"}
+
+
+def _hold(stamps: np.ndarray, msg_stamps: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """The last value stamped at or before each motor stamp; NaN before the first."""
+    out = np.full(len(stamps), np.nan)
+    if len(msg_stamps) == 0:
+        return out
+    order = np.argsort(msg_stamps, kind="stable")
+    ms, mv = msg_stamps[order], values[order]
+    idx = np.searchsorted(ms, stamps, side="right") - 1
+    ok = idx >= 0
+    out[ok] = mv[idx[ok]]
+    return out
 
 
 def _align(stamps: np.ndarray, msg_stamps: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -182,5 +230,19 @@ def read_run(path: str | Path, motor_topic: str = T.MOTOR_STATE,
             st_arr = np.array(st, dtype=np.int64)
             for key, fld in _WRENCH_FIELDS[topic]:
                 run.aligned[key] = _align(run.stamps_ns, st_arr, np.array(vals[fld], float))
+        points = [t for t in _POINT_FIELDS if t in reader.topics
+                  and reader.topics[t].msgtype == T.POINT_STAMPED]
+        if points:
+            pcols: dict[str, tuple[list[int], list[float]]] = {t: ([], []) for t in points}
+            for topic, _type, data, _log, _pub in reader.messages(points):
+                try:
+                    pt = cdr.decode_point_stamped(data)
+                except cdr.CdrError:
+                    continue
+                pcols[topic][0].append(pt.stamp_ns)
+                pcols[topic][1].append(pt.point[0])
+            for topic, (st, vals) in pcols.items():
+                run.aligned[_POINT_FIELDS[topic]] = _hold(
+                    run.stamps_ns, np.array(st, dtype=np.int64), np.array(vals, float))
     run.warnings = list(reader.warnings)
     return run

@@ -170,3 +170,23 @@ def fused_fields(est, params, truth_clutch: np.ndarray | None = None,
                              params.fusion.mu_min_force),
         "truth_kiss": truth_kiss,
     }
+
+
+def fused_fields_from_topics(data, params, gate: np.ndarray | None = None) -> dict:
+    """The fused columns from a bag's recorded fused topics (RunData ``data``): μ̂ is
+    ``torque.z / (Rc force.z)`` of /seca/fused/clutch where force.z ≥ mu_min_force
+    (INTERFACES.md), the kiss point the latched value held at each sample. ``gate``:
+    the contact gate, if known (it is not a topic; an offline re-run gives it)."""
+    tc, fn = data.get("fused_clutch"), data.get("fused_normal_force")
+    mu = None
+    if tc is not None and fn is not None:
+        mu = np.full(len(tc), np.nan)
+        ok = np.nan_to_num(fn, nan=0.0) >= params.fusion.mu_min_force
+        mu[ok] = tc[ok] / (params.plant.Rc * fn[ok])
+    return {
+        "fused_load": data.get("fused_load"), "fused_clutch": tc, "fused_normal_force": fn,
+        "mu_hat": mu, "kiss_hat": data.get("kiss_hat"), "fused_gate": gate,
+        "truth_mu": truth_mu(data.get("truth_clutch"), data.get("truth_normal_force"),
+                             params.plant.Rc, params.fusion.mu_min_force),
+        "truth_kiss": data.get("truth_kiss"),
+    }
