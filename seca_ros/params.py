@@ -322,7 +322,8 @@ def validate(params: SecaParams) -> None:
         if len(xs) != len(fs) or len(xs) < 2:
             raise ParamError(f"fusion.pack_force: needs as many values as fusion.pack_travel "
                              f"(at least 2), got {len(fs)} and {len(xs)}")
-        if any(b <= a for a, b in zip(xs, xs[1:], strict=False)) or any(b < a for a, b in zip(fs, fs[1:], strict=False)):
+        rising = all(b > a for a, b in zip(xs, xs[1:], strict=False))
+        if not rising or any(b < a for a, b in zip(fs, fs[1:], strict=False)):
             raise ParamError(f"fusion.pack_travel: must increase and fusion.pack_force must "
                              f"not decrease, got {list(xs)!r} / {list(fs)!r}")
         if fs[1] <= fs[0]:
