@@ -21,6 +21,8 @@ from seca_ros.report.report import write_report
 from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
+# The paper's single-engagement windows (§6) apply to these; `cycles` has §7's.
+SINGLE = tuple(n for n in SCENARIO_NAMES if n != "cycles")
 
 
 def _f(x, d=4):
@@ -35,7 +37,7 @@ def memory_table(params) -> str:
     rows = ["", "With `observer.friction_model: lugre` (friction with memory, beyond the paper; "
             "τL errors in N·m, paper model → with memory):", "",
             "| scenario | est. | free rms | slip rms | engaged mean |", "|---|---|---|---|---|"]
-    for name in SCENARIO_NAMES:
+    for name in SINGLE:
         sc = get_scenario(name, params)
         run = run_scenario(sc)
         t = run.t
@@ -65,17 +67,66 @@ def memory_table(params) -> str:
     return "\n".join(rows) + "\n"
 
 
+def _fused_row(name: str, scenario, run, est, m: dict) -> str:
+    fu = m["fusion"]
+    per = fu["per_engagement"]
+    static = m["estimators"]["rise"]["clutch_torque"]["engaged"]["rms"]
+    if len(per) > 1:
+        pct = max(p["fused_clutch_engaged_rms_pct"] for p in per)
+        # the static map per engagement, worst one
+        map_pct = 0.0
+        for p in per:
+            i0 = int(round(p["t_contact_s"] / scenario.sample_period))
+            seg = slice(i0, None)
+            tc = run.clutch_torque[seg]
+            stop = int(np.argmax(tc <= 0.0)) or len(tc)
+            tc = tc[:stop]
+            eng = tc >= 0.9 * p["tc_peak_true"]
+            err = (est.rise_clutch[seg][:stop] - tc)[eng]
+            map_pct = max(map_pct, 100 * float(np.sqrt(np.mean(err ** 2))) / p["tc_peak_true"])
+        mu_err = max((p["mu_hat_mean"] - p["mu_true_mean"] for p in per), key=abs)
+        kiss_err = max((p["kiss_hat_m"] - p["kiss_true_m"] for p in per), key=abs)
+        mu = f"{per[0]['mu_true_mean']:.2f} → {per[-1]['mu_true_mean']:.2f}"
+    else:
+        final = float(run.clutch_torque[-1])
+        pct = 100 * m["estimators"]["fused"]["clutch_torque"]["engaged"]["rms"] / final
+        map_pct = 100 * static / final
+        mu_err = fu["mu_hat_engaged_mean"] - fu["mu_true"]
+        kiss_err = fu["kiss_point_m"] - fu["kiss_point_true_m"]
+        mu = f"{scenario.true_params.plant.mu:.2f}"
+    before_map = m["estimators"]["rise"]["clutch_torque"]["free"]["rms"]
+    slip = max(p["fused_clutch_slip_rms"] for p in per)
+    late = max(p["gate_delay_s"] for p in per) * 1e3
+    between = fu["clutch_open_rms_between"]
+    return (f"| {name} | {mu} | {map_pct:.1f} % → **{pct:.2f} %** | {before_map:.2f} → "
+            f"{fu['clutch_open_rms_before_contact']:.3f} | "
+            f"{'—' if between is None or len(per) < 2 else f'{between:.3f}'} | {slip:.2f} | "
+            f"{late:.0f} | {mu_err:+.4f} | {kiss_err * 1e6:+.1f} |")
+
+
 def main() -> None:
     head = ("| scenario | est. | τL free rms | τL slip rms | τL engaged rms | τL eng. mean "
             "| ramp mean | Tc free rms | Tc slip rms | Tc engaged rms | Tc final err "
             "| settle [s] |")
     rows = [head, "|" + "---|" * 12]
+    fused_rows = [
+        "", "Beyond the paper: the fused clutch torque (SECA_MODEL.md §7: F̂n from position, "
+        "T̂c and μ̂ from the plate balance, kiss point learned; μ and kiss point unknown to "
+        "it) against the static map (12) of RISE (μ0 = 0.30, configured kiss point). "
+        "Tc engaged RMS in % of the final (for `cycles`: each engagement's peak, the worst "
+        "engagement) true Tc:", "",
+        "| scenario | plant μ | Tc engaged: map → fused | Tc before contact: map → fused "
+        "[N·m] | Tc open between [N·m] | Tc slip rms fused [N·m] | gate late [ms] "
+        "| μ̂ − μ | kiss err [µm] |", "|" + "---|" * 9]
     with tempfile.TemporaryDirectory() as tmp:
         for name in SCENARIO_NAMES:
             scenario, run, est, series = simulate(name)
             out = Path(tmp) / name
             m = write_report(out, series, ReportMeta(name, scenario.t_contact,
                                                      scenario.t_engaged))
+            fused_rows.append(_fused_row(name, scenario, run, est, m))
+            if name == "cycles":
+                continue
             if name == "nominal":
                 DOCS.mkdir(exist_ok=True)
                 shutil.copy(out / "estimates.png", DOCS / "estimates_nominal.png")
@@ -97,6 +148,7 @@ def main() -> None:
     sc = get_scenario("nominal", p)
     text = "\n".join(rows) + "\n"
     text += memory_table(p)
+    text += "\n".join(fused_rows) + "\n"
     note = (f"\nErrors are estimate − truth: τL in N·m at the motor shaft, Tc in N·m; "
             f"ramp mean = mean τL error over [tc + 0.05 s, tc + 0.5 s]; Tc final err at the "
             f"last sample. Gains γ0 = {p.observer.gamma0:g}, K0+1 = {p.observer.rise_ks:g}, "
