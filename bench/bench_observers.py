@@ -43,7 +43,7 @@ def main() -> None:
             bank.update(int(run.stamps_ns[k]), run.theta_m[k], run.omega_m[k], run.u_volts[k])
         per.append(time.perf_counter() - t0)
     b, p = statistics.median(batch), statistics.median(per)
-    print(f"PI + RISE over {len(stamps):,} samples (nominal x{reps}):")
+    print(f"PI + RISE + fused over {len(stamps):,} samples (nominal x{reps}):")
     print(f"  batch (compiled loop):  median {b * 1e3:.1f} ms -> {len(stamps) / b:,.0f} samples/s "
           f"({b / len(stamps) * 1e9:.0f} ns/sample)")
     print(f"  per sample update():    median {p / n * 1e6:.2f} us/sample -> {n / p:,.0f} samples/s "

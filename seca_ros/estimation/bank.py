@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -133,8 +134,7 @@ def bank_run(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns:
             out[k, :] = np.nan
 
 
-@dataclass(frozen=True)
-class Estimates:
+class Estimates(NamedTuple):
     """Load torque τ̂L [N m], clutch torque T̂c [N m] and normal force F̂n [N] of RISE and PI
     (the paper's map (12)) and of the fused estimator (SECA_MODEL.md §7), μ̂ (NaN where
     undefined) and the kiss point x̂kiss [m] of plate travel."""

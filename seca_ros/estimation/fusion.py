@@ -186,8 +186,10 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
     s[F_TAU_PREV] = tau
     # Plate LuGre (5) with memory: exact bristle step for frozen ω̂a (as the plant does).
     if dt > 0.0 and wa != 0.0:
-        r_ = wa / g[FG_WAS]
-        ga = (g[FG_FCA] + (g[FG_FSA] - g[FG_FCA]) * math.exp(-r_ * r_)) / g[FG_S0A]
+        r2 = (wa / g[FG_WAS]) ** 2
+        # Past the Stribeck speed the exponential is below the rounding of fca.
+        strib = (g[FG_FSA] - g[FG_FCA]) * math.exp(-r2) if r2 < 60.0 else 0.0
+        ga = (g[FG_FCA] + strib) / g[FG_S0A]
         zss = ga if wa > 0.0 else -ga
         s[F_ZA] = zss + (s[F_ZA] - zss) * math.exp(-abs(wa) * dt / ga)
     tfa = g[FG_S0A] * s[F_ZA] + g[FG_S2A] * (wa - s[F_TWIST])

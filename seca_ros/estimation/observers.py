@@ -60,8 +60,10 @@ def lugre_friction(z: np.ndarray, dt: float, x2: float, m: np.ndarray) -> float:
     from a quantized ω it would only inject noise. At rest z keeps its last value,
     which is what carries the holding friction the static model cannot see."""
     if dt > 0.0 and x2 != 0.0:
-        r = x2 / m[M_WS]
-        g = (m[M_FC] + (m[M_FS] - m[M_FC]) * math.exp(-r * r)) / m[M_S0]
+        r2 = (x2 / m[M_WS]) ** 2
+        # Past the Stribeck speed exp(−r²) is below the rounding of fc: same bits, no exp.
+        strib = (m[M_FS] - m[M_FC]) * math.exp(-r2) if r2 < 60.0 else 0.0
+        g = (m[M_FC] + strib) / m[M_S0]
         zss = g if x2 > 0.0 else -g
         z[0] = zss + (z[0] - zss) * math.exp(-abs(x2) * dt / g)
     return m[M_S0] * z[0] + m[M_PHI2] * x2
