@@ -1,14 +1,19 @@
 """The ``seca`` user command. Each subcommand lives in ``seca_ros/commands/<name>.py``
 and provides ``HELP``, ``add_arguments(parser)`` and ``run(args) -> int``; this
-module only dispatches. Bad input ends with a one-line ``seca: error: ...`` and
-a non-zero exit status, never a traceback."""
+module only dispatches.
+
+Bad input is a :class:`seca_ros.errors.SecaError` (parameters, files, bags, CAN
+logs, output folders): one line ``seca: error: ...`` on stderr, exit status 2,
+never a traceback. Any other exception is a bug of ours: Python's full
+traceback, exit status 1."""
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
+
+from seca_ros.errors import CommandError, SecaError, one_line
 
 # subcommand name -> module under seca_ros.commands
 COMMANDS = {
@@ -19,9 +24,7 @@ COMMANDS = {
     "can-decode": "can_decode",
 }
 
-
-class CommandError(Exception):
-    """Bad user input: printed as one line, exit status 2."""
+__all__ = ["COMMANDS", "CommandError", "build_parser", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -48,28 +51,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("seca: interrupted", file=sys.stderr)
         return 130
-    except Exception as exc:  # noqa: BLE001 - one line for the user, never a traceback
-        if os.environ.get("SECA_DEBUG"):
-            raise
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        if _is_user_error(exc):
-            print(f"seca: error: {msg}", file=sys.stderr)
-            return 2
-        print(f"seca: internal error ({type(exc).__name__}): {msg} "
-              f"(SECA_DEBUG=1 shows the traceback)", file=sys.stderr)
-        return 1
-
-
-def _is_user_error(exc: Exception) -> bool:
-    """Bad input (files, parameters, bags, CAN logs) rather than a bug of ours."""
-    kinds: tuple[type, ...] = (CommandError, ValueError, OSError, LookupError)
-    try:
-        from seca_ros.io.bag import BagError
-
-        kinds += (BagError,)
-    except ImportError:
-        pass
-    return isinstance(exc, kinds)
+    except SecaError as exc:  # bad input: one line; anything else propagates (traceback, 1)
+        print(f"seca: error: {one_line(exc)}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

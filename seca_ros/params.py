@@ -10,59 +10,116 @@ value. SI units throughout (REP-103).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields, replace
+import re
+from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-POSITIVE = "positive"
-NONNEGATIVE = "nonnegative"
-INTEGER = "integer"
-CHOICE = "choice"
+from seca_ros.errors import ParamError
+
+__all__ = ["ParamError", "SecaParams", "GROUPS", "load_params", "params_from_dict"]
+
+POSITIVE = "positive"        # finite float > 0
+NONNEGATIVE = "nonnegative"  # finite float >= 0
+FINITE = "finite"            # any finite float
+INTEGER = "integer"          # int (a float with an integral value is accepted)
+CHOICE = "choice"            # one of ``choices``
+STRING = "string"            # any text
+BOOL = "bool"                # true or false
+STRINGS = "strings"          # a list of non-empty texts
+NUMERIC_RULES = (POSITIVE, NONNEGATIVE, FINITE, INTEGER)
+
+# Magnitude window of every positive physical value of the core groups (SI units),
+# unless its field says otherwise: a bench rig's values lie decades inside it
+# (2e-4 H ... 5e6 N/m), while outside it the plant's RK4 step and the observers'
+# products (J̄m d̂, p u, ...) lose all precision or overflow a double; a value there
+# is a typo (1e-300, 1e300) and is refused naming its key.
+MAGNITUDE_MIN = 1e-12
+MAGNITUDE_MAX = 1e12
+
+# Most samples a run may have (scenario.duration / sensor.sample_period). Why: the
+# in-process run holds every sample in memory, measured at about 0.52 kB per sample
+# (peak RSS of `seca simulate` for 1,000 s at 1 kHz: 771 MB against 250 MB at 2.5 s),
+# so 5e6 samples (83 min at 1 kHz) need about 2.6 GB; more would end in a MemoryError.
+MAX_SAMPLES = 5_000_000
+
+# Explicit Euler, which carries the observers from one sample to the next, is stable
+# for the error dynamics e_k = (1 - g Ts) e_{k-1} only while g Ts < 2 (g: gamma0,
+# rise_ks, rise_alpha; rise_k1 enters as k1 Ts^2); beyond that the estimates diverge.
+EULER_STABILITY_LIMIT = 2.0
+
+_NO_DEFAULT: Any = object()
 
 
-class ParamError(ValueError):
-    """A bad parameter value; ``str()`` is a one-line message naming the key."""
+def _f(rule: str = POSITIVE, choices: tuple[str, ...] = (), *, doc: str = "",
+       unit: str = "", lo: float | None = None, hi: float | None = None,
+       default: Any = _NO_DEFAULT) -> Any:
+    """A parameter field: the validation ``rule`` (and ``choices``), inclusive limits
+    ``lo``/``hi``, a one-line ``doc`` and the SI ``unit`` (shown by ``ros2 param
+    describe``); with ``default`` the key may be left out of a parameter file."""
+    meta = {"rule": rule, "choices": choices, "doc": doc, "unit": unit, "lo": lo, "hi": hi}
+    if default is _NO_DEFAULT:
+        return field(metadata=meta)
+    if isinstance(default, list):
+        return field(default_factory=lambda: list(default), metadata=meta)
+    return field(default=default, metadata=meta)
 
 
-def _f(rule: str = POSITIVE, choices: tuple[str, ...] = ()) -> Any:
-    return field(metadata={"rule": rule, "choices": choices})
+def limits(meta: Any, core: bool = False) -> tuple[float | None, float | None]:
+    """Inclusive ``(lo, hi)`` of a field; ``core``: with the magnitude window of the core
+    groups for positive values that set none (``None``: no limit on that side)."""
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if core and meta["rule"] in (POSITIVE, NONNEGATIVE):
+        if lo is None and meta["rule"] == POSITIVE:
+            lo = MAGNITUDE_MIN
+        if hi is None:
+            hi = MAGNITUDE_MAX
+    return lo, hi
+
+
+def describe(meta: Any) -> str:
+    """The field's description with its unit, as ``ros2 param describe`` shows it."""
+    doc, unit = meta.get("doc", ""), meta.get("unit", "")
+    return f"{doc} [{unit}]" if unit else doc
 
 
 @dataclass(frozen=True)
 class PlantParams:
     """Full-model parameters of SECA_MODEL.md §1-§2."""
 
-    Rm: float = _f()
-    Lm: float = _f()
-    kt: float = _f()
-    km: float = _f()
-    Jm: float = _f()
-    fcm: float = _f()
-    fsm: float = _f()
-    omega_ms: float = _f()
-    sigma0m: float = _f()
-    sigma1m: float = _f(NONNEGATIVE)
-    sigma2m: float = _f(NONNEGATIVE)
-    Ng: float = _f()
-    ka: float = _f()
-    Ja: float = _f()
-    fca: float = _f()
-    fsa: float = _f()
-    omega_as: float = _f()
-    sigma0a: float = _f()
-    sigma1a: float = _f(NONNEGATIVE)
-    sigma2a: float = _f(NONNEGATIVE)
-    rp: float = _f()
-    alpha_wedge: float = _f()
-    mu: float = _f()
-    mu_min: float = _f()
-    mu_max: float = _f()
-    Rc: float = _f()
-    kp: float = _f()
-    x_kiss: float = _f(NONNEGATIVE)
-    u_max: float = _f()
+    Rm: float = _f(doc="armature resistance", unit="ohm")
+    Lm: float = _f(doc="armature inductance", unit="H")
+    kt: float = _f(doc="torque constant", unit="N m/A")
+    km: float = _f(doc="back-EMF constant", unit="V s/rad")
+    Jm: float = _f(doc="motor inertia", unit="kg m^2")
+    fcm: float = _f(doc="motor Coulomb friction", unit="N m")
+    fsm: float = _f(doc="motor static friction", unit="N m")
+    omega_ms: float = _f(doc="motor Stribeck speed", unit="rad/s")
+    sigma0m: float = _f(doc="motor bristle stiffness", unit="N m/rad")
+    sigma1m: float = _f(NONNEGATIVE, doc="motor bristle damping", unit="N m s/rad")
+    sigma2m: float = _f(NONNEGATIVE, doc="motor viscous friction", unit="N m s/rad")
+    Ng: float = _f(doc="gear ratio motor -> plate", unit="1")
+    ka: float = _f(doc="link stiffness, plate side", unit="N m/rad")
+    Ja: float = _f(doc="plate inertia", unit="kg m^2")
+    fca: float = _f(doc="plate Coulomb friction", unit="N m")
+    fsa: float = _f(doc="plate static friction", unit="N m")
+    omega_as: float = _f(doc="plate Stribeck speed", unit="rad/s")
+    sigma0a: float = _f(doc="plate bristle stiffness", unit="N m/rad")
+    sigma1a: float = _f(NONNEGATIVE, doc="plate bristle damping", unit="N m s/rad")
+    sigma2a: float = _f(NONNEGATIVE, doc="plate viscous friction", unit="N m s/rad")
+    rp: float = _f(doc="pinion radius", unit="m")
+    # tan α must stay finite: below 90 degrees (1.5 rad = 86 degrees)
+    alpha_wedge: float = _f(doc="wedge angle", unit="rad", hi=1.5)
+    mu: float = _f(doc="clutch friction coefficient of the plant", unit="1", hi=2.0)
+    mu_min: float = _f(doc="lower end of the configured mu range", unit="1", hi=2.0)
+    mu_max: float = _f(doc="upper end of the configured mu range (no self-locking up to it)",
+                       unit="1", hi=2.0)
+    Rc: float = _f(doc="effective clutch radius", unit="m")
+    kp: float = _f(doc="clutch pack stiffness", unit="N/m")
+    x_kiss: float = _f(NONNEGATIVE, doc="free travel before the disks touch", unit="m")
+    u_max: float = _f(doc="supply voltage limit", unit="V")
 
     @property
     def beta(self) -> float:
@@ -93,50 +150,61 @@ class PlantParams:
 class SensorParams:
     """Measurement model of SECA_MODEL.md §4."""
 
-    sample_period: float = _f()
-    encoder_counts: int = _f(INTEGER)
-    voltage_noise_rms: float = _f(NONNEGATIVE)
-    noise_seed: int = _f(INTEGER)
+    # 1 MHz .. 1 Hz: the CAN frames of one sample need ~0.25 ms at 1 Mbit/s; slower
+    # than 1 Hz no observer of §5 follows the clutch.
+    sample_period: float = _f(doc="sample period Ts", unit="s", lo=1e-6, hi=1.0)
+    encoder_counts: int = _f(INTEGER, doc="encoder counts per motor revolution", unit="1",
+                             lo=1, hi=2**31 - 1)
+    voltage_noise_rms: float = _f(NONNEGATIVE, doc="noise on the measured voltage",
+                                  unit="V rms")
+    # numpy's SeedSequence takes non-negative integers only
+    noise_seed: int = _f(INTEGER, doc="seed of the measurement noise", unit="1", lo=0,
+                         hi=2**63 - 1)
 
 
 @dataclass(frozen=True)
 class ControllerParams:
     """Pole-placement PID of SECA_MODEL.md §3."""
 
-    pole_real: float = _f()
-    zeta: float = _f()
-    omega_n: float = _f()
-    ff_tanh_speed: float = _f()
+    pole_real: float = _f(doc="real pole of (s + a)(s^2 + 2 zeta wn s + wn^2)", unit="1/s")
+    zeta: float = _f(doc="damping ratio of the complex pole pair", unit="1")
+    omega_n: float = _f(doc="natural frequency of the complex pole pair", unit="rad/s")
+    ff_tanh_speed: float = _f(doc="tanh smoothing of sgn in the feed-forward", unit="rad/s")
 
 
 @dataclass(frozen=True)
 class ObserverParams:
     """Observer gains of SECA_MODEL.md §5 and the nominal μ0 of the map (12)."""
 
-    mu0: float = _f()
-    gamma0: float = _f()
-    rise_ks: float = _f()
-    rise_alpha: float = _f()
-    rise_k1: float = _f()
-    gap_reset: float = _f()
+    mu0: float = _f(doc="nominal mu of the clutch-torque map (12)", unit="1", hi=2.0)
+    gamma0: float = _f(doc="PI observer gain (gamma0 Ts < 2)", unit="1/s")
+    rise_ks: float = _f(doc="RISE K0 + 1 (rise_ks Ts < 2)", unit="1/s")
+    rise_alpha: float = _f(doc="RISE alpha (rise_alpha Ts < 2)", unit="1/s")
+    rise_k1: float = _f(doc="RISE K1 (rise_k1 Ts^2 < 2)", unit="rad/s^3")
+    gap_reset: float = _f(doc="a stamp gap longer than this restarts both observers", unit="s")
     # "static": the paper's Tf = φ1 sgn(ω) + φ2 ω; "lugre": friction with memory
     # (nominal motor LuGre driven by the measured speed), beyond the paper.
-    friction_model: str = _f(CHOICE, ("static", "lugre"))
+    friction_model: str = _f(CHOICE, ("static", "lugre"),
+                             doc="friction of the observers' model: static (the paper's "
+                                 "phi1 sgn(w) + phi2 w) or lugre (with memory)")
 
 
 @dataclass(frozen=True)
 class ScenarioParams:
     """Reference-profile timing of SECA_MODEL.md §3."""
 
-    t_contact: float = _f()
-    t_engaged: float = _f()
-    duration: float = _f()
-    clutch_torque_target: float = _f()
+    t_contact: float = _f(doc="contact time tc of the reference profile", unit="s")
+    t_engaged: float = _f(doc="engagement time te of the reference profile", unit="s")
+    duration: float = _f(doc=f"length of the run (at most {MAX_SAMPLES} samples)", unit="s")
+    clutch_torque_target: float = _f(doc="clutch torque at full engagement, sets theta_f",
+                                     unit="N m")
 
 
 @dataclass(frozen=True)
 class SimulationParams:
-    internal_rate_hz: float = _f()
+    # the plant's RK4 step; 10 MHz is beyond any use and bounds the work per sample
+    internal_rate_hz: float = _f(doc="plant integrator rate (at least the sample rate)",
+                                 unit="Hz", hi=1e7)
 
 
 GROUPS: dict[str, type] = {
@@ -166,8 +234,7 @@ class SecaParams:
         for key, value in changes.items():
             if key not in known:
                 raise ParamError(f"{group}.{key}: unknown parameter (value {value!r})")
-            meta = known[key].metadata
-            checked[key] = _coerce(f"{group}.{key}", meta["rule"], value, meta["choices"])
+            checked[key] = coerce(f"{group}.{key}", known[key].metadata, value, core=True)
         new = replace(self, **{group: replace(obj, **checked)})
         validate(new)
         return new
@@ -201,25 +268,58 @@ def default_params_file() -> Path:
     return default_config_dir() / "seca_params.yaml"
 
 
-def _coerce(key: str, rule: str, value: Any, choices: tuple[str, ...] = ()) -> float | int | str:
+def _coerce(key: str, rule: str, value: Any, choices: tuple[str, ...] = (),
+            lo: float | None = None, hi: float | None = None) -> Any:
+    """``value`` checked against ``rule`` and the inclusive limits; a :class:`ParamError`
+    ``"key: reason, got value"`` otherwise. Integers are accepted for floating-point
+    rules and returned as floats; bools are never numbers."""
     if rule == CHOICE:
         if value not in choices:
             raise ParamError(f"{key}: expected one of {', '.join(choices)}, got {value!r}")
         return str(value)
+    if rule == STRING:
+        if not isinstance(value, str):
+            raise ParamError(f"{key}: expected a string, got {value!r}")
+        return value
+    if rule == BOOL:
+        if not isinstance(value, bool):
+            raise ParamError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if rule == STRINGS:
+        if not isinstance(value, (list, tuple)) or not all(
+                isinstance(v, str) and v for v in value):
+            raise ParamError(f"{key}: expected a list of non-empty strings, got {value!r}")
+        return list(value)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParamError(f"{key}: expected a number, got {value!r}")
+        what = "an integer" if rule == INTEGER else "a number"
+        raise ParamError(f"{key}: expected {what}, got {value!r}")
     if rule == INTEGER:
         if isinstance(value, float) and not value.is_integer():
             raise ParamError(f"{key}: expected an integer, got {value!r}")
-        return int(value)
-    v = float(value)
-    if not math.isfinite(v):
-        raise ParamError(f"{key}: must be finite, got {value!r}")
-    if rule == POSITIVE and v <= 0.0:
-        raise ParamError(f"{key}: must be positive, got {value!r}")
-    if rule == NONNEGATIVE and v < 0.0:
-        raise ParamError(f"{key}: must be non-negative, got {value!r}")
+        v: float | int = int(value)
+    else:
+        v = float(value)
+        if not math.isfinite(v):
+            raise ParamError(f"{key}: must be finite, got {value!r}")
+        if rule == POSITIVE and v <= 0.0:
+            raise ParamError(f"{key}: must be positive, got {value!r}")
+        if rule == NONNEGATIVE and v < 0.0:
+            raise ParamError(f"{key}: must be non-negative, got {value!r}")
+    if (lo is not None and v < lo) or (hi is not None and v > hi):
+        raise ParamError(f"{key}: must be in [{_num(lo)}, {_num(hi)}], got {value!r}")
     return v
+
+
+def _num(x: float | None) -> str:
+    if x is None:
+        return "-inf"
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
+def coerce(key: str, meta: Any, value: Any, core: bool = False) -> Any:
+    """:func:`_coerce` with the rule, choices and limits of a field's metadata."""
+    lo, hi = limits(meta, core)
+    return _coerce(key, meta["rule"], value, meta["choices"], lo, hi)
 
 
 def _build_group(group: str, cls: type, raw: Any) -> Any:
@@ -232,10 +332,20 @@ def _build_group(group: str, cls: type, raw: Any) -> Any:
     values = {}
     for name, f in known.items():
         if name not in raw:
+            if has_default(f):
+                continue  # the dataclass default
             raise ParamError(f"{group}.{name}: missing")
-        values[name] = _coerce(f"{group}.{name}", f.metadata["rule"], raw[name],
-                               f.metadata["choices"])
+        values[name] = coerce(f"{group}.{name}", f.metadata, raw[name], core=True)
     return cls(**values)
+
+
+def has_default(f: Any) -> bool:
+    """Whether a dataclass field has a default (its key may be left out of a file)."""
+    return f.default is not MISSING or f.default_factory is not MISSING
+
+
+def _all_defaults(cls: type) -> bool:
+    return all(has_default(f) for f in fields(cls))
 
 
 def validate(params: SecaParams) -> None:
@@ -262,9 +372,31 @@ def validate(params: SecaParams) -> None:
     if not 0.0 < sc.t_contact < sc.t_engaged <= sc.duration:
         raise ParamError(f"scenario.t_engaged: need 0 < t_contact < t_engaged <= duration, got "
                          f"{sc.t_contact!r}, {sc.t_engaged!r}, {sc.duration!r}")
+    ts = params.sensor.sample_period
+    n_samples = sc.duration / ts
+    if n_samples > MAX_SAMPLES:
+        raise ParamError(f"scenario.duration: {sc.duration!r} s is {n_samples:.3g} samples at "
+                         f"sensor.sample_period {ts!r} s, above the limit of {MAX_SAMPLES} "
+                         f"(about 0.5 kB of memory each)")
+    check_gains(params.observer, ts)
     if params.simulation.internal_rate_hz * params.sensor.sample_period < 1.0 - 1e-9:
         raise ParamError(f"simulation.internal_rate_hz: {params.simulation.internal_rate_hz!r} "
                          f"is below the sample rate")
+
+
+def check_gains(obs: ObserverParams, sample_period: float) -> None:
+    """The Euler stability limit of the observers' error dynamics at ``sample_period``
+    (:data:`EULER_STABILITY_LIMIT`); a :class:`ParamError` naming the gain."""
+    for name, product, what in (
+            ("gamma0", obs.gamma0 * sample_period, "gamma0 Ts"),
+            ("rise_ks", obs.rise_ks * sample_period, "rise_ks Ts"),
+            ("rise_alpha", obs.rise_alpha * sample_period, "rise_alpha Ts"),
+            ("rise_k1", obs.rise_k1 * sample_period**2, "rise_k1 Ts^2")):
+        if not product < EULER_STABILITY_LIMIT:
+            value = getattr(obs, name)
+            raise ParamError(f"observer.{name}: {value!r} makes {what} = {product:.3g} at "
+                             f"sensor.sample_period {sample_period!r} s; the observer is "
+                             f"stable only below {EULER_STABILITY_LIMIT:g}")
 
 
 def params_from_dict(section: dict[str, Any]) -> SecaParams:
@@ -276,6 +408,9 @@ def params_from_dict(section: dict[str, Any]) -> SecaParams:
             raise ParamError(f"{group}: unknown parameter group")
     groups = {}
     for group, cls in GROUPS.items():
+        if group not in section and _all_defaults(cls):
+            groups[group] = cls()  # an optional group: every field has a default
+            continue
         if group not in section:
             raise ParamError(f"{group}: missing parameter group")
         groups[group] = _build_group(group, cls, section[group])
@@ -284,15 +419,35 @@ def params_from_dict(section: dict[str, Any]) -> SecaParams:
     return params
 
 
+class _RosYamlLoader(yaml.SafeLoader):
+    """YAML as ROS 2 reads a parameter file: ``1e300`` and ``1.0e3`` are doubles (rcl's
+    parser takes any strtod number; YAML 1.1 wants a dot and a signed exponent), so the
+    core and the nodes see the same value."""
+
+
+_RosYamlLoader.yaml_implicit_resolvers = {
+    k: list(v) for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+_RosYamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"))
+
+
 def load_params(path: str | Path | None = None) -> SecaParams:
     """Load ``path`` (default: the shipped ``config/seca_params.yaml``)."""
     path = Path(path) if path is not None else default_params_file()
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ParamError(f"cannot read parameter file {path}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ParamError(f"{path}: not a text file (byte {exc.start} is not UTF-8); "
+                         f"expected a ROS 2 parameter file") from None
+    if "\x00" in text:
+        raise ParamError(f"{path}: not a text file (NUL byte at offset {text.index(chr(0))}); "
+                         f"expected a ROS 2 parameter file")
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml.load(text, Loader=_RosYamlLoader)  # noqa: S506 - a SafeLoader
     except yaml.YAMLError as exc:
         raise ParamError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
     if not isinstance(doc, dict) or "/**" not in doc:

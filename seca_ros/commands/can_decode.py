@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import struct
 from pathlib import Path
 
 from seca_ros import topics as T
 from seca_ros.cli import CommandError
+from seca_ros.errors import CanLogError, SecaError, one_line
 from seca_ros.io import can_diag
 from seca_ros.io.can_codec import MotorCodec, MotorFrameDecoder
 from seca_ros.io.can_source import LOG_SUFFIXES, read_log
@@ -74,14 +76,16 @@ def run(args: argparse.Namespace) -> int:
             writer.write(DIAGNOSTICS, can_diag.encode_diagnostic_array(
                 last_ns, [_summary_status(counts, log)]), last_ns)
         writer.close()
-    except Exception as exc:
+    except BaseException as exc:  # clean up, then: bad input is one line, a bug propagates
         writer.close()
         if not existed:
             shutil.rmtree(out, ignore_errors=True)
-        if isinstance(exc, (CommandError, BagError)):
-            raise CommandError(str(exc)) from None
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise CommandError(f"{log}: cannot read CAN log: {first}") from None
+        if isinstance(exc, SecaError):
+            raise
+        if isinstance(exc, (ValueError, EOFError, OSError, struct.error)):
+            # what python-can's log readers raise on a malformed file
+            raise CanLogError(f"{log}: cannot read CAN log: {one_line(exc)}") from None
+        raise
     if not counts["samples"]:
         if not existed:
             shutil.rmtree(out, ignore_errors=True)

@@ -42,6 +42,7 @@ from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from seca_ros import __version__
+from seca_ros.errors import SecaError
 from seca_ros.io import cdr
 from seca_ros.io.msgdefs import full_definition, normalize_type
 
@@ -72,8 +73,9 @@ OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 
 OP_MESSAGE_INDEX, OP_STATISTICS, OP_DATA_END = 7, 11, 15
 
 
-class BagError(Exception):
-    """Unusable bag or bad use of the API; ``str()`` is one line."""
+class BagError(SecaError):
+    """Unusable bag or bad use of the API; ``str()`` is one line. Bad input
+    (:class:`seca_ros.errors.SecaError`): one line and exit 2 in the CLI and the nodes."""
 
 
 class BagWriteError(BagError):

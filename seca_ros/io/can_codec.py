@@ -30,6 +30,8 @@ from typing import Any, NamedTuple
 
 import cantools
 
+from seca_ros.errors import CanConfigError
+
 ENCODER_MESSAGE = "MOTOR_ENCODER"
 VOLTAGE_MESSAGE = "MOTOR_VOLTAGE"
 FRAME_LENGTH = 8  # bytes; both frames, classical CAN
@@ -142,17 +144,17 @@ class MotorCodec:
         try:
             self.db = cantools.database.load_file(str(path), strict=True)
         except FileNotFoundError:
-            raise ValueError(f"DBC file not found: {path}") from None
+            raise CanConfigError(f"DBC file not found: {path}") from None
         except Exception as exc:  # noqa: BLE001 - cantools raises many types on bad files
-            raise ValueError(f"cannot load DBC {path}: {str(exc).splitlines()[0]}") from None
+            raise CanConfigError(f"cannot load DBC {path}: {str(exc).splitlines()[0]}") from None
         try:
             self.encoder = self.db.get_message_by_name(ENCODER_MESSAGE)
             self.voltage = self.db.get_message_by_name(VOLTAGE_MESSAGE)
         except KeyError as exc:
-            raise ValueError(f"DBC {path} lacks message {exc.args[0]}") from None
+            raise CanConfigError(f"DBC {path} lacks message {exc.args[0]}") from None
         for msg in (self.encoder, self.voltage):
             if msg.length != FRAME_LENGTH:
-                raise ValueError(f"DBC {path}: {msg.name} is {msg.length} bytes, expected 8")
+                raise CanConfigError(f"DBC {path}: {msg.name} is {msg.length} bytes, expected 8")
         self.dbc_path = path
         self.encoder_id: int = self.encoder.frame_id
         self.voltage_id: int = self.voltage.frame_id

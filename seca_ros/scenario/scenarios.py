@@ -7,6 +7,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from seca_ros.errors import ScenarioError
 from seca_ros.params import SecaParams
 
 
@@ -59,9 +60,9 @@ SCENARIO_NAMES: tuple[str, ...] = tuple(_BUILDERS)
 
 
 def get_scenario(name: str, params: SecaParams) -> Scenario:
-    """The named scenario built on ``params`` (the nominal rig); ValueError if unknown."""
+    """The named scenario built on ``params`` (the nominal rig); ScenarioError if unknown."""
     if name not in _BUILDERS:
-        raise ValueError(f"unknown scenario {name!r} (known: {', '.join(SCENARIO_NAMES)})")
+        raise ScenarioError(f"unknown scenario {name!r} (known: {', '.join(SCENARIO_NAMES)})")
     description, build = _BUILDERS[name]
     true_params, nominal = build(params)
     return Scenario(name, description, true_params, nominal)

@@ -1,0 +1,62 @@
+"""The error tree of seca_ros: every *bad input* is a :class:`SecaError`.
+
+The ``seca`` command and the nodes decide by this class alone (as python-can does
+with ``can.exceptions.CanError``): a :class:`SecaError` is the user's input being
+wrong (a parameter, a file, a bag, a CAN log, an output folder) and ends with one
+line naming the key, file or line, exit status 2; any other exception is a bug of
+ours and ends with its full traceback, exit status 1. ``str()`` of every error
+here is one line.
+
+::
+
+    SecaError
+    ├── ParamError         a parameter value, key or parameter file (ValueError too)
+    │   └── ScenarioError  an unknown scenario name
+    ├── BagError           an unusable bag or a bag that cannot be written
+    │   ├── BagWriteError, DiskFullError    (seca_ros.io.bag)
+    │   └── RunDataError   a readable bag without the data a run needs (seca_ros.io.session)
+    ├── CanLogError        a CAN log that cannot be read (ValueError too)
+    ├── CanConfigError     a DBC file or CAN interface that cannot be used (ValueError too)
+    ├── OutputDirError     an ``--out`` folder that is refused (exists, not writable, ...)
+    └── CommandError       any other bad command-line input
+
+Classes that replace a former ``ValueError`` keep ``ValueError`` as a second
+base, so code that caught ``ValueError`` still works.
+"""
+
+from __future__ import annotations
+
+
+class SecaError(Exception):
+    """Bad input: printed as one line (``<prog>: error: <message>``), exit status 2."""
+
+
+class ParamError(SecaError, ValueError):
+    """A bad parameter value, an unknown key or an unusable parameter file; the message
+    starts with the key (``observer.gamma0: ...``) or names the file."""
+
+
+class ScenarioError(ParamError):
+    """An unknown scenario name."""
+
+
+class CanLogError(SecaError, ValueError):
+    """A CAN log that cannot be read at all; the message names the file (and line)."""
+
+
+class CanConfigError(SecaError, ValueError):
+    """A DBC file or CAN interface that cannot be used; the message names it."""
+
+
+class OutputDirError(SecaError):
+    """An output folder that is refused; the message names the folder and why."""
+
+
+class CommandError(SecaError):
+    """Any other bad command-line input."""
+
+
+def one_line(exc: BaseException) -> str:
+    """The first line of an exception's message, or its type name if it has none."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
