@@ -25,6 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from seca_ros.nodes.common import status_name
 from seca_ros.procs import cpu_seconds as cpu_s
 from seca_ros.procs import stop_process as stop
 
@@ -116,7 +117,7 @@ def one_run(env: dict[str, str], observer_pid: int, rate: int, seconds: float,
     res = json.loads(out.read_text())
     got = res["topics"]["/seca/rise/load_torque"]
     lat_ms = [(r - s) / 1e6 for r, s in zip(got["recv"], got["stamp"], strict=True)]
-    diag = res["diag"].get("/seca/observer", {}).get("last", {})
+    diag = res["diag"].get(status_name("observer"), {}).get("last", {})
     received = len(got["stamp"])
     return {
         "rate": rate, "sent": summary["sent"], "received": received,

@@ -22,6 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from seca_ros.nodes.common import status_name
 from seca_ros.procs import cpu_seconds as cpu_s
 from seca_ros.procs import stop_process as stop
 
@@ -80,8 +81,8 @@ def main() -> int:
     same = all(res["topics"][t]["stamp"] == stamps for t in STREAMS)
     est = res["topics"]["/seca/rise/load_torque"]
     lat = sorted((r - s) / 1e6 for r, s in zip(est["recv"], est["stamp"], strict=True))
-    obs = res["diag"].get("/seca/observer", {}).get("last", {})
-    pl = res["diag"].get("/seca/plant_sim", {}).get("last", {})
+    obs = res["diag"].get(status_name("observer"), {}).get("last", {})
+    pl = res["diag"].get(status_name("plant_sim"), {}).get("last", {})
     lost = sum(n - c for c in counts.values())
     dropped = int(obs.get("dropped", -1)) + int(obs.get("samples_rejected", -1))
     dt = max(t1 - t0, 1e-9)

@@ -67,6 +67,9 @@ def _f(rule: str = POSITIVE, choices: tuple[str, ...] = (), *, doc: str = "",
     return field(default=default, metadata=meta)
 
 
+rule_field = _f  # the same field helper for the nodes' own configuration
+
+
 def limits(meta: Any, core: bool = False) -> tuple[float | None, float | None]:
     """Inclusive ``(lo, hi)`` of a field; ``core``: with the magnitude window of the core
     groups for positive values that set none (``None``: no limit on that side)."""
@@ -306,6 +309,10 @@ def _coerce(key: str, rule: str, value: Any, choices: tuple[str, ...] = (),
         if rule == NONNEGATIVE and v < 0.0:
             raise ParamError(f"{key}: must be non-negative, got {value!r}")
     if (lo is not None and v < lo) or (hi is not None and v > hi):
+        if hi is None:
+            raise ParamError(f"{key}: must be at least {_num(lo)}, got {value!r}")
+        if lo is None:
+            raise ParamError(f"{key}: must be at most {_num(hi)}, got {value!r}")
         raise ParamError(f"{key}: must be in [{_num(lo)}, {_num(hi)}], got {value!r}")
     return v
 
@@ -433,9 +440,10 @@ _RosYamlLoader.add_implicit_resolver(
     list("-+0123456789"))
 
 
-def load_params(path: str | Path | None = None) -> SecaParams:
-    """Load ``path`` (default: the shipped ``config/seca_params.yaml``)."""
-    path = Path(path) if path is not None else default_params_file()
+def read_yaml_file(path: str | Path) -> Any:
+    """A YAML file read as ROS 2 reads a parameter file; :class:`ParamError` naming the
+    file if it cannot be read, is not text or is not YAML."""
+    path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
@@ -447,9 +455,15 @@ def load_params(path: str | Path | None = None) -> SecaParams:
         raise ParamError(f"{path}: not a text file (NUL byte at offset {text.index(chr(0))}); "
                          f"expected a ROS 2 parameter file")
     try:
-        doc = yaml.load(text, Loader=_RosYamlLoader)  # noqa: S506 - a SafeLoader
+        return yaml.load(text, Loader=_RosYamlLoader)  # noqa: S506 - a SafeLoader
     except yaml.YAMLError as exc:
         raise ParamError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+
+
+def load_params(path: str | Path | None = None) -> SecaParams:
+    """Load ``path`` (default: the shipped ``config/seca_params.yaml``)."""
+    path = Path(path) if path is not None else default_params_file()
+    doc = read_yaml_file(path)
     if not isinstance(doc, dict) or "/**" not in doc:
         raise ParamError(f"{path}: no '/**' section (ROS 2 parameter-file format expected)")
     section = doc["/**"]

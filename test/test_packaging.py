@@ -14,6 +14,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from seca_ros.nodes.common import status_name
+
 REPO = Path(__file__).resolve().parent.parent
 PROBE = REPO / "test" / "nodes" / "seca_probe.py"
 EXECUTABLES = ("plant_sim", "observer", "recorder", "replay", "can_bridge")
@@ -74,12 +76,12 @@ def test_colcon_build_install_and_ros2_run(ros_env, tmp_path):
                             stderr=subprocess.STDOUT, text=True)
     try:
         probe = subprocess.run([sys.executable, str(PROBE), "--topics", "", "--out", str(out),
-                                "--until-diag", "/seca/observer", "--timeout", "30"],
+                                "--until-diag", status_name("observer"), "--timeout", "30"],
                                env=senv, capture_output=True, text=True, timeout=60)
         assert probe.returncode == 0, probe.stderr
         diag = json.loads(out.read_text())["diag"]
-        assert "/seca/observer" in diag, diag                 # reached over DDS
-        assert "gamma0=100.0" in diag["/seca/observer"]["last"]["gains"]
+        assert status_name("observer") in diag, diag                 # reached over DDS
+        assert "gamma0=100.0" in diag[status_name("observer")]["last"]["gains"]
         assert node.poll() is None
         node.send_signal(signal.SIGINT)
         assert node.wait(15) == 0

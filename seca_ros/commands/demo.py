@@ -176,7 +176,9 @@ def run_processes(out: Path, scenario_name: str, n_samples: int, params_file: Pa
     common = ["--params-file", str(params_file), "-p", "diagnostics_period_s:=0.25"]
     watch = DiagnosticsWatch()
     procs = Processes(log_dir, env)
-    plant, observer, recorder = f"{ns}/plant_sim", f"{ns}/observer", f"{ns}/recorder"
+    from seca_ros.nodes.common import status_name
+
+    plant, observer, recorder = (status_name(n) for n in ("plant_sim", "observer", "recorder"))
     progress = rp.Progress(rp.TextColumn("{task.description}"), rp.BarColumn(),
                            rp.MofNCompleteColumn(), rp.TimeElapsedColumn(),
                            console=Console(stderr=True), transient=True)

@@ -25,73 +25,79 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import can
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from seca_ros import topics as T
+from seca_ros.errors import ParamError
 from seca_ros.io import can_diag
 from seca_ros.io.can_codec import MotorCodec, MotorFrameDecoder, MotorSample
 from seca_ros.io.can_source import BusReader, BusStatus, listen_only_supported, open_bus
+from seca_ros.nodes import common
+from seca_ros.params import BOOL, INTEGER, STRING, rule_field
 
-DEFAULT_NAMESPACE = "/seca"
-# relative: /seca/motor/state in the default namespace, moved by __ns
-MOTOR_STATE_TOPIC = T.MOTOR_STATE.removeprefix(DEFAULT_NAMESPACE + "/")
-DIAGNOSTICS_TOPIC = T.DIAGNOSTICS
+MOTOR_STATE_TOPIC = common.TOPIC_MOTOR_STATE
 MOTOR_JOINT = T.MOTOR_JOINT
 MOTOR_FRAME = T.MOTOR_FRAME
 
 
+def _ros(name: str, f: Any) -> Any:
+    """``f`` declared under the parameter name ``name`` (shared with seca_params.yaml)."""
+    f.metadata = {**f.metadata, "ros_name": name}
+    return f
+
+
 @dataclass(frozen=True)
 class BridgeConfig:
-    """The node's parameters, validated once (a bad value names its key)."""
+    """can_bridge's parameters, validated once (a bad value names its key)."""
 
-    interface: str = "socketcan"
-    channel: str = "can0"
-    bitrate: int = 1_000_000
-    listen_only: bool = True
-    dbc_file: str = ""
-    encoder_counts: int = 4096
-    sample_period: float = 1e-3
-    reanchor_threshold: float = 5e-3
-    reanchor_frames: int = 50
-    pair_window: int = 2
-    qos_depth: int = 1000
-    diagnostics_period: float = 1.0
-    stale_timeout: float = 0.5
-    reconnect_min: float = 0.1
-    reconnect_max: float = 2.0
+    interface: str = rule_field(STRING, default="socketcan",
+                                doc="python-can interface, e.g. socketcan, virtual")
+    channel: str = rule_field(STRING, default="can0", doc="python-can channel, e.g. can0")
+    bitrate: int = rule_field(INTEGER, unit="bit/s", lo=1, hi=10_000_000, default=1_000_000,
+                              doc="CAN bit rate")
+    listen_only: bool = rule_field(BOOL, default=True,
+                                   doc="never transmit; passive interface where python-can can")
+    dbc_file: str = rule_field(STRING, default="",
+                               doc="DBC of the motor frames; empty: the shipped seca_motor.dbc")
+    encoder_counts: int = _ros("sensor.encoder_counts", rule_field(
+        INTEGER, unit="1", lo=1, hi=2**31 - 1, default=4096,
+        doc="encoder counts per motor revolution"))
+    sample_period: float = _ros("sensor.sample_period", rule_field(
+        unit="s", lo=1e-6, hi=1.0, default=1e-3, doc="the controller's sample period Ts"))
+    reanchor_threshold: float = rule_field(unit="s", lo=1e-6, hi=10.0, default=5e-3,
+                                           doc="stamp drift from the receive times that "
+                                               "re-anchors the stamps")
+    reanchor_frames: int = rule_field(INTEGER, unit="frames", lo=1, default=50,
+                                      doc="encoder frames the drift must persist over")
+    pair_window: int = rule_field(INTEGER, unit="samples", lo=1, hi=64, default=2,
+                                  doc="samples a frame waits for its partner")
+    qos_depth: int = rule_field(INTEGER, unit="messages", lo=1, hi=1_000_000, default=1000,
+                                doc="keep-last depth of motor/state")
+    diagnostics_period: float = common.diagnostics_period_field()
+    stale_timeout: float = rule_field(unit="s", lo=0.001, hi=3600.0, default=0.5,
+                                      doc="no frames for longer than this is a WARN")
+    reconnect_min: float = rule_field(unit="s", lo=0.001, hi=3600.0, default=0.1,
+                                      doc="first reconnection delay")
+    reconnect_max: float = rule_field(unit="s", lo=0.001, hi=3600.0, default=2.0,
+                                      doc="longest reconnection delay")
+    hardware_id: str = common.hardware_id_field()
 
-    def __post_init__(self) -> None:
-        positive = ("bitrate", "encoder_counts", "sample_period", "reanchor_threshold",
-                    "reanchor_frames", "pair_window", "qos_depth", "diagnostics_period",
-                    "stale_timeout", "reconnect_min", "reconnect_max")
-        for key in positive:
-            if not getattr(self, key) > 0:
-                raise ValueError(f"parameter {_ros_name(key)}: must be positive, "
-                                 f"got {getattr(self, key)!r}")
+    def check(self) -> None:
         if not self.interface:
-            raise ValueError("parameter interface: must not be empty")
+            raise ParamError("interface: must name a python-can interface (e.g. socketcan, "
+                             "virtual), got ''")
         if self.interface not in can.VALID_INTERFACES:
-            raise ValueError(f"parameter interface: unknown python-can interface "
-                             f"{self.interface!r}")
+            raise ParamError(f"interface: unknown python-can interface {self.interface!r}")
         if self.reconnect_max < self.reconnect_min:
-            raise ValueError(f"parameter reconnect_max: {self.reconnect_max!r} is below "
+            raise ParamError(f"reconnect_max: {self.reconnect_max!r} is below "
                              f"reconnect_min {self.reconnect_min!r}")
 
 
-def _ros_name(key: str) -> str:
-    return {"encoder_counts": "sensor.encoder_counts",
-            "sample_period": "sensor.sample_period"}.get(key, key)
-
-
-class CanBridge(Node):
+class CanBridgeNode(common.SecaNode):
     """Publishes the motor controller's samples from a CAN bus.
 
     ``bus_factory`` replaces :func:`open_bus` (it receives the config); the tests
@@ -99,12 +105,16 @@ class CanBridge(Node):
     production.
     """
 
+    Config = BridgeConfig
+
     def __init__(self, *, bus_factory: Callable[[BridgeConfig], can.BusABC] | None = None,
-                 **node_kwargs) -> None:
-        node_kwargs.setdefault("namespace", DEFAULT_NAMESPACE)
+                 **node_kwargs: Any) -> None:
         super().__init__("can_bridge", **node_kwargs)
-        self.config = cfg = self._read_config()
-        codec = MotorCodec(cfg.dbc_file or None)
+        self.config = cfg = self.cfg
+        try:
+            codec = MotorCodec(cfg.dbc_file or None)
+        except ValueError as exc:  # CanConfigError: name the parameter
+            raise ParamError(f"dbc_file: {exc}") from None
         self.decoder = MotorFrameDecoder(
             codec, counts_per_rev=cfg.encoder_counts, sample_period_s=cfg.sample_period,
             reanchor_threshold_s=cfg.reanchor_threshold, reanchor_frames=cfg.reanchor_frames,
@@ -113,33 +123,22 @@ class CanBridge(Node):
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=cfg.qos_depth,
                          reliability=ReliabilityPolicy.RELIABLE)
         self.state_pub = self.create_publisher(JointState, MOTOR_STATE_TOPIC, qos)
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
-        self._hardware_id = f"{cfg.interface}:{cfg.channel}"
-        self._diag_name = f"{self.get_fully_qualified_name()}: CAN motor frames"
-        self._last_diag = (time.monotonic(), 0, 0)  # (time, samples, rejected)
+        self._bus_name = f"{cfg.interface}:{cfg.channel}"
+        self._last_diag = (time.monotonic(), 0)  # (time, rejected) at the last report
+        self.diag = common.NodeDiagnostics(
+            self, common.DIAG_TASKS["can_bridge"], cfg.diagnostics_period,
+            values_hook=self._diag_values, level_hook=self._diag_level)
         factory = bus_factory or (lambda c: open_bus(c.interface, c.channel, c.bitrate,
                                                      c.listen_only))
         self.reader = BusReader(lambda: factory(cfg), self.decoder, self._publish_samples,
                                 on_status=self._on_bus_status,
                                 backoff_min_s=cfg.reconnect_min, backoff_max_s=cfg.reconnect_max)
-        self.create_timer(cfg.diagnostics_period, self._publish_diagnostics)
         if cfg.listen_only and not listen_only_supported(cfg.interface):
             self.get_logger().info(
                 f"listen_only: {cfg.interface} has no python-can listen-only switch; the "
                 f"node never transmits (socketcan: 'ip link set {cfg.channel} type can "
                 f"listen-only on' makes the link passive)")
         self.reader.start()
-
-    def _read_config(self) -> BridgeConfig:
-        d = BridgeConfig()
-        values = {}
-        for key in BridgeConfig.__dataclass_fields__:
-            name = _ros_name(key)
-            try:
-                values[key] = self.declare_parameter(name, getattr(d, key)).value
-            except ParameterException as exc:  # wrong type in the params file
-                raise ValueError(f"parameter {name}: {str(exc).splitlines()[0]}") from None
-        return BridgeConfig(**values)
 
     # -- receive thread -------------------------------------------------------------
     def _publish_samples(self, samples: list[MotorSample]) -> None:
@@ -154,101 +153,64 @@ class CanBridge(Node):
             msg.velocity = [s.velocity_rad_s]
             msg.effort = [s.voltage_v]
             self.state_pub.publish(msg)
+        self.diag.note_input(len(samples))
+        self.diag.processed += len(samples)
 
     def _on_bus_status(self, status: BusStatus) -> None:
         if status.connected:
-            self.get_logger().info(f"bus {self._hardware_id} up ({status.state})")
+            self.get_logger().info(f"bus {self._bus_name} up ({status.state})")
         else:
-            self.get_logger().error(f"bus {self._hardware_id} down: {status.last_error}")
-        self._publish_diagnostics()
+            self.get_logger().error(f"bus {self._bus_name} down: {status.last_error}")
+        self.diag.publish()
 
     # -- diagnostics ----------------------------------------------------------------
-    def diagnostic_status(self) -> DiagnosticStatus:
-        """Health and counts: ERROR when the bus is down, WARN when no frames arrive
-        or frames were rejected since the last report, else OK."""
+    def _snapshot(self) -> tuple[dict[str, int], float | None, Any]:
         with self.reader.lock:
             counts = dict(self.decoder.counts)
             last_rx = self.decoder.last_receive_time_s
-        bus = self.reader.status()
+        return counts, last_rx, self.reader.status()
+
+    def _diag_level(self, diag: common.NodeDiagnostics) -> None:
+        """ERROR when the bus is down, WARN when no frames arrive or frames were
+        rejected since the last report, else OK."""
+        counts, last_rx, bus = self._snapshot()
         now = time.monotonic()
-        t_prev, samples_prev, rejected_prev = self._last_diag
+        _t_prev, rejected_prev = self._last_diag
         rejected = can_diag.rejected_frames(counts)
-        rate = (counts["samples"] - samples_prev) / max(now - t_prev, 1e-9)
-        self._last_diag = (now, counts["samples"], rejected)
+        self._last_diag = (now, rejected)
         # receive times are the bus's clock (wall time for most interfaces)
         age = max(0.0, time.time() - last_rx) if last_rx is not None else None
         if not bus.connected:
             down = now - bus.down_since_s if bus.down_since_s is not None else 0.0
-            level, message = can_diag.ERROR, f"bus down for {down:.1f} s: {bus.last_error}"
+            diag.set_level(common.ERROR, f"bus down for {down:.1f} s: {bus.last_error}")
         elif age is None or age > self.config.stale_timeout:
-            level, message = can_diag.WARN, "no motor frames"
+            diag.set_level(common.WARN, "no motor frames")
         elif rejected > rejected_prev:
-            level, message = can_diag.WARN, f"{rejected - rejected_prev} frames rejected"
+            diag.set_level(common.WARN, f"{rejected - rejected_prev} frames rejected")
         else:
-            level, message = can_diag.OK, "ok"
-        values = [("input_rate_hz", f"{rate:.1f}"),
-                  ("last_input_age_s", "inf" if age is None else f"{age:.3f}")]
-        values += can_diag.decoder_values(counts)
-        values += [("bus_state", bus.state), ("bus_errors", str(bus.bus_errors)),
+            diag.set_level(common.OK, "ok")
+
+    def _diag_values(self) -> list[tuple[str, str]]:
+        counts, _last_rx, bus = self._snapshot()
+        values = can_diag.decoder_values(counts)
+        values += [("bus", self._bus_name), ("bus_state", bus.state),
+                   ("bus_errors", str(bus.bus_errors)),
                    ("bus_error_frames", str(bus.error_frames)),
                    ("bus_reconnects", str(bus.reconnects)), ("bus_last_error", bus.last_error),
                    ("listen_only", str(self.config.listen_only).lower())]
-        st = DiagnosticStatus(level=bytes([level]), name=self._diag_name, message=message,
-                              hardware_id=self._hardware_id)
-        st.values = [KeyValue(key=k, value=v) for k, v in values]
-        return st
+        return values
 
-    def _publish_diagnostics(self) -> None:
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [self.diagnostic_status()]
-        self.diag_pub.publish(arr)
+    def diagnostic_status(self) -> Any:
+        """The ``DiagnosticStatus`` as the next ``/diagnostics`` would carry it."""
+        return self.diag.status()
 
     def destroy_node(self) -> None:
         self.reader.stop()
         super().destroy_node()
 
 
-def make_executor(context=None):
-    """The EventsExecutor where this rclpy has it (far less CPU per callback),
-    else the SingleThreadedExecutor."""
-    try:
-        from rclpy.experimental import EventsExecutor
-
-        return EventsExecutor(context=context)
-    except (ImportError, AttributeError):
-        return SingleThreadedExecutor(context=context)
-
-
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = CanBridge()
-    except ValueError as exc:
-        print(f"can_bridge: error: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    executor = make_executor()
-    executor.add_node(node)
-    try:
-        spin(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
-
-
-def spin(executor, context=None) -> None:
-    """Spin until the context shuts down (SIGINT does that).
-
-    ``spin_once`` in a loop rather than ``spin()``: the EventsExecutor of the Jazzy
-    rclpy wheels (7.1.x) never fires timers from ``spin()``, only from ``spin_once``.
-    """
-    context = context or rclpy.get_default_context()
-    while context.ok():
-        executor.spin_once(timeout_sec=0.1)
+    return common.run_node(CanBridgeNode, args, prog="can_bridge")
 
 
 if __name__ == "__main__":

@@ -1,21 +1,34 @@
-"""Helpers shared by the thin nodes: executor, ``main()``, core parameters, QoS,
-message building and ``/diagnostics``.
+"""The one runtime of the five nodes: ``main()``, executor, signals, parameters,
+QoS, message building and ``/diagnostics``.
 
 This is the only layer (with the node modules) that imports rclpy; the core
-(physics, estimation, io) stays plain Python. A node is a small class whose
-``__init__`` declares its parameters (:func:`declare_node_params`), loads the
-core parameters (:func:`declare_core_params`) and creates its publishers,
-subscriptions and timers; ``main()`` is ``return run_node(MyNode)``.
+(physics, estimation, io) stays plain Python. A node is a small class derived
+from :class:`SecaNode`; its ``__init__`` declares its own configuration (a frozen
+dataclass whose fields carry the rule, as in :mod:`seca_ros.params`) and, if it
+needs them, the core parameters, then creates its publishers, subscriptions and
+timers; ``main()`` is ``return run_node(MyNode, args, prog="name")``.
 
-Core parameters in a node. ``--ros-args --params-file config/seca_params.yaml``
-hands rclpy the ``/**`` section as dotted overrides (``plant.Rm``,
-``observer.gamma0``, ...). Every node declares all of them (defaults: the
-shipped file) with dynamic typing, reads them back into a nested mapping and
-validates that once through :func:`seca_ros.params.params_from_dict`: the same
-validation and the same one-line :class:`~seca_ros.params.ParamError` as the
-offline core, and ``ros2 param get /seca/observer observer.gamma0`` shows the
-value actually used. An override in a core group that is not a known key is an
-error too (rclpy would otherwise ignore a misspelt key silently).
+Runtime (:func:`run_node`, the shape of ros2/demos' ``listener_serialized.py``):
+init, construct, spin in :data:`SPIN_SLICE_S` slices, then ``destroy_node`` and
+``try_shutdown`` in ``finally``. One executor choice (:func:`make_executor`), one
+signal path (SIGINT/SIGTERM set a flag that the loop sees within a slice). Bad
+input (a :class:`~seca_ros.errors.SecaError`: a parameter, a file, a bag) is one
+line ``<prog>: error: ...`` and exit status 2, at start or while running; any
+other exception is a bug: its traceback, exit status 1.
+
+Parameters. Every declared parameter has its own ``ParameterDescriptor``: type,
+description with unit, ranges from the field's limits, ``read_only`` unless the
+node changes it at run time. Values are checked by the field's rule before they
+are declared (one message ``key: reason, got value``); integers given for a
+floating-point parameter are stored as doubles (params file, ``-p``, and ``ros2
+param set`` through a pre-set callback). A key the node does not know is refused,
+except the core groups' keys of the shared ``/**`` section. The ``-p`` overrides
+of the command line are handed to the node once more as its own arguments
+(:func:`param_cli_args`): rcl merges a ``-p`` into a params-file value of another
+type by setting a second field of the same variant, and rclpy then reads the
+first one set (bool, integer, double, string ...), so ``-p observer.gamma0:=abc``
+over a file's ``100.0`` came out as 100.0; parsed alone, the node's own
+arguments replace the merged value and the rule refuses ``'abc'``.
 
 QoS. Motor state, truth and estimates are reliable, keep-last
 :data:`STREAM_DEPTH` (1000 samples = 1 s at 1 kHz): the platform stalls up to
@@ -28,30 +41,43 @@ waits for its subscribers before it starts.
 
 from __future__ import annotations
 
+import array
 import gc
 import math
 import signal
 import sys
 import time
 from collections import Counter
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import MISSING, fields
 from typing import Any
 
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
+from seca_ros import params as params_mod
 from seca_ros import topics as T
+from seca_ros.errors import ParamError, SecaError, one_line
 from seca_ros.io import cdr
-from seca_ros.params import GROUPS, ParamError, SecaParams, load_params, params_from_dict
+from seca_ros.params import (
+    GROUPS,
+    SecaParams,
+    limits,
+    load_params,
+    params_from_dict,
+    rule_field,
+)
 
 # --- names of the contract (shared/INTERFACES.md, seca_ros/topics.py), relative to the
 # node's namespace (default /seca) so that ``-r __ns:=/rig2`` moves a whole rig.
@@ -99,31 +125,25 @@ CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
 
 NS_PER_S = 1_000_000_000
 SPIN_SLICE_S = 0.1  # longest time a signal waits for the spin loop [s]
+STEP_MARGIN_S = 0.002  # a stepping node gets the CPU back this long before it asked [s]
 
 
 # --- executor and main ---------------------------------------------------------------
 
-def make_executor() -> Executor:
+def make_executor(context: Any = None) -> Executor:
     """``rclpy.experimental.EventsExecutor`` where it works, else SingleThreaded.
 
     Why: at 1 kHz the EventsExecutor costs 5-8 % CPU against 26-30 % and
     lost nothing across processes where the SingleThreadedExecutor lost 11-19
-    samples in 20 s (PLATFORM_NOTES.md). Its ``spin_until_future_complete``
-    without a timeout does not return on this build, so :func:`run_node` always
-    spins with a timeout.
+    samples in 20 s (PLATFORM_NOTES.md). Its ``spin()`` never fires timers on
+    the Jazzy wheels and ``spin_until_future_complete`` without a timeout does
+    not return, so :func:`run_node` always spins in slices with a timeout.
     """
     try:
         from rclpy.experimental import EventsExecutor
-
-        return EventsExecutor()
-    except Exception:  # noqa: BLE001 - missing or broken on this build: fall back
-        return SingleThreadedExecutor()
-
-
-def one_line(exc: BaseException) -> str:
-    """First line of an exception's message, or its type name."""
-    text = str(exc).strip()
-    return text.splitlines()[0] if text else type(exc).__name__
+    except ImportError:
+        return SingleThreadedExecutor(context=context)
+    return EventsExecutor(context=context)
 
 
 def teardown(executor: Any, *nodes: Node | None) -> None:
@@ -132,7 +152,7 @@ def teardown(executor: Any, *nodes: Node | None) -> None:
     if executor is not None:
         try:
             executor.shutdown()
-        except Exception:  # noqa: BLE001 - context already gone
+        except RuntimeError:  # context already gone
             pass
     for node in nodes:
         if node is not None:
@@ -140,26 +160,93 @@ def teardown(executor: Any, *nodes: Node | None) -> None:
     rclpy.try_shutdown()
 
 
+# The command line given to rclpy.init by run_node; its -p overrides are handed to
+# the node again (param_cli_args). None outside run_node (a node built in a test).
+_CLI_ARGS: list[str] | None = None
+# flags of --ros-args that take one argument (rcl's arguments.c)
+_ROS_FLAGS_WITH_ARG = {"-r", "--remap", "-p", "--param", "--params-file", "-e", "--enclave",
+                       "--log-level", "--log-config-file", "--log-file-name"}
+
+
+def param_cli_args(argv: list[str] | None = None) -> list[str] | None:
+    """``["--ros-args", "-p", "k:=v", ...]``: the ``-p`` overrides of ``argv`` (default:
+    the command line of :func:`run_node`), in order; None if there are none."""
+    argv = _CLI_ARGS if argv is None else argv
+    if not argv:
+        return None
+    out: list[str] = []
+    in_ros, k = False, 0
+    while k < len(argv):
+        tok = argv[k]
+        if tok == "--ros-args":
+            in_ros = True
+        elif tok == "--" and in_ros:
+            in_ros = False
+        elif in_ros and tok in _ROS_FLAGS_WITH_ARG:
+            if tok in ("-p", "--param") and k + 1 < len(argv):
+                out += ["-p", argv[k + 1]]
+            k += 1
+        k += 1
+    return ["--ros-args", *out] if out else None
+
+
+def check_ros_args(argv: list[str]) -> None:
+    """The ``-p`` rules and ``--params-file`` files of ``argv`` checked before rcl sees
+    them: rcl refuses them with a log line of its own and a message without the key
+    (``-p interface:=`` is "Couldn't parse parameter override rule"); here each is a
+    :class:`ParamError` naming the key or the file."""
+    in_ros, k = False, 0
+    while k < len(argv):
+        tok = argv[k]
+        if tok == "--ros-args":
+            in_ros = True
+        elif tok == "--" and in_ros:
+            in_ros = False
+        elif in_ros and tok in _ROS_FLAGS_WITH_ARG and k + 1 < len(argv):
+            arg = argv[k + 1]
+            if tok in ("-p", "--param"):
+                name, sep, value = arg.partition(":=")
+                if not sep or not name:
+                    raise ParamError(f"-p {arg}: expected name:=value")
+                if not value.strip():
+                    raise ParamError(f"{name.rsplit(':', 1)[-1]}: empty value in -p {arg} "
+                                     f"(an empty text is -p \"{name}:=''\")")
+            elif tok == "--params-file":
+                params_mod.read_yaml_file(arg)
+            k += 1
+        k += 1
+
+
 def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
              prog: str | None = None) -> int:
     """``main()`` of every node: init, construct, spin, destroy, shutdown.
 
-    A :class:`ParamError`/``ValueError``/rclpy parameter error while building
-    the node (bad parameter file, bad value) is one line on stderr and exit
-    status 2, never a traceback. SIGINT and SIGTERM only set a flag (Python
-    handlers; rclpy's own would raise ``KeyboardInterrupt`` inside whatever
-    callback runs at that moment); the spin loop sees it within
-    :data:`SPIN_SLICE_S`, then the node is destroyed and rclpy shut down, exit
-    status 0. A node that finishes on its own sets ``self.done`` (an
-    ``rclpy.task.Future``) and may set ``self.exit_code``.
+    Bad input (:class:`SecaError`, or rclpy refusing a parameter value) while
+    building the node or while it runs is one line on stderr and exit status 2,
+    never a traceback; any other exception is a bug and propagates (traceback,
+    exit status 1). SIGINT and SIGTERM only set a flag (Python handlers; rclpy's
+    own would raise ``KeyboardInterrupt`` inside whatever callback runs at that
+    moment); the loop sees it within :data:`SPIN_SLICE_S`, then the node is
+    destroyed and rclpy shut down, exit status 0. A node that finishes on its
+    own sets ``self.done`` (an ``rclpy.task.Future``) and may set
+    ``self.exit_code``; a node that drives its own work (``replay``) has a
+    ``step()`` method, called between executor slices: it returns the seconds
+    until it needs the CPU again, or None when it has finished.
     """
+    global _CLI_ARGS
     from rclpy.signals import SignalHandlerOptions
     from rclpy.task import Future
 
     prog = prog or (sys.argv[0].rsplit("/", 1)[-1] if sys.argv else "node")
+    _CLI_ARGS = list(sys.argv if args is None else args)
+    try:
+        check_ros_args(_CLI_ARGS)
+    except ParamError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:  # noqa: BLE001 - e.g. an unparsable --params-file
+    except RCLError as exc:  # e.g. an unparsable --params-file or -p
         print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
         return 2
     stop = {"signal": None}
@@ -172,68 +259,246 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     executor: Executor | None = None
     code = 0
     try:
-        try:
-            node = node_factory()
-        except (ParamError, ValueError, ParameterException) as exc:
-            print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
-            return 2
+        node = node_factory()
         executor = make_executor()
         executor.add_node(node)
         # Setup garbage is now permanent: no full collection of it at run time
         # (a 17-23 ms pause longer than a small queue lasts at 1 kHz).
         gc.freeze()
         done = getattr(node, "done", None) or Future()
+        step = getattr(node, "step", None)
         while stop["signal"] is None and rclpy.ok() and not done.done():
-            executor.spin_until_future_complete(done, timeout_sec=SPIN_SLICE_S)
+            if step is None:
+                executor.spin_until_future_complete(done, timeout_sec=SPIN_SLICE_S)
+                continue
+            wait = step()
+            if wait is None:
+                break
+            if wait > STEP_MARGIN_S:  # serve callbacks (services, timers) in the gap
+                executor.spin_once(timeout_sec=min(wait - STEP_MARGIN_S, SPIN_SLICE_S))
         code = int(getattr(node, "exit_code", 0) or 0)
+    except (SecaError, ParameterException) as exc:
+        print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
+        code = 2
     except ExternalShutdownException:
         code = 0
     finally:
         teardown(executor, node)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        _CLI_ARGS = None
     return code
 
 
 # --- parameters ----------------------------------------------------------------------
 
-_DYNAMIC = ParameterDescriptor(dynamic_typing=True)
+_TYPE_OF_RULE = {
+    params_mod.POSITIVE: Parameter.Type.DOUBLE,
+    params_mod.NONNEGATIVE: Parameter.Type.DOUBLE,
+    params_mod.FINITE: Parameter.Type.DOUBLE,
+    params_mod.INTEGER: Parameter.Type.INTEGER,
+    params_mod.CHOICE: Parameter.Type.STRING,
+    params_mod.STRING: Parameter.Type.STRING,
+    params_mod.BOOL: Parameter.Type.BOOL,
+    params_mod.STRINGS: Parameter.Type.STRING_ARRAY,
+}
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 
 
-def declare_core_params(node: Node, defaults: SecaParams | None = None) -> SecaParams:
+def descriptor(name: str, meta: Any, read_only: bool, core: bool = False) -> ParameterDescriptor:
+    """The ``ParameterDescriptor`` of one field: type, description with unit, range
+    from its limits (for the rule's own bound, e.g. >= 0), read-only flag."""
+    rule = meta["rule"]
+    ptype = _TYPE_OF_RULE[rule]
+    text = params_mod.describe(meta)
+    if rule == params_mod.CHOICE:
+        text += f" (one of: {', '.join(meta['choices'])})"
+    elif rule == params_mod.POSITIVE and limits(meta, core)[0] is None:
+        text += " (> 0)"
+    d = ParameterDescriptor(name=name, type=ptype.value, description=text, read_only=read_only)
+    lo, hi = limits(meta, core)
+    if rule == params_mod.NONNEGATIVE and lo is None:
+        lo = 0.0
+    if ptype == Parameter.Type.DOUBLE and (lo is not None or hi is not None):
+        d.floating_point_range = [FloatingPointRange(
+            from_value=-math.inf if lo is None else float(lo),
+            to_value=math.inf if hi is None else float(hi), step=0.0)]
+    elif ptype == Parameter.Type.INTEGER and (lo is not None or hi is not None):
+        d.integer_range = [IntegerRange(from_value=INT64_MIN if lo is None else int(lo),
+                                        to_value=INT64_MAX if hi is None else int(hi), step=1)]
+    return d
+
+
+def _override(node: Node, name: str) -> tuple[bool, Any]:
+    """``(present, value)`` of a parameter override (params file, -p, constructor)."""
+    overrides = getattr(node, "_parameter_overrides", {}) or {}
+    if name not in overrides:
+        return False, None
+    p = overrides[name]
+    if p.type_ == Parameter.Type.NOT_SET:
+        return True, None
+    value = p.value
+    if isinstance(value, array.array):
+        value = value.tolist()
+    return True, value
+
+
+def declare_field(node: Node, name: str, meta: Any, default: Any, read_only: bool,
+                  core: bool = False) -> Any:
+    """Declare one parameter with its own descriptor; the value (override or default)
+    is checked by the field's rule first (:class:`ParamError` naming ``name``)."""
+    present, raw = _override(node, name)
+    if present and raw is None and meta["rule"] == params_mod.STRING:
+        raw = ""  # `-p output:=` : an empty text
+    value = params_mod.coerce(name, meta, raw if present else default, core)
+    desc = descriptor(name, meta, read_only, core)
+    if meta["rule"] == params_mod.STRINGS and not value:
+        # rclpy infers a byte array from [], so declare the type alone (value "not set")
+        node.declare_parameter(name, Parameter.Type.STRING_ARRAY, desc, ignore_override=True)
+    else:
+        node.declare_parameter(name, value, desc, ignore_override=True)
+    return value
+
+
+def declare_config(node: Node, cls: type, runtime: Iterable[str] = ()) -> Any:
+    """Declare a node's own configuration, a frozen dataclass of :func:`rule_field`
+    fields (a field's ``ros_name`` metadata renames its parameter), and return it
+    checked; ``cls.check(cfg)`` (if defined) adds the cross-field checks."""
+    values = {}
+    runtime = set(runtime)
+    for f in fields(cls):
+        name = f.metadata.get("ros_name", f.name)
+        default = f.default if f.default is not MISSING else f.default_factory()
+        values[f.name] = declare_field(node, name, f.metadata, default, name not in runtime)
+    cfg = cls(**values)
+    check = getattr(cfg, "check", None)
+    if check is not None:
+        check()
+    return cfg
+
+
+def declare_core_params(node: Node, defaults: SecaParams | None = None,
+                        runtime: Iterable[str] = ()) -> SecaParams:
     """Declare every ``group.key`` core parameter and return them validated.
 
     Defaults are the shipped ``config/seca_params.yaml`` (or ``defaults``);
-    values from ``--params-file`` override them. Dynamic typing, so ``Rm: 1``
-    (an integer in YAML) is accepted like the offline loader accepts it, and
-    the type and range checks are the core's. Raises :class:`ParamError`.
+    values from ``--params-file`` and ``-p`` override them, each checked by its
+    field's rule, then the whole set by :func:`seca_ros.params.params_from_dict`
+    (the cross-field checks): the same validation and the same one-line
+    :class:`~seca_ros.params.ParamError` as the offline core. ``runtime``: the
+    keys the node may change while it runs (not read-only).
     """
-    base = (defaults or load_params()).as_ros_parameters()
-    for name, value in base.items():
-        node.declare_parameter(name, value, _DYNAMIC)
-    overrides = getattr(node, "_parameter_overrides", {}) or {}
-    for name in overrides:
-        group = name.split(".", 1)[0]
-        if "." in name and group in GROUPS and name not in base:
-            raise ParamError(f"{name}: unknown parameter (value {overrides[name].value!r})")
-    nested: dict[str, dict[str, Any]] = {g: {} for g in GROUPS}
-    for name in base:
-        group, key = name.split(".", 1)
-        nested[group][key] = node.get_parameter(name).value
+    base = defaults or load_params()
+    runtime = set(runtime)
+    nested: dict[str, dict[str, Any]] = {}
+    for group, cls in GROUPS.items():
+        obj = getattr(base, group)
+        nested[group] = {}
+        for f in fields(cls):
+            name = f"{group}.{f.name}"
+            nested[group][f.name] = declare_field(node, name, f.metadata, getattr(obj, f.name),
+                                                  name not in runtime, core=True)
     return params_from_dict(nested)
 
 
-def declare_node_params(node: Node, spec: dict[str, tuple[Any, str]]) -> dict[str, Any]:
-    """Declare a node's own parameters, ``name -> (default, description)``, in one place.
+def check_unknown_overrides(node: Node) -> None:
+    """A parameter override the node did not declare is an error (a misspelt
+    ``-p scenarioo:=mu_high`` must not run the nominal scenario), except the keys of
+    the core groups in the shared ``/**`` section, which every node is handed."""
+    for name, param in (getattr(node, "_parameter_overrides", {}) or {}).items():
+        if node.has_parameter(name):
+            continue
+        group, _, key = name.partition(".")
+        if group in GROUPS and key in {f.name for f in fields(GROUPS[group])}:
+            continue
+        raise ParamError(f"{name}: unknown parameter (value {param.value!r})")
 
-    Returns the values in effect. Types follow the defaults (rclpy rejects an
-    override of another type with a one-line ParameterException).
+
+def ints_as_doubles(node: Node, params: list[Parameter]) -> list[Parameter]:
+    """Pre-set callback: an integer for a floating-point parameter becomes a double
+    (``ros2 param set ... observer.gamma0 30000`` stores 30000.0)."""
+    out = []
+    for p in params:
+        if p.type_ == Parameter.Type.INTEGER and node.has_parameter(p.name) and (
+                node.describe_parameter(p.name).type == Parameter.Type.DOUBLE.value):
+            p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+        out.append(p)
+    return out
+
+
+class SecaNode(Node):
+    """Base of the five nodes: namespace ``/seca``, the ``-p`` overrides parsed alone
+    (see the module docstring), the node's own configuration ``Config`` declared
+    once, an unknown key refused, run-time changes checked by the same rules.
+
+    ``RUNTIME``: parameter names the node accepts while it runs; it applies them
+    in :meth:`apply_runtime` (returning a reason refuses them). ``use_sim_time``
+    is always settable, as rclpy's TimeSource handles it.
     """
-    values = {}
-    for name, (default, description) in spec.items():
-        node.declare_parameter(name, default, ParameterDescriptor(description=description))
-        values[name] = node.get_parameter(name).value
-    return values
+
+    Config: type
+    RUNTIME: frozenset[str] = frozenset()
+
+    def __init__(self, name: str, *, core: bool = False, **node_kwargs: Any) -> None:
+        node_kwargs.setdefault("namespace", DEFAULT_NAMESPACE)
+        cli = param_cli_args()
+        if cli is not None and "cli_args" not in node_kwargs:
+            node_kwargs["cli_args"] = cli
+        super().__init__(name, **node_kwargs)
+        self.cfg = declare_config(self, self.Config, self.RUNTIME)
+        self.params: SecaParams | None = (
+            declare_core_params(self, runtime=self.RUNTIME) if core else None)
+        check_unknown_overrides(self)
+        self.add_pre_set_parameters_callback(lambda ps: ints_as_doubles(self, ps))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    def hardware_id(self) -> str:
+        """The ``hardware_id`` parameter, or the namespace without its leading slash."""
+        return self.cfg.hardware_id or self.get_namespace().strip("/") or "seca"
+
+    def _on_set_parameters(self, params: list[Parameter]) -> Any:
+        changes: dict[str, Any] = {}
+        for p in params:
+            if p.name == "use_sim_time":
+                continue  # rclpy's TimeSource applies it (type checked by its descriptor)
+            if p.name not in self.RUNTIME:
+                return set_parameters_result(False, f"{p.name}: not changeable at run time")
+            try:
+                changes[p.name] = params_mod.coerce(p.name, self._meta(p.name), p.value,
+                                                    core=self.params is not None)
+            except ParamError as exc:
+                return set_parameters_result(False, str(exc))
+        if changes:
+            reason = self.apply_runtime(changes)
+            if reason:
+                self.get_logger().warn(f"parameter change refused: {reason}")
+                return set_parameters_result(False, reason)
+        return set_parameters_result(True)
+
+    def _meta(self, name: str) -> Any:
+        group, _, key = name.partition(".")
+        if group in GROUPS:
+            return next(f.metadata for f in fields(GROUPS[group]) if f.name == key)
+        return next(f.metadata for f in fields(self.Config)
+                    if f.metadata.get("ros_name", f.name) == name)
+
+    def apply_runtime(self, changes: dict[str, Any]) -> str | None:
+        """Apply checked run-time changes ``name -> value``; a reason refuses them all."""
+        return f"{', '.join(changes)}: not changeable at run time"
+
+
+def hardware_id_field() -> Any:
+    """The ``hardware_id`` parameter every node has (``/diagnostics``)."""
+    return rule_field(params_mod.STRING, doc="hardware_id of this node's /diagnostics; "
+                      "empty: the namespace without its slash (seca)", default="")
+
+
+def diagnostics_period_field(default: float = 1.0, ros_name: str | None = None) -> Any:
+    """The period of ``/diagnostics`` [s]: 10 ms .. 1 h."""
+    f = rule_field(doc="period of /diagnostics", unit="s", lo=0.01, hi=3600.0, default=default)
+    if ros_name:
+        f.metadata = {**f.metadata, "ros_name": ros_name}
+    return f
 
 
 def steady_clock() -> Clock:
@@ -277,31 +542,44 @@ def wrench(stamp: Time, frame_id: str, torque_z: float, force_z: float = 0.0) ->
 
 
 def read_joint_state(msg: JointState) -> tuple[float, float, float] | str:
-    """``(θm, ωm, u)`` of a motor-state message, or the reason to reject it."""
-    if list(msg.name) != [JOINT_NAME]:
+    """``(θm, ωm, u)`` of joint ``seca_motor`` in a motor-state message, or the reason
+    to reject it; other joints beside it are ignored, as offline."""
+    names = list(msg.name)
+    if JOINT_NAME not in names:
         return "wrong_joint_name"
-    if len(msg.position) != 1 or len(msg.velocity) != 1 or len(msg.effort) != 1:
+    i = names.index(JOINT_NAME)
+    if i >= len(msg.position) or i >= len(msg.velocity) or i >= len(msg.effort):
         return "bad_array_length"
-    theta, omega, u = msg.position[0], msg.velocity[0], msg.effort[0]
+    theta, omega, u = msg.position[i], msg.velocity[i], msg.effort[i]
     if not (math.isfinite(theta) and math.isfinite(omega) and math.isfinite(u)):
         return "non_finite"
     return theta, omega, u
 
 
 def read_joint_state_raw(data: bytes) -> tuple[int, float, float, float] | str:
-    """``(stamp_ns, θm, ωm, u)`` of a serialized motor-state message, or the reason to
-    reject it. Non-finite values pass: the estimator bank rejects and counts them,
-    exactly as offline. Why raw: the CDR decoder is several times cheaper than
-    rclpy's deserialization (PLATFORM_NOTES.md: raw 36-48k vs 20-24k msgs/s)."""
+    """``(stamp_ns, θm, ωm, u)`` of joint ``seca_motor`` in a serialized motor-state
+    message, or the reason to reject it. The joint is picked by name, as the bag
+    reader picks it offline, so a message with more joints is used live too.
+    Non-finite values pass: the estimator bank rejects and counts them, exactly as
+    offline. Why raw: the CDR decoder is several times cheaper than rclpy's
+    deserialization (PLATFORM_NOTES.md: raw 36-48k vs 20-24k msgs/s)."""
     try:
         js = cdr.decode_joint_state(data)
     except cdr.CdrError:
         return "undecodable"
-    if js.names != (JOINT_NAME,):
+    names = js.names
+    if names == _ONE_JOINT:  # the common case first: one joint, ours
+        i = 0
+    elif JOINT_NAME in names:
+        i = names.index(JOINT_NAME)
+    else:
         return "wrong_joint_name"
-    if len(js.position) != 1 or len(js.velocity) != 1 or len(js.effort) != 1:
+    if i >= len(js.position) or i >= len(js.velocity) or i >= len(js.effort):
         return "bad_array_length"
-    return js.stamp_ns, js.position[0], js.velocity[0], js.effort[0]
+    return js.stamp_ns, js.position[i], js.velocity[i], js.effort[i]
+
+
+_ONE_JOINT = (JOINT_NAME,)
 
 
 def wrench_raw(stamp_ns: int, frame_id: str, torque_z: float, force_z: float = 0.0) -> bytes:
@@ -337,22 +615,48 @@ class LoopMonitor:
         self._last = now
 
 
-class NodeDiagnostics:
-    """One ``DiagnosticStatus`` per node on ``/diagnostics`` at ``period_s`` (wall clock).
+# The task of each node's status, by node name: the status is named
+# ``<node name>: <task>`` (status_name), as diagnostic_updater names it.
+DIAG_TASKS = {
+    "plant_sim": "plant",
+    "observer": "estimators",
+    "recorder": "recording",
+    "replay": "playback",
+    "can_bridge": "CAN motor frames",
+}
 
-    The node updates the counters from its callbacks (``note_input``,
-    ``processed``, ``drop``, ``set_level``); ``values_hook`` adds node-specific
-    key/values, ``level_hook`` may set the level just before publishing.
-    Standard keys: ``input_rate_hz``, ``last_input_age_s``, ``samples_in``,
-    ``samples_processed``, ``dropped.<reason>``, ``timer_overruns``.
+
+def status_name(node_name: str, task: str | None = None) -> str:
+    """``"observer: estimators"``: the ``/diagnostics`` status name of a node."""
+    return f"{node_name}: {task or DIAG_TASKS[node_name]}"
+
+
+class NodeDiagnostics:
+    """The one diagnostics builder: one ``DiagnosticStatus`` per node on
+    ``/diagnostics`` every ``period_s`` (wall clock).
+
+    ``name`` is ``<node name>: <task>`` as diagnostic_updater forms it, and
+    ``hardware_id`` the node's ``hardware_id`` parameter (default: the namespace
+    without its slash), so several rigs on one network stay apart. The node
+    updates the counters from its callbacks (``note_input``, ``processed``,
+    ``drop``, ``set_level``); ``values_hook`` adds node-specific key/values (a
+    mapping or ``(key, value)`` pairs), ``level_hook`` may set the level just
+    before publishing. Standard keys: ``input_rate_hz``, ``last_input_age_s``
+    (``inf`` before the first input), ``samples_in``, ``samples_processed``,
+    ``dropped``, ``dropped.<reason>``, ``timer_overruns``.
     """
 
-    def __init__(self, node: Node, period_s: float = 1.0,
+    def __init__(self, node: Node, task: str, period_s: float = 1.0,
                  loop: LoopMonitor | None = None,
-                 values_hook: Callable[[], Iterable[tuple[str, Any]]] | None = None,
-                 level_hook: Callable[[NodeDiagnostics], None] | None = None) -> None:
+                 values_hook: Callable[[], Any] | None = None,
+                 level_hook: Callable[[NodeDiagnostics], None] | None = None,
+                 hardware_id: str | None = None) -> None:
         self._node = node
-        self.name = node.get_fully_qualified_name()
+        self.name = status_name(node.get_name(), task)
+        if hardware_id is None:
+            hardware_id = (node.hardware_id() if isinstance(node, SecaNode)
+                           else node.get_namespace().strip("/"))
+        self.hardware_id = hardware_id
         self.loop = loop
         self.values_hook = values_hook
         self.level_hook = level_hook
@@ -401,9 +705,21 @@ class NodeDiagnostics:
             values += [("timer_overruns", self.loop.overruns),
                        ("timer_max_interval_s", f"{self.loop.max_interval_s:.4f}")]
         if self.values_hook is not None:
-            values += list(self.values_hook())
+            extra = self.values_hook()
+            values += list(extra.items() if isinstance(extra, Mapping) else extra)
+        return self._array(values)
+
+    def status(self) -> DiagnosticStatus:
+        """The status as it would be published now (without moving the rate mark)."""
+        mark = self._rate_mark
+        try:
+            return self.build().status[0]
+        finally:
+            self._rate_mark = mark
+
+    def _array(self, values: list[tuple[str, Any]]) -> DiagnosticArray:
         status = DiagnosticStatus(level=bytes([self.level]), name=self.name,
-                                  message=self.message, hardware_id="seca")
+                                  message=self.message, hardware_id=self.hardware_id)
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values]
         arr = DiagnosticArray()
         arr.header.stamp = self._node.get_clock().now().to_msg()

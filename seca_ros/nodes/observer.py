@@ -14,8 +14,14 @@ The bank rejects non-finite values and stamps not after the previous one
 ``observer.gap_reset`` restarts both observers (WARN). No input for longer than
 ``input_timeout_s`` is an ERROR on ``/diagnostics``. The gains
 ``observer.{gamma0,rise_ks,rise_alpha,rise_k1,gap_reset}`` may be set at run
-time (``ros2 param set``); a bad value is refused with the reason and the
-estimators go on with the old gains.
+time (``ros2 param set``; an integer is stored as a double); a bad value, or one
+beyond the Euler stability limit ``gain × Ts < 2``, is refused with the reason
+and the estimators go on with the old gains. The joint ``seca_motor`` is picked by
+name, so a JointState with more joints is used, as offline.
+
+Publishers come from :data:`PUBLISHERS` (name -> message type, topic, QoS) and the
+observer's own diagnostics values from :meth:`ObserverNode.diagnostics_values` (a
+mapping): a new estimator adds a row and a few keys.
 """
 
 from __future__ import annotations
@@ -24,58 +30,69 @@ import math
 import sys
 import time
 from collections import deque
+from dataclasses import dataclass
+from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
-from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
+from seca_ros.errors import ParamError
 from seca_ros.estimation.bank import GAIN_NAMES, EstimatorBank
-from seca_ros.nodes import common as c
-from seca_ros.params import ParamError
+from seca_ros.nodes import common
+from seca_ros.params import rule_field
 
-# The node's own parameters, (default, description); core groups come from the params file.
-PARAMS = {
-    "process_rate_hz": (1000.0, "rate of the timer that drains the sample queue [Hz]"),
-    "input_timeout_s": (0.5, "no motor state for longer than this is an ERROR [s]"),
-    "diagnostics_period_s": (1.0, "period of /diagnostics [s]"),
-}
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    """The observer's own parameters; the core groups come from the params file."""
+
+    process_rate_hz: float = rule_field(doc="rate of the timer that drains the sample queue",
+                                        unit="Hz", lo=1.0, hi=100_000.0, default=1000.0)
+    input_timeout_s: float = rule_field(doc="no motor state for longer than this is an ERROR",
+                                        unit="s", lo=0.001, hi=3600.0, default=0.5)
+    diagnostics_period_s: float = common.diagnostics_period_field()
+    hardware_id: str = common.hardware_id_field()
+
+
 RUNTIME_GAINS = {f"observer.{g}": g for g in GAIN_NAMES}
+
+# name -> (message type, topic relative to the namespace, QoS); all raw-published
+PUBLISHERS: dict[str, tuple[type, str, Any]] = {
+    "rise_load": (WrenchStamped, common.TOPIC_RISE_LOAD, common.ESTIMATE_QOS),
+    "pi_load": (WrenchStamped, common.TOPIC_PI_LOAD, common.ESTIMATE_QOS),
+    "rise_clutch": (WrenchStamped, common.TOPIC_RISE_CLUTCH, common.ESTIMATE_QOS),
+    "pi_clutch": (WrenchStamped, common.TOPIC_PI_CLUTCH, common.ESTIMATE_QOS),
+}
 
 
 def _stamp(sample: tuple[int, float, float, float]) -> int:
     return sample[0]
 
 
-class ObserverNode(Node):
+class ObserverNode(common.SecaNode):
     """Motor state in, RISE and PI load/clutch estimates out."""
 
-    def __init__(self) -> None:
-        super().__init__("observer", namespace=c.DEFAULT_NAMESPACE)
-        self.cfg = c.declare_node_params(self, PARAMS)
-        rate = self.cfg["process_rate_hz"]
-        if rate <= 0.0:
-            raise ParamError(f"process_rate_hz: must be positive, got {rate!r}")
-        self.params = c.declare_core_params(self)
+    Config = ObserverConfig
+    RUNTIME = frozenset(RUNTIME_GAINS)
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__("observer", core=True, **node_kwargs)
         self.bank = EstimatorBank(self.params)
         # Load (or compile) the numba kernel now, not on the first live sample.
         EstimatorBank(self.params).update(1, 0.0, 0.0, 0.0)
         self.queue: deque[tuple[int, float, float, float]] = deque()
         self.resets = 0
 
-        self.pubs = {name: self.create_publisher(WrenchStamped, topic, c.ESTIMATE_QOS)
-                     for name, topic in (("rise_load", c.TOPIC_RISE_LOAD),
-                                         ("pi_load", c.TOPIC_PI_LOAD),
-                                         ("rise_clutch", c.TOPIC_RISE_CLUTCH),
-                                         ("pi_clutch", c.TOPIC_PI_CLUTCH))}
-        self.sub = self.create_subscription(JointState, c.TOPIC_MOTOR_STATE, self.on_state,
-                                            c.MOTOR_STATE_QOS, raw=True)
-        period = 1.0 / rate
-        self.loop = c.LoopMonitor(period)
-        self.diag = c.NodeDiagnostics(self, self.cfg["diagnostics_period_s"], self.loop,
-                                      values_hook=self._diag_values, level_hook=self._diag_level)
-        self.timer = self.create_timer(period, self.process, clock=c.steady_clock())
-        self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.pubs = {name: self.create_publisher(msg, topic, qos)
+                     for name, (msg, topic, qos) in PUBLISHERS.items()}
+        self.sub = self.create_subscription(JointState, common.TOPIC_MOTOR_STATE, self.on_state,
+                                            common.MOTOR_STATE_QOS, raw=True)
+        period = 1.0 / self.cfg.process_rate_hz
+        self.loop = common.LoopMonitor(period)
+        self.diag = common.NodeDiagnostics(
+            self, common.DIAG_TASKS["observer"], self.cfg.diagnostics_period_s, self.loop,
+            values_hook=self.diagnostics_values, level_hook=self._diag_level)
+        self.timer = self.create_timer(period, self.process, clock=common.steady_clock())
         self._started = time.monotonic()
         self._reset_pending = False
 
@@ -83,7 +100,7 @@ class ObserverNode(Node):
     def on_state(self, data: bytes) -> None:
         """Check the shape, queue the sample; estimation happens in :meth:`process`."""
         self.diag.note_input()
-        sample = c.read_joint_state_raw(data)
+        sample = common.read_joint_state_raw(data)
         if isinstance(sample, str):
             self.diag.drop(sample)
             return
@@ -92,10 +109,10 @@ class ObserverNode(Node):
     def process(self) -> None:
         """Every queued sample through the bank, in stamp order, exactly once."""
         self.loop.tick()
-        q, bank, wrench = self.queue, self.bank, c.wrench_raw
+        q, bank, wrench = self.queue, self.bank, common.wrench_raw
         rise_load, pi_load = self.pubs["rise_load"], self.pubs["pi_load"]
         rise_clutch, pi_clutch = self.pubs["rise_clutch"], self.pubs["pi_clutch"]
-        motor, clutch = c.FRAME_MOTOR, c.FRAME_CLUTCH
+        motor, clutch = common.FRAME_MOTOR, common.FRAME_CLUTCH
         if not q:
             self.diag.processed = bank.samples
             return
@@ -120,55 +137,54 @@ class ObserverNode(Node):
             pi_clutch.publish(wrench(stamp_ns, clutch, est.pi_clutch, est.pi_normal_force))
         self.diag.processed = bank.samples
 
-    def on_set_parameters(self, params: list[Parameter]):
-        """Run-time gains go to the bank (validated there); anything else is refused."""
-        gains = {}
-        for p in params:
-            if p.name in RUNTIME_GAINS:
-                gains[RUNTIME_GAINS[p.name]] = p.value
-            else:
-                return c.set_parameters_result(
-                    False, f"{p.name}: not changeable at run time (only "
-                           f"{', '.join(sorted(RUNTIME_GAINS))}); restart the node")
+    def apply_runtime(self, changes: dict[str, Any]) -> str | None:
+        """Run-time gains (already checked by their rule): the whole set validated again
+        (stability limit at this sample period), then handed to the bank."""
+        gains = {RUNTIME_GAINS[name]: value for name, value in changes.items()}
         try:
+            params = self.params.with_group("observer", **gains)
             self.bank.set_gains(**gains)
         except ParamError as exc:
-            self.get_logger().warn(f"gain change refused: {exc}")
-            return c.set_parameters_result(False, str(exc))
+            return str(exc)
+        self.params = params
         self.get_logger().info(f"gains changed: {gains}")
-        return c.set_parameters_result(True)
+        return None
 
     # -- diagnostics ----------------------------------------------------------------------
-    def _diag_values(self):
+    def diagnostics_values(self) -> dict[str, Any]:
+        """The observer's own key/values on ``/diagnostics`` (after the standard ones)."""
         g = self.bank.gains
-        yield "samples_rejected", sum(self.bank.rejected.values())
+        values: dict[str, Any] = {"samples_rejected": sum(self.bank.rejected.values())}
         for reason, n in sorted(self.bank.rejected.items()):
-            yield f"rejected.{reason}", n
-        yield "observer_resets", self.resets
-        yield "queue_length", len(self.queue)
-        yield "estimate_subscribers", min(p.get_subscription_count() for p in self.pubs.values())
-        yield "gains", (f"gamma0={g.gamma0} rise_ks={g.rise_ks} rise_alpha={g.rise_alpha} "
-                        f"rise_k1={g.rise_k1} gap_reset={g.gap_reset}")
+            values[f"rejected.{reason}"] = n
+        values["observer_resets"] = self.resets
+        values["queue_length"] = len(self.queue)
+        values["estimate_subscribers"] = min(p.get_subscription_count()
+                                             for p in self.pubs.values())
+        values["gains"] = (f"gamma0={g.gamma0} rise_ks={g.rise_ks} rise_alpha={g.rise_alpha} "
+                           f"rise_k1={g.rise_k1} gap_reset={g.gap_reset}")
+        return values
 
-    def _diag_level(self, diag: c.NodeDiagnostics) -> None:
+    def _diag_level(self, diag: common.NodeDiagnostics) -> None:
         age = diag.last_input_age_s()
         if math.isinf(age):
             age = time.monotonic() - self._started
-        if age > self.cfg["input_timeout_s"]:
+        if age > self.cfg.input_timeout_s:
             what = "no motor state yet" if diag.samples_in == 0 else "no motor state"
-            diag.set_level(c.ERROR, f"{what} for {age:.2f} s (timeout "
-                                    f"{self.cfg['input_timeout_s']} s): no estimates")
+            diag.set_level(common.ERROR, f"{what} for {age:.2f} s (timeout "
+                                         f"{self.cfg.input_timeout_s} s): no estimates")
         elif self._reset_pending:
             self._reset_pending = False
-            diag.set_level(c.WARN, f"observers restarted after a stamp gap ({self.resets} so far)")
+            diag.set_level(common.WARN,
+                           f"observers restarted after a stamp gap ({self.resets} so far)")
         elif diag.dropped or any(self.bank.rejected.values()):
-            diag.set_level(c.OK, "estimating; some samples rejected (see counts)")
+            diag.set_level(common.OK, "estimating; some samples rejected (see counts)")
         else:
-            diag.set_level(c.OK, "estimating")
+            diag.set_level(common.OK, "estimating")
 
 
 def main(args: list[str] | None = None) -> int:
-    return c.run_node(ObserverNode, args, prog="observer")
+    return common.run_node(ObserverNode, args, prog="observer")
 
 
 if __name__ == "__main__":

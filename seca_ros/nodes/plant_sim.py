@@ -42,83 +42,107 @@ from __future__ import annotations
 import math
 import sys
 import time
+from dataclasses import dataclass
+from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
 from rclpy.duration import Duration
-from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+from seca_ros.errors import CanConfigError, one_line
 from seca_ros.io import cdr
-from seca_ros.nodes import common as c
-from seca_ros.params import ParamError
+from seca_ros.nodes import common
+from seca_ros.params import CHOICE, FINITE, INTEGER, NONNEGATIVE, STRING, rule_field
 from seca_ros.scenario.rig import RigSample, SimulatedRig
-from seca_ros.scenario.scenarios import get_scenario
+from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
 
-PARAMS = {
-    "scenario": ("nominal", "named scenario of seca_ros.scenario.scenarios"),
-    "time_mode": ("wall", "wall: real time on the system clock; sim: publish /clock"),
-    "speed": (1.0, "sim mode: multiple of real time; 0 = as fast as flow control allows"),
-    "sim_start_s": (0.0, "sim mode: /clock and the stamp of sample 0 [s]"),
-    "flow_topic": ("rise/load_torque", "sim mode: estimates that close the flow control loop"),
-    "flow_window": (500, "sim mode: most samples published ahead of the last estimate"),
-    "control": ("internal", "internal: the rig's position controller; external: voltage_cmd"),
-    "cmd_timeout_s": (0.05, "external mode: older command -> 0 V and ERROR [s]"),
-    "min_subscribers": (1, "matched motor/state subscriptions to wait for before starting"),
-    "min_truth_subscribers": (0, "matched subscriptions of each truth topic to wait for"),
-    "wait_timeout_s": (10.0, "longest wait for subscribers; then start anyway with a WARN [s]"),
-    "start_delay_s": (0.2, "settle time after matching, for the subscribers' side [s]"),
-    "at_end": ("hold", "hold: stay up after the last sample; exit: end the process"),
-    "can_interface": ("", "python-can interface for the CAN frames ('' = off), e.g. virtual"),
-    "can_channel": ("", "python-can channel, e.g. vcan0"),
-    "diagnostics_period_s": (1.0, "period of /diagnostics [s]"),
+
+@dataclass(frozen=True)
+class PlantSimConfig:
+    """plant_sim's own parameters; the core groups come from the params file."""
+
+    scenario: str = rule_field(CHOICE, SCENARIO_NAMES, default="nominal",
+                               doc="named scenario of seca_ros.scenario.scenarios")
+    time_mode: str = rule_field(CHOICE, ("wall", "sim"), default="wall",
+                                doc="wall: real time on the system clock; sim: publish /clock")
+    speed: float = rule_field(NONNEGATIVE, unit="1", default=1.0,
+                              doc="sim mode: multiple of real time; 0 = as fast as flow "
+                                  "control allows")
+    sim_start_s: float = rule_field(FINITE, unit="s", default=0.0,
+                                    doc="sim mode: /clock and the stamp of sample 0")
+    flow_topic: str = rule_field(STRING, default="rise/load_torque",
+                                 doc="sim mode: estimates that close the flow control loop")
+    flow_window: int = rule_field(INTEGER, unit="samples", lo=1, default=500,
+                                  doc="sim mode: most samples published ahead of the last "
+                                      "estimate")
+    control: str = rule_field(CHOICE, ("internal", "external"), default="internal",
+                              doc="internal: the rig's position controller; external: "
+                                  "motor/voltage_cmd")
+    cmd_timeout_s: float = rule_field(NONNEGATIVE, unit="s", default=0.05,
+                                      doc="external mode: an older command gives 0 V and ERROR")
+    min_subscribers: int = rule_field(INTEGER, unit="1", lo=0, default=1,
+                                      doc="matched motor/state subscriptions to wait for")
+    min_truth_subscribers: int = rule_field(INTEGER, unit="1", lo=0, default=0,
+                                            doc="matched subscriptions of each truth topic "
+                                                "to wait for")
+    wait_timeout_s: float = rule_field(NONNEGATIVE, unit="s", default=10.0,
+                                       doc="longest wait for subscribers; then start anyway "
+                                           "with a WARN")
+    start_delay_s: float = rule_field(NONNEGATIVE, unit="s", default=0.2,
+                                      doc="settle time after matching, for the subscribers")
+    at_end: str = rule_field(CHOICE, ("hold", "exit"), default="hold",
+                             doc="hold: stay up after the last sample; exit: end the process")
+    can_interface: str = rule_field(STRING, default="",
+                                    doc="python-can interface for the CAN frames ('' = off), "
+                                        "e.g. virtual")
+    can_channel: str = rule_field(STRING, default="", doc="python-can channel, e.g. vcan0")
+    diagnostics_period_s: float = common.diagnostics_period_field()
+    hardware_id: str = common.hardware_id_field()
+
+
+# name -> (message type, topic relative to the namespace, QoS): the per-sample streams
+PUBLISHERS: dict[str, tuple[type, str, Any]] = {
+    "state": (JointState, common.TOPIC_MOTOR_STATE, common.MOTOR_STATE_QOS),
+    "truth_load": (WrenchStamped, common.TOPIC_TRUTH_LOAD, common.STREAM_QOS),
+    "truth_clutch": (WrenchStamped, common.TOPIC_TRUTH_CLUTCH, common.STREAM_QOS),
 }
 TICK_S = 1e-3          # pacing timer period [s]
 END_ACK_WAIT_S = 5.0   # longest wait for the last acks before exiting [s] (3 s heartbeat)
 
 
-def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
-    if value not in allowed:
-        raise ParamError(f"{name}: {value!r} is not one of {', '.join(allowed)}")
-
-
-class PlantSimNode(Node):
+class PlantSimNode(common.SecaNode):
     """The simulated rig: samples out, optional voltage command in."""
 
-    def __init__(self) -> None:
-        super().__init__("plant_sim", namespace=c.DEFAULT_NAMESPACE)
-        cfg = self.cfg = c.declare_node_params(self, PARAMS)
-        _check_choice("time_mode", cfg["time_mode"], ("wall", "sim"))
-        _check_choice("control", cfg["control"], ("internal", "external"))
-        _check_choice("at_end", cfg["at_end"], ("hold", "exit"))
-        for key in ("speed", "cmd_timeout_s", "wait_timeout_s", "start_delay_s"):
-            if not (math.isfinite(cfg[key]) and cfg[key] >= 0.0):
-                raise ParamError(f"{key}: must be finite and non-negative, got {cfg[key]!r}")
-        if cfg["flow_window"] < 1:
-            raise ParamError(f"flow_window: must be at least 1, got {cfg['flow_window']!r}")
-        self.params = c.declare_core_params(self)
-        self.scenario = get_scenario(cfg["scenario"], self.params)  # ValueError if unknown
-        self.rig = SimulatedRig(self.scenario)
-        self.ts_ns = int(round(self.scenario.sample_period * c.NS_PER_S))
-        self.sim = cfg["time_mode"] == "sim"
-        self.external = cfg["control"] == "external"
+    Config = PlantSimConfig
 
-        self.pub_state = self.create_publisher(JointState, c.TOPIC_MOTOR_STATE, c.MOTOR_STATE_QOS)
-        self.pub_truth_load = self.create_publisher(WrenchStamped, c.TOPIC_TRUTH_LOAD, c.STREAM_QOS)
-        self.pub_truth_clutch = self.create_publisher(WrenchStamped, c.TOPIC_TRUTH_CLUTCH,
-                                                      c.STREAM_QOS)
-        self.streams = (self.pub_state, self.pub_truth_load, self.pub_truth_clutch)
-        self.pub_clock = (self.create_publisher(Clock, c.TOPIC_CLOCK, c.CLOCK_QOS)
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__("plant_sim", core=True, **node_kwargs)
+        cfg = self.cfg
+        self.scenario = get_scenario(cfg.scenario, self.params)
+        self.rig = SimulatedRig(self.scenario)
+        self.ts_ns = int(round(self.scenario.sample_period * common.NS_PER_S))
+        self.sim = cfg.time_mode == "sim"
+        self.external = cfg.control == "external"
+
+        self.pubs = {name: self.create_publisher(msg, topic, qos)
+                     for name, (msg, topic, qos) in PUBLISHERS.items()}
+        self.pub_state = self.pubs["state"]
+        self.pub_truth_load = self.pubs["truth_load"]
+        self.pub_truth_clutch = self.pubs["truth_clutch"]
+        self.streams = tuple(self.pubs.values())
+        self.pub_clock = (self.create_publisher(Clock, common.TOPIC_CLOCK, common.CLOCK_QOS)
                           if self.sim else None)
         self.cmd: tuple[float, float] | None = None  # (volts, plant time of receipt [s])
         if self.external:
-            self.create_subscription(Float64, c.TOPIC_VOLTAGE_CMD, self.on_cmd, c.COMMAND_QOS)
-        self.can = self._open_can(cfg["can_interface"], cfg["can_channel"])
-        if self.sim and cfg["flow_topic"]:
-            self.create_subscription(WrenchStamped, cfg["flow_topic"], self.on_flow,
-                                     c.ESTIMATE_QOS, raw=True)
+            self.create_subscription(Float64, common.TOPIC_VOLTAGE_CMD, self.on_cmd,
+                                     common.COMMAND_QOS)
+        self.can = self._open_can(cfg.can_interface, cfg.can_channel)
+        if self.sim and cfg.flow_topic:
+            self.create_subscription(WrenchStamped, cfg.flow_topic, self.on_flow,
+                                     common.ESTIMATE_QOS, raw=True)
 
         self.state = "waiting"        # -> running -> done
         self.done = Future()
@@ -134,10 +158,11 @@ class PlantSimNode(Node):
         self._t_start = 0.0
         self.t0_ns = 0
 
-        self.loop = c.LoopMonitor(TICK_S)
-        self.diag = c.NodeDiagnostics(self, cfg["diagnostics_period_s"], self.loop,
-                                      values_hook=self._diag_values, level_hook=self._diag_level)
-        self.timer = self.create_timer(TICK_S, self.tick, clock=c.steady_clock())
+        self.loop = common.LoopMonitor(TICK_S)
+        self.diag = common.NodeDiagnostics(
+            self, common.DIAG_TASKS["plant_sim"], cfg.diagnostics_period_s, self.loop,
+            values_hook=self._diag_values, level_hook=self._diag_level)
+        self.timer = self.create_timer(TICK_S, self.tick, clock=common.steady_clock())
 
     def _open_can(self, interface: str, channel: str):
         if not interface:
@@ -149,8 +174,8 @@ class PlantSimNode(Node):
         try:
             bus = can.Bus(interface=interface, channel=channel or None)
         except Exception as exc:  # noqa: BLE001 - any interface error is a bad parameter
-            raise ParamError(f"can_interface: cannot open {interface!r} channel {channel!r}: "
-                             f"{c.one_line(exc)}") from None
+            raise CanConfigError(f"can_interface: cannot open {interface!r} channel "
+                                 f"{channel!r}: {one_line(exc)}") from None
         self._can_bus = bus
         return CanEmitter(bus, counts_per_rev=self.params.sensor.encoder_counts)
 
@@ -180,9 +205,9 @@ class PlantSimNode(Node):
             return
         k = self.rig.k
         if self.sim:
-            due = self.rig.n_samples if self.cfg["speed"] == 0.0 else self._due()
+            due = self.rig.n_samples if self.cfg.speed == 0.0 else self._due()
             if self.flow:
-                limit = self.flow_k + 1 + self.cfg["flow_window"]
+                limit = self.flow_k + 1 + self.cfg.flow_window
                 if due > limit:
                     self.flow_waits += 1
                     due = limit
@@ -198,7 +223,7 @@ class PlantSimNode(Node):
     # -- the work -------------------------------------------------------------------------
     def _due(self) -> int:
         """Samples whose time has come: floor(elapsed × speed / Ts) + 1."""
-        speed = self.cfg["speed"] if self.sim else 1.0
+        speed = self.cfg.speed if self.sim else 1.0
         elapsed = (time.monotonic() - self._t_start) * speed
         return int(elapsed / self.scenario.sample_period) + 1
 
@@ -226,19 +251,19 @@ class PlantSimNode(Node):
             self.cmd_age_s = math.inf
         else:
             self.cmd_age_s = max(0.0, self._sample_time() - self.cmd[1])
-        if self.cmd_age_s > self.cfg["cmd_timeout_s"]:
+        if self.cmd_age_s > self.cfg.cmd_timeout_s:
             self.cmd_timeouts += 1
             return 0.0
         return self.cmd[0]
 
     def _publish_sample(self, s: RigSample) -> None:
         stamp_ns = self.t0_ns + s.k * self.ts_ns
-        stamp = c.ns_to_stamp(stamp_ns)
+        stamp = common.ns_to_stamp(stamp_ns)
         if self.pub_clock is not None:
             self.pub_clock.publish(Clock(clock=stamp))
-        self.pub_state.publish(c.joint_state(stamp, s.theta_m, s.omega_m, s.u_volts))
-        self.pub_truth_load.publish(c.wrench(stamp, c.FRAME_MOTOR, s.tau_load))
-        self.pub_truth_clutch.publish(c.wrench(stamp, c.FRAME_CLUTCH, s.clutch_torque,
+        self.pub_state.publish(common.joint_state(stamp, s.theta_m, s.omega_m, s.u_volts))
+        self.pub_truth_load.publish(common.wrench(stamp, common.FRAME_MOTOR, s.tau_load))
+        self.pub_truth_clutch.publish(common.wrench(stamp, common.FRAME_CLUTCH, s.clutch_torque,
                                                s.normal_force))
         if self.can is not None:
             self.can.emit(s.k, stamp_ns * 1e-9, s.theta_m, s.u_volts, s.current)
@@ -251,44 +276,44 @@ class PlantSimNode(Node):
     def _wait_for_subscribers(self) -> None:
         now = time.monotonic()
         state, truth = self._matched()
-        ok = state >= self.cfg["min_subscribers"] and truth >= self.cfg["min_truth_subscribers"]
+        ok = state >= self.cfg.min_subscribers and truth >= self.cfg.min_truth_subscribers
         if ok and self._matched_at is None:
             self._matched_at = now
-        timed_out = now - self._t_wait > self.cfg["wait_timeout_s"]
+        timed_out = now - self._t_wait > self.cfg.wait_timeout_s
         if timed_out and not ok:
             self.get_logger().warn(
-                f"starting without all subscribers after {self.cfg['wait_timeout_s']} s: "
-                f"motor/state {state}/{self.cfg['min_subscribers']}, truth "
-                f"{truth}/{self.cfg['min_truth_subscribers']}")
-        elif not ok or now - self._matched_at < self.cfg["start_delay_s"]:
+                f"starting without all subscribers after {self.cfg.wait_timeout_s} s: "
+                f"motor/state {state}/{self.cfg.min_subscribers}, truth "
+                f"{truth}/{self.cfg.min_truth_subscribers}")
+        elif not ok or now - self._matched_at < self.cfg.start_delay_s:
             return
         self._start()
 
     def _start(self) -> None:
         self.state = "running"
-        if self.sim and self.cfg["flow_topic"]:
-            topic = self.resolve_topic_name(self.cfg["flow_topic"])
+        if self.sim and self.cfg.flow_topic:
+            topic = self.resolve_topic_name(self.cfg.flow_topic)
             self.flow = self.count_publishers(topic) > 0
             if not self.flow:
                 self.get_logger().warn(f"no publisher on {topic}: no flow control, rate pacing "
-                                       f"only (x{self.cfg['speed']:g})")
+                                       f"only (x{self.cfg.speed:g})")
         self._t_start = time.monotonic()
         if self.sim:
-            self.t0_ns = int(round(self.cfg["sim_start_s"] * c.NS_PER_S))
+            self.t0_ns = int(round(self.cfg.sim_start_s * common.NS_PER_S))
         else:
             self.t0_ns = self.get_clock().now().nanoseconds
         self.get_logger().info(
             f"scenario {self.scenario.name!r}: {self.rig.n_samples} samples at "
-            f"{1.0 / self.scenario.sample_period:g} Hz, {self.cfg['time_mode']} time"
-            + (f" x{self.cfg['speed']:g}" if self.sim else "")
-            + f", {self.cfg['control']} control, t0 = {self.t0_ns} ns")
+            f"{1.0 / self.scenario.sample_period:g} Hz, {self.cfg.time_mode} time"
+            + (f" x{self.cfg.speed:g}" if self.sim else "")
+            + f", {self.cfg.control} control, t0 = {self.t0_ns} ns")
 
     def _finish(self) -> None:
         self.state = "done"
         self.diag.processed = self.rig.k
         self.get_logger().info(f"scenario done: {self.rig.k} samples published")
         self.diag.publish()  # the final counts, now rather than at the next period
-        if self.cfg["at_end"] == "exit":
+        if self.cfg.at_end == "exit":
             # the last samples must reach the subscribers before the writers go away
             for p in self.streams:
                 p.wait_for_all_acked(Duration(seconds=END_ACK_WAIT_S))
@@ -313,15 +338,15 @@ class PlantSimNode(Node):
         if self.can is not None:
             yield "can_frames_sent", self.can.frames_sent
 
-    def _diag_level(self, diag: c.NodeDiagnostics) -> None:
+    def _diag_level(self, diag: common.NodeDiagnostics) -> None:
         if self.external and self.state == "running" and (
-                self.cmd_age_s > self.cfg["cmd_timeout_s"]):
-            diag.set_level(c.ERROR, f"voltage_cmd stale ({self.cmd_age_s * 1e3:.0f} ms > "
-                                    f"{self.cfg['cmd_timeout_s'] * 1e3:.0f} ms): applying 0 V")
+                self.cmd_age_s > self.cfg.cmd_timeout_s):
+            diag.set_level(common.ERROR, f"voltage_cmd stale ({self.cmd_age_s * 1e3:.0f} ms > "
+                                    f"{self.cfg.cmd_timeout_s * 1e3:.0f} ms): applying 0 V")
         elif self.state == "waiting":
-            diag.set_level(c.WARN, "waiting for subscribers")
+            diag.set_level(common.WARN, "waiting for subscribers")
         else:
-            diag.set_level(c.OK, f"{self.state}: {self.rig.k}/{self.rig.n_samples} samples")
+            diag.set_level(common.OK, f"{self.state}: {self.rig.k}/{self.rig.n_samples} samples")
 
     def destroy_node(self) -> None:
         if self.can is not None:
@@ -331,7 +356,7 @@ class PlantSimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return c.run_node(PlantSimNode, args, prog="plant_sim")
+    return common.run_node(PlantSimNode, args, prog="plant_sim")
 
 
 if __name__ == "__main__":

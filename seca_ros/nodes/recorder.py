@@ -24,7 +24,10 @@ most the last ``flush_period_s``; ``seca reindex`` repairs the rest.
 
 Parameters go under the ``recorder:`` section of a params file (the ``/**``
 core section is ignored here); an unknown key or a bad value ends the node
-with a one-line error naming the key.
+with a one-line error naming the key. An output that cannot be created (under
+``/proc``, under a file) is one line and exit status 2; so is a write that fails
+while recording (the folder removed, the disk full): the bag is closed as far
+as it goes and the node ends.
 """
 
 from __future__ import annotations
@@ -32,11 +35,11 @@ from __future__ import annotations
 import importlib
 import sys
 import time
+from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
 from rclpy.duration import Duration
-from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -44,18 +47,12 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
+from rclpy.task import Future
 
+from seca_ros.errors import OutputDirError, SecaError
 from seca_ros.io.bag import BagError, BagWriteError, BagWriter, qos_list_yaml
-from seca_ros.nodes.common import (
-    DEFAULT_NAMESPACE,
-    ERROR,
-    OK,
-    NodeDiagnostics,
-    declare_node_params,
-    run_node,
-    steady_clock,
-)
-from seca_ros.params import GROUPS, ParamError
+from seca_ros.nodes import common
+from seca_ros.params import BOOL, CHOICE, INTEGER, NONNEGATIVE, STRING, STRINGS, rule_field
 
 # The contract's topics (INTERFACES.md) and their types; relative names follow __ns.
 CONTRACT_TOPICS: dict[str, str] = {
@@ -71,44 +68,37 @@ CONTRACT_TOPICS: dict[str, str] = {
     "/clock": "rosgraph_msgs/msg/Clock",
 }
 
-PARAMS: dict[str, tuple[Any, str]] = {
-    "output": ("", "bag directory to create; empty: rosbag2_<date-time> in the working dir"),
-    "compression": ("zstd", "chunk compression: zstd, lz4 or none"),
-    "chunk_size": (1 << 20, "uncompressed chunk size bound [bytes]"),
-    "flush_period_s": (1.0, "longest time a message stays in memory before the disk [s]"),
-    "split_duration_s": (0.0, "start a new .mcap after this much log time [s]; 0: never"),
-    "split_size_bytes": (0, "start a new .mcap beyond this size [bytes]; 0: never"),
-    "topics": (list(CONTRACT_TOPICS), "topics recorded from the start (relative follow __ns)"),
-    "record_namespace": (True, "also record every topic discovered under the node namespace"),
-    "queue_depth": (10000, "keep-last depth of each subscription [messages]"),
-    "discovery_period_s": (0.5, "graph polling period for new topics [s]"),
-    "diagnostics_period_s": (1.0, "period of /diagnostics [s]"),
-}
+@dataclass(frozen=True)
+class RecorderConfig:
+    """The recorder's own parameters."""
 
-
-def _validate(p: dict[str, Any]) -> None:
-    if p["compression"] not in ("zstd", "lz4", "none"):
-        raise ParamError(f"compression: {p['compression']!r} is not one of zstd, lz4, none")
-    for key in ("flush_period_s", "discovery_period_s", "diagnostics_period_s"):
-        if not p[key] > 0:
-            raise ParamError(f"{key}: {p[key]!r} must be positive")
-    for key in ("chunk_size", "queue_depth"):
-        if not p[key] > 0:
-            raise ParamError(f"{key}: {p[key]!r} must be a positive integer")
-    for key in ("split_duration_s", "split_size_bytes"):
-        if p[key] < 0:
-            raise ParamError(f"{key}: {p[key]!r} must be >= 0 (0 disables)")
-    if not all(isinstance(t, str) and t for t in p["topics"]):
-        raise ParamError(f"topics: {p['topics']!r} must be a list of topic names")
-
-
-def check_unknown_overrides(node: Node, known: set[str]) -> None:
-    """A misspelt key in the node's section is an error, not silently ignored.
-    Core groups (``plant.*``, ...) of the shared ``/**`` section are allowed."""
-    for name, param in (getattr(node, "_parameter_overrides", {}) or {}).items():
-        if name in known or name == "use_sim_time" or name.split(".", 1)[0] in GROUPS:
-            continue
-        raise ParamError(f"{name}: unknown parameter (value {param.value!r})")
+    output: str = rule_field(STRING, default="",
+                             doc="bag directory to create; empty: rosbag2_<date-time> in the "
+                                 "working directory")
+    compression: str = rule_field(CHOICE, ("zstd", "lz4", "none"), default="zstd",
+                                  doc="chunk compression")
+    chunk_size: int = rule_field(INTEGER, unit="bytes", lo=1, hi=2**31 - 1, default=1 << 20,
+                                 doc="uncompressed chunk size bound")
+    flush_period_s: float = rule_field(unit="s", lo=0.001, hi=3600.0, default=1.0,
+                                       doc="longest time a message stays in memory before "
+                                           "the disk")
+    split_duration_s: float = rule_field(NONNEGATIVE, unit="s", default=0.0,
+                                         doc="start a new .mcap after this much log time; "
+                                             "0: never")
+    split_size_bytes: int = rule_field(INTEGER, unit="bytes", lo=0, default=0,
+                                       doc="start a new .mcap beyond this size; 0: never")
+    topics: list = rule_field(STRINGS, default=list(CONTRACT_TOPICS),
+                              doc="topics recorded from the start (relative names follow "
+                                  "__ns)")
+    record_namespace: bool = rule_field(BOOL, default=True,
+                                        doc="also record every topic discovered under the "
+                                            "node namespace")
+    queue_depth: int = rule_field(INTEGER, unit="messages", lo=1, hi=1_000_000, default=10000,
+                                  doc="keep-last depth of each subscription")
+    discovery_period_s: float = rule_field(unit="s", lo=0.01, hi=3600.0, default=0.5,
+                                           doc="graph polling period for new topics")
+    diagnostics_period_s: float = common.diagnostics_period_field()
+    hardware_id: str = common.hardware_id_field()
 
 
 def message_class(msgtype: str) -> type:
@@ -137,36 +127,36 @@ def qos_to_dict(q: QoSProfile) -> dict[str, Any]:
     }
 
 
-class Recorder(Node):
+class RecorderNode(common.SecaNode):
     """Raw subscriptions written to a :class:`BagWriter`; ``/diagnostics`` at ~1 Hz."""
 
-    def __init__(self) -> None:
-        super().__init__("recorder", namespace=DEFAULT_NAMESPACE)
-        p = declare_node_params(self, PARAMS)
-        check_unknown_overrides(self, set(PARAMS))
-        _validate(p)
-        self.params = p
-        output = p["output"] or datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+    Config = RecorderConfig
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__("recorder", **node_kwargs)
+        p = self.cfg
+        output = p.output or datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         try:
             self.writer = BagWriter(
                 output,
-                compression=p["compression"],
-                chunk_size=p["chunk_size"],
-                flush_period_s=p["flush_period_s"],
-                split_duration_s=p["split_duration_s"] or None,
-                split_size_bytes=p["split_size_bytes"] or None,
+                compression=p.compression,
+                chunk_size=p.chunk_size,
+                flush_period_s=p.flush_period_s,
+                split_duration_s=p.split_duration_s or None,
+                split_size_bytes=p.split_size_bytes or None,
             )
         except BagError as exc:
-            raise ParamError(f"output: {exc}") from exc
+            raise OutputDirError(f"output: {exc}") from exc
+        except OSError as exc:  # the writer creates the folder: under /proc, under a file
+            raise OutputDirError(f"output: cannot create the bag {output}: "
+                                 f"{exc.strerror or exc}") from None
         self._use_sim_time = bool(self.get_parameter("use_sim_time").value)
         self.exit_code = 0
-        from rclpy.task import Future
-
         self.done = Future()
         self._subs: dict[str, Any] = {}
         self._best_effort: set[str] = set()
         self._types: dict[str, str] = {}
-        self._fixed = {self.resolve_topic_name(t): CONTRACT_TOPICS.get(t) for t in p["topics"]}
+        self._fixed = {self.resolve_topic_name(t): CONTRACT_TOPICS.get(t) for t in p.topics}
         ns = self.get_namespace()
         self._prefix = "/" if ns == "/" else ns + "/"
         self._rate_mark = (time.monotonic(), 0)
@@ -176,11 +166,12 @@ class Recorder(Node):
             if msgtype is not None:
                 self._subscribe(topic, msgtype)
         self._discover()
-        self.create_timer(p["discovery_period_s"], self._discover, clock=steady_clock())
-        self.create_timer(min(0.25, p["flush_period_s"] / 2), self._flush, clock=steady_clock())
-        self.diagnostics = NodeDiagnostics(
-            self, p["diagnostics_period_s"], values_hook=self._diag_values
-        )
+        self.create_timer(p.discovery_period_s, self._discover, clock=common.steady_clock())
+        self.create_timer(min(0.25, p.flush_period_s / 2), self._flush,
+                          clock=common.steady_clock())
+        self.diagnostics = common.NodeDiagnostics(
+            self, common.DIAG_TASKS["recorder"], p.diagnostics_period_s,
+            values_hook=self._diag_values)
         self.get_logger().info(f"recording to {self.writer.path} ({len(self._subs)} topics)")
 
     # -- subscriptions
@@ -190,7 +181,7 @@ class Recorder(Node):
             if best_effort
             else ReliabilityPolicy.RELIABLE,
             history=HistoryPolicy.KEEP_LAST,
-            depth=self.params["queue_depth"],
+            depth=self.cfg.queue_depth,
             durability=DurabilityPolicy.VOLATILE,
         )
 
@@ -223,7 +214,7 @@ class Recorder(Node):
                 if topic not in writer.topics:
                     writer.add_topic(topic, msgtype, self._offered_qos(topic))
                 writer.write(topic, data, t)
-            except BagWriteError as exc:
+            except (BagWriteError, OSError) as exc:
                 self._fail(exc)
                 return
             diag = diag_holder.diagnostics
@@ -244,7 +235,7 @@ class Recorder(Node):
             if not types:
                 continue
             wanted = topic in self._fixed or (
-                self.params["record_namespace"] and topic.startswith(self._prefix)
+                self.cfg.record_namespace and topic.startswith(self._prefix)
             )
             if not wanted:
                 continue
@@ -265,14 +256,17 @@ class Recorder(Node):
     def _flush(self) -> None:
         try:
             self.writer.flush_if_due()
-        except BagWriteError as exc:
+        except (BagWriteError, OSError) as exc:
             self._fail(exc)
 
-    def _fail(self, exc: BagWriteError) -> None:
+    def _fail(self, exc: Exception) -> None:
+        """A write failed (disk full, folder removed): one line, stop recording, exit 2."""
         if self.exit_code == 0:
-            self.get_logger().error(f"recording stopped: {exc}")
-            self.diagnostics.set_level(ERROR, str(exc))
-            self.exit_code = 1
+            what = exc if isinstance(exc, SecaError) else f"cannot write the bag: {exc}"
+            print(f"recorder: error: {what}", file=sys.stderr, flush=True)
+            self.diagnostics.set_level(common.ERROR, str(what))
+            self.diagnostics.publish()
+            self.exit_code = 2
             for sub in self._subs.values():
                 self.destroy_subscription(sub)
             self._subs.clear()
@@ -301,7 +295,7 @@ class Recorder(Node):
             values.append((f"{topic}.rate_hz", f"{(info.count - last) / dt:.1f}"))
             values.append((f"{topic}.bytes", w.topic_bytes[topic]))
         if self.exit_code == 0:
-            self.diagnostics.set_level(OK, "recording")
+            self.diagnostics.set_level(common.OK, "recording")
         return values
 
     def destroy_node(self) -> None:
@@ -309,9 +303,9 @@ class Recorder(Node):
         try:
             self.writer.close()
             note = f"closed {self.writer.path}: {self.writer.message_count} messages"
-        except BagError as exc:
+        except (BagError, OSError) as exc:
             note = f"error closing {self.writer.path}: {exc}"
-            self.exit_code = 1
+            self.exit_code = self.exit_code or 2
         if self.context.ok():
             self.get_logger().info(note)
         else:  # after SIGINT/SIGTERM rclpy is shut down: /rosout is gone
@@ -322,7 +316,7 @@ class Recorder(Node):
 def main(args: list[str] | None = None) -> int:
     """Entry point of the ``recorder`` console script (init, construct, spin, destroy,
     shutdown: :func:`seca_ros.nodes.common.run_node`)."""
-    return run_node(Recorder, args, prog="recorder")
+    return common.run_node(RecorderNode, args, prog="recorder")
 
 
 if __name__ == "__main__":

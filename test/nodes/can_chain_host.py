@@ -38,10 +38,10 @@ from rclpy.exceptions import ParameterException
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
+from seca_ros.errors import SecaError
 from seca_ros.nodes import common as c
-from seca_ros.nodes.can_bridge import CanBridge
+from seca_ros.nodes.can_bridge import CanBridgeNode
 from seca_ros.nodes.plant_sim import PlantSimNode
-from seca_ros.params import ParamError
 
 
 def main() -> int:
@@ -72,7 +72,7 @@ def main() -> int:
     bridge = plant = executor = None
     code = 0
     try:
-        bridge = CanBridge(namespace=args.bridge_ns, parameter_overrides=[
+        bridge = CanBridgeNode(namespace=args.bridge_ns, parameter_overrides=[
             Parameter("interface", value="virtual"),
             Parameter("channel", value=args.channel),
             Parameter("diagnostics_period", value=0.25),
@@ -99,7 +99,7 @@ def main() -> int:
             return 1
         try:
             plant = PlantSimNode()
-        except (ParamError, ValueError, ParameterException) as exc:
+        except (SecaError, ParameterException) as exc:
             print(f"can_chain_host: plant_sim: {c.one_line(exc)}", file=sys.stderr)
             return 2
         executor.add_node(plant)

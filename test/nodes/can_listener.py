@@ -55,6 +55,7 @@ def main() -> int:
                 {
                     "diag": {
                         "name": st.name,
+                        "hardware_id": st.hardware_id,
                         "level": st.level[0] if isinstance(st.level, bytes) else int(st.level),
                         "message": st.message,
                         "values": {kv.key: kv.value for kv in st.values},

@@ -2,7 +2,7 @@
 
 Why the node runs inside the test process: python-can's ``virtual`` bus only
 connects Bus objects of one process, and we want no test-only parameter in the
-production node (e.g. an emitter inside the bridge). So the real ``CanBridge``
+production node (e.g. an emitter inside the bridge). So the real ``CanBridgeNode``
 class runs here, in its own rclpy context and executor thread, receiving from a
 virtual bus the test drives with the ``CanEmitter`` (the simulated controller);
 what it publishes is checked by ``can_listener.py`` in *another real process*,
@@ -134,7 +134,7 @@ def test_bridge_publishes_samples_and_survives_bus_loss(ros_env, listeners):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from seca_ros.nodes.can_bridge import CanBridge
+    from seca_ros.nodes.can_bridge import CanBridgeNode
 
     channel = f"seca_bridge_test_{os.getpid()}"
     plugged = threading.Event()
@@ -167,7 +167,7 @@ def test_bridge_publishes_samples_and_survives_bus_loss(ros_env, listeners):
             "reanchor_threshold:=0.05",
         ],
     )
-    node = CanBridge(context=ctx, bus_factory=bus_factory)
+    node = CanBridgeNode(context=ctx, bus_factory=bus_factory)
     # spin_once in a loop, stopped by an event: the EventsExecutor's shutdown from
     # another thread blocks in rclpy 7.1 (main() spins in the main thread instead)
     executor = SingleThreadedExecutor(context=ctx)
@@ -204,7 +204,8 @@ def test_bridge_publishes_samples_and_survives_bus_loss(ros_env, listeners):
         check_states(listener.states, ks)
 
         def last_diag() -> dict:
-            mine = [d for d in listener.diags if d["name"] == "/seca/can_bridge: CAN motor frames"]
+            mine = [d for d in listener.diags if d["name"] == "can_bridge: CAN motor frames"
+                    and d.get("hardware_id") == "seca"]
             return mine[-1] if mine else {}
 
         wait_for(
@@ -282,11 +283,12 @@ def test_bridge_process_namespace_and_clean_exit(ros_env, listeners, config_dir)
     )
     try:
         wait_for(
-            lambda: any(d["name"] == "/rig7/can_bridge: CAN motor frames" for d in listener.diags),
+            lambda: any(d["name"] == "can_bridge: CAN motor frames"
+                        and d["hardware_id"] == "rig7" for d in listener.diags),
             20,
             "diagnostics of /rig7/can_bridge",
         )
-        d = [d for d in listener.diags if d["name"].startswith("/rig7/can_bridge")][-1]
+        d = [d for d in listener.diags if d["hardware_id"] == "rig7"][-1]
         assert d["level"] == 1 and d["message"] == "no motor frames"
         assert d["values"]["bus_state"] == "ACTIVE" and d["values"]["frames_received"] == "0"
         proc.send_signal(signal.SIGINT)
@@ -300,12 +302,16 @@ def test_bridge_process_namespace_and_clean_exit(ros_env, listeners, config_dir)
 @pytest.mark.parametrize(
     "arg,expect",
     [
-        ("bitrate:=-5", "can_bridge: error: parameter bitrate: must be positive, got -5"),
+        ("bitrate:=-5", "can_bridge: error: bitrate: must be in [1, 10000000], got -5"),
         (
             "interface:=nonsense",
-            "can_bridge: error: parameter interface: unknown python-can interface 'nonsense'",
+            "can_bridge: error: interface: unknown python-can interface 'nonsense'",
         ),
-        ("qos_depth:=many", "can_bridge: error: parameter qos_depth: "),
+        ("qos_depth:=many", "can_bridge: error: qos_depth: expected an integer, got 'many'"),
+        ("interface:=", "can_bridge: error: interface: empty value in -p interface:="),
+        ("interface:=''", "can_bridge: error: interface: must name a python-can interface"),
+        ("scenarioo:=mu_high", "can_bridge: error: scenarioo: unknown parameter"),
+        ("diagnostics_period:=-1.0", "can_bridge: error: diagnostics_period: must be positive"),
     ],
 )
 def test_bridge_bad_parameter_is_one_line_error(ros_env, arg, expect):

@@ -33,6 +33,7 @@ import numpy as np
 import pytest
 
 from seca_ros.estimation.bank import EstimatorBank
+from seca_ros.nodes.common import status_name
 from seca_ros.params import load_params
 from seca_ros.procs import stop_process
 
@@ -232,7 +233,7 @@ def test_nominal_over_can_equals_direct_path(ros_env, tmp_path):
         assert measured[key][0] < tol, (key, measured[key])
     assert measured["rise"][1] < TOL_RISE_LOAD_RMS, measured["rise"]
     assert measured["rise"][2] < TOL_RISE_LOAD_50MS, measured["rise"]
-    obs = res["diag"].get(f"{CAN_NS}/observer", {}).get("last", {})
+    obs = res["diag"].get(status_name("observer"), {}).get("last", {})
     if obs:
         assert obs["samples_rejected"] == "0" and obs["observer_resets"] == "0", obs
     print(f"\nCAN chain: load-torque |CAN - direct| max/rms/max of 50 ms means [N m]: "

@@ -20,7 +20,7 @@ from seca_ros import topics as T
 from seca_ros.estimation.bank import EstimatorBank
 from seca_ros.io.bag import BagReader
 from seca_ros.io.cdr import decode_joint_state, decode_wrench_stamped
-from seca_ros.nodes.common import ERROR, OK
+from seca_ros.nodes.common import ERROR, OK, status_name
 from seca_ros.params import load_params
 from seca_ros.procs import stop_process as stop
 
@@ -145,15 +145,15 @@ def test_10s_at_1khz_across_processes_nothing_lost_bad_gain_refused(ros_env, tmp
     # gain (they equal the offline run on the file's gamma0 over all 10 000 samples)
     assert res["set"] is not None and res["set"]["successful"] is False
     assert "observer.gamma0" in res["set"]["reason"]
-    diag = res["diag"]["/seca/observer"]["last"]
+    diag = res["diag"][status_name("observer")]["last"]
     assert int(diag["samples_processed"]) == n
     assert int(diag["dropped"]) == 0 and int(diag["samples_rejected"]) == 0
     assert int(diag["observer_resets"]) == 0
     assert "gamma0=100.0" in diag["gains"]
-    plant = res["diag"]["/seca/plant_sim"]["last"]
+    plant = res["diag"][status_name("plant_sim")]["last"]
     assert int(plant["samples_published"]) == n
     # the plant has gone: no input for longer than the 0.5 s timeout is an ERROR
-    obs = res["diag"]["/seca/observer"]
+    obs = res["diag"][status_name("observer")]
     assert obs["levels"][-1] == ERROR and "no motor state" in obs["messages"][-1]
 
 
@@ -186,7 +186,7 @@ def test_sim_time_faster_than_real_time_loses_nothing(ros_env, tmp_path):
     np.testing.assert_allclose(np.array(res["topics"][T.PI_LOAD]["v"])[:, 0], ref["pi_load"],
                                rtol=0, atol=1e-12)
     assert res["clock"]["count"] > 0 and res["clock"]["last_ns"] == (n - 1) * 1_000_000
-    plant = res["diag"]["/seca/plant_sim"]["last"]
+    plant = res["diag"][status_name("plant_sim")]["last"]
     assert plant["flow_control"] == "True"
 
 
@@ -316,7 +316,7 @@ def test_voltage_cmd_zero_order_hold_then_timeout_zero_volts_and_error(ros_env, 
     assert np.all(u[on[-1] + 1 :] == 0.0)  # after the timeout: exactly 0 V to the end
     # the last 2 V sample is at most 50 ms (+ scheduling slack) after the last command sent
     assert stamps[on[-1]] <= res["cmd_last_ns"] + 50_000_000 + 30_000_000
-    diag = res["diag"]["/seca/plant_sim"]
+    diag = res["diag"][status_name("plant_sim")]
     levels, messages = diag["levels"], diag["messages"]
     fresh = [i for i, m in enumerate(messages) if levels[i] == OK and m.startswith("running")]
     assert fresh, messages  # OK while the commands came

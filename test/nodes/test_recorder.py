@@ -186,7 +186,7 @@ def test_signal_closes_bag_cleanly(tmp_path, ros_env, sig):
         keys = set()
         for con, _t, raw in r.messages(connections=conns):
             for status in TYPESTORE.deserialize_cdr(raw, con.msgtype).status:
-                if status.name.endswith("recorder"):
+                if status.name == "recorder: recording":
                     keys |= {kv.key for kv in status.values}
     assert {"messages_written", "flushes", "errors", "/seca/motor/state.rate_hz"} <= keys
 

@@ -27,6 +27,7 @@ import pytest
 from seca_ros import topics as T
 from seca_ros.estimation.bank import EstimatorBank
 from seca_ros.io.session import read_run
+from seca_ros.nodes.common import status_name
 from seca_ros.params import load_params
 from seca_ros.procs import stop_process as stop
 
@@ -150,7 +151,7 @@ def test_replay_into_live_observer_and_recorder_reproduces_the_live_estimates(
         start("observer", node_cmd("observer", "--params-file",
                                    str(CONFIG / "seca_params.yaml"), *FAST_DIAG))
         # the recorder matched the observer's four estimate publishers (as seca demo waits)
-        wait_for(lambda: watch.get("/seca/observer", "estimate_subscribers") >= 1, 40,
+        wait_for(lambda: watch.get(status_name("observer"), "estimate_subscribers") >= 1, 40,
                  "the recorder to match the observer's estimates")
         # the replay itself waits until observer and recorder both match motor/state
         start("replay", node_cmd("replay", "-p", f"bag:={demo_bag}",
@@ -165,15 +166,15 @@ def test_replay_into_live_observer_and_recorder_reproduces_the_live_estimates(
         assert f"published {N} messages" in replay_log, replay_log
 
         def drained() -> bool:
-            return all(watch.get("/seca/recorder", f"{t}.messages") >= N for t in STREAMS)
+            return all(watch.get(status_name("recorder"), f"{t}.messages") >= N for t in STREAMS)
 
         wait_for(drained, 15, "the recorder to have every sample and estimate",
                  may_end=("replay",))
-        wait_for(lambda: watch.get("/seca/observer", "samples_processed") >= N, 5,
+        wait_for(lambda: watch.get(status_name("observer"), "samples_processed") >= N, 5,
                  "the observer's final diagnostics", may_end=("replay",))
         assert stop(procs["recorder"]) == 0, log_of("recorder")   # SIGINT closes the bag
         assert stop(procs["observer"]) == 0, log_of("observer")
-        obs_diag = watch.values.get("/seca/observer", {})
+        obs_diag = watch.values.get(status_name("observer"), {})
     finally:
         for p in reversed(procs.values()):
             stop(p)
