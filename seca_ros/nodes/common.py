@@ -287,7 +287,8 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         _CLI_ARGS = None
-    return code
+    # destroy_node may fail too (a recorder that cannot close its bag)
+    return code or int(getattr(node, "exit_code", 0) or 0)
 
 
 # --- parameters ----------------------------------------------------------------------
@@ -353,8 +354,13 @@ def declare_field(node: Node, name: str, meta: Any, default: Any, read_only: boo
     value = params_mod.coerce(name, meta, raw if present else default, core)
     desc = descriptor(name, meta, read_only, core)
     if meta["rule"] == params_mod.STRINGS and not value:
-        # rclpy infers a byte array from [], so declare the type alone (value "not set")
-        node.declare_parameter(name, Parameter.Type.STRING_ARRAY, desc, ignore_override=True)
+        # rclpy infers a byte array from [], and a parameter declared by type alone stays
+        # "not set": declare the type, set [] while writable, then the real descriptor
+        writable = ParameterDescriptor(name=name, type=desc.type, description=desc.description)
+        node.declare_parameter(name, Parameter.Type.STRING_ARRAY, writable,
+                               ignore_override=True)
+        node.set_parameters([Parameter(name, Parameter.Type.STRING_ARRAY, [])])
+        node.set_descriptor(name, desc)
     else:
         node.declare_parameter(name, value, desc, ignore_override=True)
     return value

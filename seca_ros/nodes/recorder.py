@@ -304,8 +304,11 @@ class RecorderNode(common.SecaNode):
             self.writer.close()
             note = f"closed {self.writer.path}: {self.writer.message_count} messages"
         except (BagError, OSError) as exc:
-            note = f"error closing {self.writer.path}: {exc}"
-            self.exit_code = self.exit_code or 2
+            if self.exit_code:  # the write failure was reported (one line); same cause
+                super().destroy_node()
+                return
+            note = f"cannot close {self.writer.path}: {exc}"
+            self.exit_code = 2
         if self.context.ok():
             self.get_logger().info(note)
         else:  # after SIGINT/SIGTERM rclpy is shut down: /rosout is gone

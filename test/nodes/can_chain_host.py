@@ -72,12 +72,14 @@ def main() -> int:
     bridge = plant = executor = None
     code = 0
     try:
-        bridge = CanBridgeNode(namespace=args.bridge_ns, parameter_overrides=[
-            Parameter("interface", value="virtual"),
-            Parameter("channel", value=args.channel),
-            Parameter("diagnostics_period", value=0.25),
-            Parameter("reanchor_threshold", value=args.reanchor_threshold),
-        ])
+        # the -p of the command line are the plant's: the bridge takes only its own
+        bridge = CanBridgeNode(
+            namespace=args.bridge_ns, use_global_arguments=False, parameter_overrides=[
+                Parameter("interface", value="virtual"),
+                Parameter("channel", value=args.channel),
+                Parameter("diagnostics_period", value=0.25),
+                Parameter("reanchor_threshold", value=args.reanchor_threshold),
+            ])
         executor = c.make_executor()
         executor.add_node(bridge)
 
