@@ -1,7 +1,8 @@
 """Helper processes for the node tests (run as scripts, never imported by pytest).
 
 ``pub``: publishes ``--count`` JointState messages (position[0] = index,
-stamp = send time) at ``--rate`` Hz on ``--topic`` once a subscriber matched.
+stamp = send time; ``--two-joints``: another joint before ``seca_motor``) at
+``--rate`` Hz on ``--topic`` once a subscriber matched.
 ``sub``: subscribes to ``--topic`` and writes one line per message
 (receive time ns, position[0], header stamp ns) to ``--out`` until ``--count``
 messages or ``--timeout`` s; prints READY once the subscription exists.
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import math
 import os
 import sys
 import time
@@ -49,9 +51,16 @@ def pub(args: argparse.Namespace) -> int:
                     break
                 if left > 0.0015:
                     time.sleep(left - 0.001)
-        data = cdr.encode_joint_state(
-            time.time_ns(), "seca_motor", ["seca_motor"], [float(k)], [0.0], [0.0]
-        )
+        if args.two_joints:  # another joint first: seca_motor is found by name
+            w = math.sin(0.02 * k)
+            data = cdr.encode_joint_state(
+                time.time_ns(), "seca_motor", ["other_joint", "seca_motor"],
+                [-1.0, float(k)], [5.0, w], [9.0, 0.5 + 0.1 * w]
+            )
+        else:
+            data = cdr.encode_joint_state(
+                time.time_ns(), "seca_motor", ["seca_motor"], [float(k)], [0.0], [0.0]
+            )
         publisher.publish(data)
     print(f"DONE {args.count} {time.monotonic() - t0:.3f}", flush=True)
     time.sleep(args.linger)
@@ -97,6 +106,8 @@ def main() -> int:
     p.add_argument("--linger", type=float, default=0.5)
     p.add_argument("--timeout", type=float, default=30.0)
     p.add_argument("--out", default="")
+    p.add_argument("--two-joints", action="store_true",
+                   help="pub: joints [other_joint, seca_motor], ω = sin(0.02 k), u = 0.5 + 0.1 ω")
     p.add_argument("--rt", type=int, default=0, help="SCHED_FIFO priority of the subscriber")
     args = p.parse_args()
     if args.rt:  # before rclpy.init: the DDS receive threads inherit the policy

@@ -268,3 +268,52 @@ def test_every_parameter_described_and_changed_as_ros_does(ros_env, tmp_path, co
     assert sim[1] is True and sim[3:] == [TYPE["bool"], True]
     (plant_set,) = res["/seca/plant_sim"]["set"]
     assert plant_set[1] is False and "read-only" in plant_set[2]
+
+
+def test_observer_uses_seca_motor_of_a_two_joint_state_live(ros_env, tmp_path):
+    """Offline the bag reader picks joint seca_motor by name; live the observer does the
+    same: every two-joint message is estimated (none dropped), equal to the offline
+    bank on seca_motor's columns."""
+    import numpy as np
+
+    from seca_ros import topics as T
+    from seca_ros.estimation.bank import EstimatorBank
+    from seca_ros.nodes.common import status_name
+    from seca_ros.params import load_params
+
+    n = 600
+    out = tmp_path / "probe.json"
+    obs = subprocess.Popen(node_cmd("observer", "-p", "diagnostics_period_s:=0.25"),
+                           env=ros_env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                           text=True)
+    probe = pub = None
+    try:
+        probe = subprocess.Popen(
+            [sys.executable, str(HERE / "seca_probe.py"), "--out", str(out), "--topics",
+             f"{T.MOTOR_STATE},{T.RISE_LOAD}", "--ready-when-published", T.RISE_LOAD,
+             "--count", str(n), "--idle", "2.0", "--timeout", "60", "--diag"],
+            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        assert probe.stdout.readline().strip() == "READY"
+        pub = subprocess.run([sys.executable, str(ROSPROC), "pub", "--count", str(n),
+                              "--rate", "1000", "--subscribers", "2", "--two-joints"],
+                             env=ros_env, capture_output=True, text=True, timeout=60)
+        assert pub.returncode == 0, pub.stderr
+        assert probe.wait(60) == 0
+    finally:
+        for p in (probe, obs):
+            if p is not None:
+                stop(p)
+    res = json.loads(out.read_text())
+    state, rise = res["topics"][T.MOTOR_STATE], res["topics"][T.RISE_LOAD]
+    assert len(state["stamp"]) == n and rise["stamp"] == state["stamp"]
+    k = np.array([v[0] for v in state["v"]])  # the probe reads position[0] = other_joint
+    assert np.all(k == -1.0)
+    idx = np.arange(n)
+    w = np.sin(0.02 * idx)
+    ref = EstimatorBank(load_params()).run_batch(
+        np.asarray(state["stamp"], np.int64), idx.astype(float), w, 0.5 + 0.1 * w)
+    np.testing.assert_allclose(np.array(rise["v"])[:, 0], ref.rise_load, rtol=0, atol=1e-12)
+    # the last status the probe saw (it stops at n estimates, maybe before the next one)
+    diag = res["diag"][status_name("observer")]["last"]
+    assert 0 < int(diag["samples_processed"]) <= n and int(diag["dropped"]) == 0
+    assert "dropped.wrong_joint_name" not in diag
