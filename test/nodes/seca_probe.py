@@ -104,6 +104,7 @@ def main() -> int:
                 d["levels"].append(c.level_of(st))
                 d["messages"].append(st.message)
                 d["last"] = c.diagnostic_values(st)
+                d["hardware_id"] = st.hardware_id
 
         node.create_subscription(DiagnosticArray, c.TOPIC_DIAGNOSTICS, on_diag, c.DIAGNOSTICS_QOS)
 

@@ -283,7 +283,8 @@ def test_observer_uses_seca_motor_of_a_two_joint_state_live(ros_env, tmp_path):
 
     n = 600
     out = tmp_path / "probe.json"
-    obs = subprocess.Popen(node_cmd("observer", "-p", "diagnostics_period_s:=0.25"),
+    obs = subprocess.Popen(node_cmd("observer", "-p", "diagnostics_period_s:=0.25",
+                                    "-p", "hardware_id:=rig_b"),
                            env=ros_env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                            text=True)
     probe = pub = None
@@ -314,6 +315,7 @@ def test_observer_uses_seca_motor_of_a_two_joint_state_live(ros_env, tmp_path):
         np.asarray(state["stamp"], np.int64), idx.astype(float), w, 0.5 + 0.1 * w)
     np.testing.assert_allclose(np.array(rise["v"])[:, 0], ref.rise_load, rtol=0, atol=1e-12)
     # the last status the probe saw (it stops at n estimates, maybe before the next one)
+    assert res["diag"][status_name("observer")]["hardware_id"] == "rig_b"
     diag = res["diag"][status_name("observer")]["last"]
     assert 0 < int(diag["samples_processed"]) <= n and int(diag["dropped"]) == 0
     assert "dropped.wrong_joint_name" not in diag

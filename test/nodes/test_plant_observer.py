@@ -150,6 +150,8 @@ def test_10s_at_1khz_across_processes_nothing_lost_bad_gain_refused(ros_env, tmp
     assert int(diag["dropped"]) == 0 and int(diag["samples_rejected"]) == 0
     assert int(diag["observer_resets"]) == 0
     assert "gamma0=100.0" in diag["gains"]
+    # named as diagnostic_updater names a status; hardware_id: the namespace by default
+    assert res["diag"][status_name("plant_sim")]["hardware_id"] == "seca"
     plant = res["diag"][status_name("plant_sim")]["last"]
     assert int(plant["samples_published"]) == n
     # the plant has gone: no input for longer than the 0.5 s timeout is an ERROR
