@@ -20,6 +20,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from seca_ros import topics as T
 from seca_ros.estimation.bank import EstimatorBank
 from seca_ros.params import load_params
+from seca_ros.report.fusion_metrics import fused_fields
 from seca_ros.report.metrics import EstimateSeries, ReportMeta
 from seca_ros.report.report import write_report
 from seca_ros.report.tables import print_summary
@@ -61,7 +62,10 @@ def analyze(bag: str | Path, params_file: str | None = None, topic: str = T.MOTO
     t_rel = (run.stamps_ns - run.stamps_ns[0]) * 1e-9
     series = EstimateSeries(t_rel, run.theta_m, run.omega_m, run.u_volts, est.rise_load,
                             est.pi_load, est.rise_clutch, est.pi_clutch, run.get("truth_load"),
-                            run.get("truth_clutch"), run.get("truth_normal_force"))
+                            run.get("truth_clutch"), run.get("truth_normal_force"),
+                            **fused_fields(est, params, run.get("truth_clutch"),
+                                           run.get("truth_normal_force"),
+                                           run.get("truth_kiss")))
     return run, est, series, params, timings, task
 
 

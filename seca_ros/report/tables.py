@@ -25,6 +25,8 @@ def summary_table(metrics: dict, title: str | None = None) -> Table:
         table.add_column(f"{w} max", justify="right", no_wrap=True)
     table.add_column("settle [s]", justify="right", no_wrap=True)
     for est in ESTIMATORS:
+        if est not in metrics["estimators"]:
+            continue
         e = metrics["estimators"][est]
         for q, unit in (("load_torque", "τL [N m]"), ("clutch_torque", "Tc [N m]")):
             cells = []
@@ -42,14 +44,34 @@ def print_summary(metrics: dict, lines: list[str] | None = None,
     # Wide enough for the table even when stdout is a pipe or a CI log.
     console = console or Console(width=max(120, Console().width))
     console.print(summary_table(metrics))
+    line = fusion_line(metrics)
+    if line:
+        console.print(line, markup=False, highlight=False, soft_wrap=True)
     for line in lines or []:
         console.print(line, markup=False, highlight=False, soft_wrap=True)
+
+
+def fusion_line(metrics: dict) -> str | None:
+    """μ̂, the learned kiss point and the engagements of the fused estimator, one line."""
+    fu = metrics.get("fusion")
+    if not fu:
+        return None
+
+    def pair(hat: float | None, true: float | None, scale: float, digits: int) -> str:
+        h = "—" if hat is None else f"{hat * scale:.{digits}f}"
+        return h if true is None else f"{h} (true {true * scale:.{digits}f})"
+
+    return (f"fused: {fu['engagements']} engagement(s), mu-hat engaged "
+            f"{pair(fu['mu_hat_engaged_mean'], fu['mu_true'], 1.0, 4)}, kiss point "
+            f"{pair(fu['kiss_point_m'], fu['kiss_point_true_m'], 1e3, 4)} mm")
 
 
 def markdown_rows(metrics: dict) -> list[str]:
     """One Markdown row per estimator: load-torque rms per window, engaged mean-free."""
     rows = []
     for est in ESTIMATORS:
+        if est not in metrics["estimators"]:
+            continue
         e = metrics["estimators"][est]["load_torque"]
         c = metrics["estimators"][est]["clutch_torque"]
         cells = [_fmt(e[w] and e[w]["rms"]) for w in WINDOWS]

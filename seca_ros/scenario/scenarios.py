@@ -8,6 +8,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from seca_ros.errors import ScenarioError
 from seca_ros.params import SecaParams
 from seca_ros.scenario.profile import CycleProfile, CycleTiming, ReferenceProfile
 
@@ -121,11 +122,11 @@ SCENARIO_NAMES: tuple[str, ...] = (*_BUILDERS, *_SPECIAL)
 
 
 def get_scenario(name: str, params: SecaParams) -> Scenario:
-    """The named scenario built on ``params`` (the nominal rig); ValueError if unknown."""
+    """The named scenario built on ``params`` (the nominal rig); ScenarioError if unknown."""
     if name in _SPECIAL:
         return _SPECIAL[name][1](params)
     if name not in _BUILDERS:
-        raise ValueError(f"unknown scenario {name!r} (known: {', '.join(SCENARIO_NAMES)})")
+        raise ScenarioError(f"unknown scenario {name!r} (known: {', '.join(SCENARIO_NAMES)})")
     description, build = _BUILDERS[name]
     true_params, nominal = build(params)
     return Scenario(name, description, true_params, nominal)

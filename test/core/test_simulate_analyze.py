@@ -48,17 +48,23 @@ def test_simulate_report_files(simulated):
     assert data[0, 0] == 0.0 and data[-1, 0] == pytest.approx(2.499)
     m = json.loads((simulated / "metrics.json").read_text())
     assert set(m) == {"scenario", "samples", "rate_hz", "contact_time_s", "engaged_time_s",
-                      "estimators"}
+                      "estimators", "fusion"}
+    assert set(m["estimators"]) == {"rise", "pi", "fused"}
+    assert {"mu_hat_engaged_mean", "mu_true", "kiss_point_m", "kiss_point_true_m",
+            "engagements", "per_engagement"} <= set(m["fusion"])
+    assert m["fusion"]["engagements"] == 1
+    assert {"t_contact_s", "tc_peak_true", "fused_clutch_engaged_rms", "mu_hat_mean",
+            "mu_true_mean", "kiss_hat_m", "kiss_true_m"} <= set(m["fusion"]["per_engagement"][0])
     assert m["samples"] == NOMINAL_SAMPLES and m["rate_hz"] == pytest.approx(1000.0)
     assert m["contact_time_s"] == pytest.approx(0.70, abs=0.02)
     assert m["engaged_time_s"] == 1.70
-    for est in ("rise", "pi"):
+    for est in ("rise", "pi", "fused"):
         e = m["estimators"][est]
         assert set(e) == {"load_torque", "clutch_torque", "settling_time_s"}
         for q in ("load_torque", "clutch_torque"):
             assert set(e[q]) == {"free", "slip", "engaged"}
             for w in e[q].values():
-                assert set(w) == {"rms", "max"} and 0.0 < w["rms"] <= w["max"]
+                assert set(w) == {"rms", "max"} and 0.0 <= w["rms"] <= w["max"]
     assert m["estimators"]["rise"]["load_torque"]["free"]["rms"] <= 0.010
     png = (simulated / "estimates.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 50_000
@@ -74,9 +80,14 @@ def test_simulate_bag_read_by_rosbags(simulated):
                 first[conn.topic] = reader.deserialize(raw, conn.msgtype)
     expected = {"/seca/motor/state", "/seca/truth/load_torque", "/seca/truth/clutch",
                 "/seca/rise/load_torque", "/seca/pi/load_torque", "/seca/rise/clutch",
-                "/seca/pi/clutch"}
-    assert set(counts) == expected
-    assert all(c == NOMINAL_SAMPLES for c in counts.values())
+                "/seca/pi/clutch", "/seca/fused/load_torque", "/seca/fused/clutch"}
+    latched = {"/seca/truth/kiss_point", "/seca/fused/kiss_point"}
+    assert set(counts) == expected | latched
+    assert all(counts[t] == NOMINAL_SAMPLES for t in expected)
+    # latched: at start and whenever the value changes (the kiss point learned once)
+    assert counts["/seca/truth/kiss_point"] == 1 and counts["/seca/fused/kiss_point"] == 2
+    assert first["/seca/truth/kiss_point"].point.x == pytest.approx(1.5e-3)
+    assert first["/seca/fused/kiss_point"].header.frame_id == "seca_clutch"
     js = first["/seca/motor/state"]
     assert list(js.name) == ["seca_motor"] and js.header.frame_id == "seca_motor"
     assert first["/seca/truth/clutch"].header.frame_id == "seca_clutch"
@@ -139,7 +150,11 @@ def test_analyze_independent_bag_without_truth(simulated, tmp_path):
     assert r.returncode == 0, r.stderr
     _, ana = _read_csv(tmp_path / "rep" / "estimates.csv")
     assert np.array_equal(ana[:, 4:8], sim[:, 4:8])        # same estimates as simulate
-    assert np.isnan(ana[:, 8:]).all()                        # no truth columns
+    truth = [CSV_COLUMNS.index(c) for c in CSV_COLUMNS if c.startswith("truth_")]
+    fused = [CSV_COLUMNS.index(c) for c in ("fused_load", "fused_clutch", "fused_normal_force",
+                                            "kiss_hat")]
+    assert np.isnan(ana[:, truth]).all()                      # no truth columns
+    assert np.array_equal(ana[:, fused], sim[:, fused])       # the fused estimator too
     m = json.loads((tmp_path / "rep" / "metrics.json").read_text())
     assert m["samples"] == NOMINAL_SAMPLES
     assert m["estimators"]["rise"]["load_torque"]["free"] is None
@@ -257,8 +272,8 @@ def test_analyze_bag_of_a_killed_writer_with_and_without_reindex(simulated, tmp_
     r = seca("analyze", str(killed), "--out", str(tmp_path / "raw"))
     assert r.returncode == 0, r.stderr
     raw = json.loads((tmp_path / "raw" / "metrics.json").read_text())
-    # 12,001 messages written of 7 topics per sample: about 1,700 motor samples
-    assert 1500 <= raw["samples"] <= 1715
+    # 12,001 messages written of 9 topics per sample (+2 latched): about 1,330 samples
+    assert 1150 <= raw["samples"] <= 12_001 // 9 + 1
     r = seca("reindex", str(killed))
     assert r.returncode == 0, r.stderr
     with AnyReader([killed]) as reader:           # rosbags needs the summary back
