@@ -100,6 +100,10 @@ TOPIC_RISE_LOAD = relative(T.RISE_LOAD)
 TOPIC_PI_LOAD = relative(T.PI_LOAD)
 TOPIC_RISE_CLUTCH = relative(T.RISE_CLUTCH)
 TOPIC_PI_CLUTCH = relative(T.PI_CLUTCH)
+TOPIC_FUSED_LOAD = relative(T.FUSED_LOAD)
+TOPIC_FUSED_CLUTCH = relative(T.FUSED_CLUTCH)
+TOPIC_FUSED_KISS = relative(T.FUSED_KISS)
+TOPIC_TRUTH_KISS = relative(T.TRUTH_KISS)
 TOPIC_DIAGNOSTICS = T.DIAGNOSTICS  # absolute: one aggregated topic for all rigs
 TOPIC_CLOCK = T.CLOCK
 
@@ -114,6 +118,11 @@ STREAM_QOS = QoSProfile(
 """Per-sample streams (motor state, truth, estimates): nothing lost at 1 kHz."""
 MOTOR_STATE_QOS = STREAM_QOS
 ESTIMATE_QOS = STREAM_QOS
+LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST, depth=1,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""Kiss points: published at start and whenever they change; a late subscriber (a
+dashboard, the recorder) gets the current value."""
 COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST, depth=10)
 """Voltage command: only the latest value matters (zero-order hold)."""
@@ -536,6 +545,11 @@ def joint_state(stamp: Time, theta_m: float, omega_m: float, u_volts: float) -> 
     msg.velocity = [float(omega_m)]
     msg.effort = [float(u_volts)]
     return msg
+
+
+def point_raw(stamp_ns: int, x: float) -> bytes:
+    """Serialized kiss-point ``PointStamped``: ``point.x`` [m of plate travel]."""
+    return cdr.encode_point_stamped(stamp_ns, FRAME_CLUTCH, (float(x), 0.0, 0.0))
 
 
 def wrench(stamp: Time, frame_id: str, torque_z: float, force_z: float = 0.0) -> WrenchStamped:

@@ -1,4 +1,5 @@
-"""``observer``: the live RISE and PI disturbance observers on ``motor/state``.
+"""``observer``: the live RISE and PI disturbance observers and the fused clutch-torque
+estimator (SECA_MODEL.md §7) on ``motor/state``.
 
 Wiring only: the subscription checks the message shape and queues
 ``(stamp_ns, θm, ωm, u)``; a fixed-rate timer (``process_rate_hz``, wall clock)
@@ -19,6 +20,12 @@ beyond the Euler stability limit ``gain × Ts < 2``, is refused with the reason
 and the estimators go on with the old gains. The joint ``seca_motor`` is picked by
 name, so a JointState with more joints is used, as offline.
 
+The fused estimator publishes ``fused/load_torque`` and ``fused/clutch`` per sample and
+the learned kiss point on ``fused/kiss_point`` (transient-local) at start and whenever
+it changes. With ``fusion.state_file`` set, the node starts from the kiss point stored
+there (a file that exists but cannot be read is a one-line error at start) and writes
+it atomically whenever it learns a new one; a write that fails is a WARN, never a stop.
+
 Publishers come from :data:`PUBLISHERS` (name -> message type, topic, QoS) and the
 observer's own diagnostics values from :meth:`ObserverNode.diagnostics_values` (a
 mapping): a new estimator adds a row and a few keys.
@@ -31,13 +38,15 @@ import sys
 import time
 from collections import deque
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import PointStamped, WrenchStamped
 from sensor_msgs.msg import JointState
 
 from seca_ros.errors import ParamError
 from seca_ros.estimation.bank import GAIN_NAMES, EstimatorBank
+from seca_ros.estimation.kiss_state import load_kiss_state, save_kiss_state
 from seca_ros.nodes import common
 from seca_ros.params import rule_field
 
@@ -62,6 +71,9 @@ PUBLISHERS: dict[str, tuple[type, str, Any]] = {
     "pi_load": (WrenchStamped, common.TOPIC_PI_LOAD, common.ESTIMATE_QOS),
     "rise_clutch": (WrenchStamped, common.TOPIC_RISE_CLUTCH, common.ESTIMATE_QOS),
     "pi_clutch": (WrenchStamped, common.TOPIC_PI_CLUTCH, common.ESTIMATE_QOS),
+    "fused_load": (WrenchStamped, common.TOPIC_FUSED_LOAD, common.ESTIMATE_QOS),
+    "fused_clutch": (WrenchStamped, common.TOPIC_FUSED_CLUTCH, common.ESTIMATE_QOS),
+    "fused_kiss": (PointStamped, common.TOPIC_FUSED_KISS, common.LATCHED_QOS),
 }
 
 
@@ -77,7 +89,13 @@ class ObserverNode(common.SecaNode):
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__("observer", core=True, **node_kwargs)
-        self.bank = EstimatorBank(self.params)
+        self.state_file = self.params.fusion.state_file
+        kiss = None
+        if self.state_file and Path(self.state_file).exists():
+            kiss = load_kiss_state(self.state_file)       # KissStateError: one line, exit 2
+        self.bank = EstimatorBank(self.params, kiss=kiss)
+        self.mu_hat = math.nan          # the last defined μ̂
+        self.state_errors = 0
         # Load (or compile) the numba kernel now, not on the first live sample.
         EstimatorBank(self.params).update(1, 0.0, 0.0, 0.0)
         self.queue: deque[tuple[int, float, float, float]] = deque()
@@ -93,6 +111,11 @@ class ObserverNode(common.SecaNode):
             self, common.DIAG_TASKS["observer"], self.cfg.diagnostics_period_s, self.loop,
             values_hook=self.diagnostics_values, level_hook=self._diag_level)
         self.timer = self.create_timer(period, self.process, clock=common.steady_clock())
+        # the kiss point in force from the start (configured, or from the state file)
+        self.pubs["fused_kiss"].publish(common.point_raw(self.get_clock().now().nanoseconds,
+                                                         self.bank.kiss_point))
+        if kiss is not None:
+            self.get_logger().info(f"kiss point {kiss * 1e3:.4f} mm from {self.state_file}")
         self._started = time.monotonic()
         self._reset_pending = False
 
@@ -112,6 +135,7 @@ class ObserverNode(common.SecaNode):
         q, bank, wrench = self.queue, self.bank, common.wrench_raw
         rise_load, pi_load = self.pubs["rise_load"], self.pubs["pi_load"]
         rise_clutch, pi_clutch = self.pubs["rise_clutch"], self.pubs["pi_clutch"]
+        fused_load, fused_clutch = self.pubs["fused_load"], self.pubs["fused_clutch"]
         motor, clutch = common.FRAME_MOTOR, common.FRAME_CLUTCH
         if not q:
             self.diag.processed = bank.samples
@@ -135,7 +159,28 @@ class ObserverNode(common.SecaNode):
             pi_load.publish(wrench(stamp_ns, motor, est.pi_load))
             rise_clutch.publish(wrench(stamp_ns, clutch, est.rise_clutch, est.rise_normal_force))
             pi_clutch.publish(wrench(stamp_ns, clutch, est.pi_clutch, est.pi_normal_force))
+            fused_load.publish(wrench(stamp_ns, motor, est.fused_load))
+            fused_clutch.publish(wrench(stamp_ns, clutch, est.fused_clutch,
+                                        est.fused_normal_force))
+            if est.mu_hat == est.mu_hat:      # not NaN
+                self.mu_hat = est.mu_hat
+            if est.kiss_changed:
+                self._kiss_learned(stamp_ns, est.kiss_point)
         self.diag.processed = bank.samples
+
+    def _kiss_learned(self, stamp_ns: int, kiss: float) -> None:
+        """Publish (latched) and keep the new kiss point."""
+        self.pubs["fused_kiss"].publish(common.point_raw(stamp_ns, kiss))
+        self.get_logger().info(f"kiss point learned: {kiss * 1e3:.4f} mm "
+                               f"(engagement {self.bank.engagements})")
+        if not self.state_file:
+            return
+        try:
+            save_kiss_state(self.state_file, kiss, self.bank.engagements, stamp_ns)
+        except OSError as exc:
+            self.state_errors += 1
+            self.get_logger().warn(f"fusion.state_file {self.state_file}: cannot write "
+                                   f"({exc.strerror or exc})")
 
     def apply_runtime(self, changes: dict[str, Any]) -> str | None:
         """Run-time gains (already checked by their rule): the whole set validated again
@@ -163,6 +208,13 @@ class ObserverNode(common.SecaNode):
                                              for p in self.pubs.values())
         values["gains"] = (f"gamma0={g.gamma0} rise_ks={g.rise_ks} rise_alpha={g.rise_alpha} "
                            f"rise_k1={g.rise_k1} gap_reset={g.gap_reset}")
+        accepted, rejected = self.bank.kiss_fits
+        values["mu_hat"] = self.mu_hat
+        values["kiss_point_m"] = self.bank.kiss_point
+        values["engagements"] = self.bank.engagements
+        values["kiss_fits_accepted"] = accepted
+        values["kiss_fits_rejected"] = rejected
+        values["state_file_errors"] = self.state_errors
         return values
 
     def _diag_level(self, diag: common.NodeDiagnostics) -> None:
@@ -177,6 +229,9 @@ class ObserverNode(common.SecaNode):
             self._reset_pending = False
             diag.set_level(common.WARN,
                            f"observers restarted after a stamp gap ({self.resets} so far)")
+        elif self.state_errors:
+            diag.set_level(common.WARN, f"estimating; fusion.state_file not writable "
+                                        f"({self.state_errors} failed writes)")
         elif diag.dropped or any(self.bank.rejected.values()):
             diag.set_level(common.OK, "estimating; some samples rejected (see counts)")
         else:

@@ -45,7 +45,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import PointStamped, WrenchStamped
 from rclpy.duration import Duration
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
@@ -109,6 +109,8 @@ PUBLISHERS: dict[str, tuple[type, str, Any]] = {
     "truth_load": (WrenchStamped, common.TOPIC_TRUTH_LOAD, common.STREAM_QOS),
     "truth_clutch": (WrenchStamped, common.TOPIC_TRUTH_CLUTCH, common.STREAM_QOS),
 }
+# latched, not a stream: at start and whenever the plant's kiss point changes (wear)
+KISS_PUBLISHER = (PointStamped, common.TOPIC_TRUTH_KISS, common.LATCHED_QOS)
 TICK_S = 1e-3          # pacing timer period [s]
 END_ACK_WAIT_S = 5.0   # longest wait for the last acks before exiting [s] (3 s heartbeat)
 
@@ -133,6 +135,8 @@ class PlantSimNode(common.SecaNode):
         self.pub_truth_load = self.pubs["truth_load"]
         self.pub_truth_clutch = self.pubs["truth_clutch"]
         self.streams = tuple(self.pubs.values())
+        self.pub_truth_kiss = self.create_publisher(*KISS_PUBLISHER)
+        self._kiss: float | None = None
         self.pub_clock = (self.create_publisher(Clock, common.TOPIC_CLOCK, common.CLOCK_QOS)
                           if self.sim else None)
         self.cmd: tuple[float, float] | None = None  # (volts, plant time of receipt [s])
@@ -265,6 +269,9 @@ class PlantSimNode(common.SecaNode):
         self.pub_truth_load.publish(common.wrench(stamp, common.FRAME_MOTOR, s.tau_load))
         self.pub_truth_clutch.publish(common.wrench(stamp, common.FRAME_CLUTCH, s.clutch_torque,
                                                s.normal_force))
+        if s.kiss_point != self._kiss:
+            self._kiss = s.kiss_point
+            self.pub_truth_kiss.publish(common.point_raw(stamp_ns, s.kiss_point))
         if self.can is not None:
             self.can.emit(s.k, stamp_ns * 1e-9, s.theta_m, s.u_volts, s.current)
 

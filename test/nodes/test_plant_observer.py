@@ -19,14 +19,14 @@ import numpy as np
 from seca_ros import topics as T
 from seca_ros.estimation.bank import EstimatorBank
 from seca_ros.io.bag import BagReader
-from seca_ros.io.cdr import decode_joint_state, decode_wrench_stamped
+from seca_ros.io.cdr import decode_joint_state, decode_point_stamped, decode_wrench_stamped
 from seca_ros.nodes.common import ERROR, OK, status_name
 from seca_ros.params import load_params
 from seca_ros.procs import stop_process as stop
 
 HERE = Path(__file__).resolve().parent
 PROBE = HERE / "seca_probe.py"
-STREAMS = (T.MOTOR_STATE, *T.TRUTH_TOPICS, *T.ESTIMATE_TOPICS)
+STREAMS = (T.MOTOR_STATE, *T.TRUTH_TOPICS, *T.ESTIMATE_TOPICS, *T.FUSED_TOPICS)
 FAST_DIAG = ["-p", "diagnostics_period_s:=0.25"]
 
 
@@ -79,6 +79,10 @@ def offline(stamps, values) -> dict[str, np.ndarray]:
         "pi_clutch": res.pi_clutch,
         "rise_fn": res.rise_normal_force,
         "pi_fn": res.pi_normal_force,
+        "fused_load": res.fused_load,
+        "fused_clutch": res.fused_clutch,
+        "fused_fn": res.fused_normal_force,
+        "kiss_hat": res.kiss_hat,
     }
 
 
@@ -222,13 +226,38 @@ def test_demo_nominal_bag_counts_and_live_equals_offline(ros_env, tmp_path):
         (T.PI_LOAD, "pi_load"),
         (T.RISE_CLUTCH, "rise_clutch"),
         (T.PI_CLUTCH, "pi_clutch"),
+        (T.FUSED_LOAD, "fused_load"),
+        (T.FUSED_CLUTCH, "fused_clutch"),
     ):
         live = sorted(msgs[topic], key=lambda m: m.stamp_ns)
         assert [m.stamp_ns for m in live] == stamps, topic
-        np.testing.assert_allclose([m.torque[2] for m in live], ref[key], rtol=0, atol=1e-12)
+        # the same compiled step live and offline: the same bits
+        np.testing.assert_array_equal([m.torque[2] for m in live], ref[key], err_msg=topic)
+    fused = sorted(msgs[T.FUSED_CLUTCH], key=lambda m: m.stamp_ns)
+    np.testing.assert_array_equal([m.force[2] for m in fused], ref["fused_fn"])
     truth = sorted(msgs[T.TRUTH_CLUTCH], key=lambda m: m.stamp_ns)
     assert truth[-1].torque[2] > 150.0  # engaged: Tc near 200 N m
     assert all(m.frame_id == "seca_clutch" for m in truth)
+    # the fused clutch torque against the truth, from the live topics (the target)
+    tc_true = np.array([m.torque[2] for m in truth])
+    tc_fused = np.array([m.torque[2] for m in fused])
+    t = (np.array(stamps) - stamps[0]) * 1e-9
+    eng = t >= 1.7
+    assert np.sqrt(np.mean((tc_fused - tc_true)[eng] ** 2)) <= 0.04 * tc_true[-1]
+    assert np.all(tc_fused[np.array([m.force[2] for m in truth]) == 0.0][:600] == 0.0)
+    # latched kiss points: the plant's (one value, nominal) and the learned one (the
+    # configured value at start, then the learned one: at start and on change)
+    kiss = {t_: [decode_point_stamped(d) for _t, _y, d, _l, _p in reader.messages([t_])]
+            for t_ in T.KISS_TOPICS}
+    assert [p.point[0] for p in kiss[T.TRUTH_KISS]] == [1.5e-3]
+    learned = kiss[T.FUSED_KISS]
+    assert len(learned) == 2 and learned[0].point[0] == 1.5e-3
+    i = stamps.index(learned[1].stamp_ns)          # stamped with the sample it was learned at
+    assert learned[1].point[0] == ref["kiss_hat"][i] != ref["kiss_hat"][i - 1]
+    assert abs(learned[1].point[0] - 1.5e-3) <= 2e-5
+    for t_ in T.KISS_TOPICS:
+        assert "transient_local" in reader.topics[t_].qos, t_
+    assert metrics["fusion"]["engagements"] == 1
 
 
 def test_bad_parameter_file_one_line_error_naming_the_key(ros_env, tmp_path, config_dir):
