@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import sys
 from pathlib import Path
 
 from seca_ros import topics as T
 from seca_ros.cli import CommandError
 from seca_ros.io import can_diag
 from seca_ros.io.can_codec import MotorCodec, MotorFrameDecoder
-from seca_ros.io.can_source import LOG_SUFFIXES, read_log
+from seca_ros.io.can_source import LOG_SUFFIXES, CanLogError, LogReport, read_log
 
 HELP = ("decode a CAN log (candump .log, Vector .asc, .blf) into a bag with "
         "/seca/motor/state")
@@ -54,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
     sensor = load_params(args.params).sensor
     decoder = MotorFrameDecoder(MotorCodec(args.dbc), counts_per_rev=sensor.encoder_counts,
                                 sample_period_s=sensor.sample_period)
+    report = LogReport(log)
     out: Path = args.out if args.out is not None else log.with_name(f"{log.stem}_bag")
     existed = out.exists()
     try:
@@ -64,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         writer.add_topic(MOTOR_STATE, JOINT_STATE)
         writer.add_topic(DIAGNOSTICS, DIAGNOSTIC_ARRAY)
-        for s in read_log(log, decoder):
+        for s in read_log(log, decoder, report):
             last_ns = s.stamp_ns
             writer.write(MOTOR_STATE, encode_joint_state(
                 s.stamp_ns, MOTOR_FRAME, MOTOR_JOINT, (s.position_rad,),
@@ -72,33 +74,45 @@ def run(args: argparse.Namespace) -> int:
         counts = decoder.counts
         if counts["samples"]:
             writer.write(DIAGNOSTICS, can_diag.encode_diagnostic_array(
-                last_ns, [_summary_status(counts, log)]), last_ns)
+                last_ns, [_summary_status(counts, report)]), last_ns)
         writer.close()
-    except Exception as exc:
+    except BaseException as exc:
+        # no half-written bag is left behind, whatever stopped us; only bad input
+        # becomes one line, a bug keeps its traceback
         writer.close()
         if not existed:
             shutil.rmtree(out, ignore_errors=True)
-        if isinstance(exc, (CommandError, BagError)):
+        if isinstance(exc, (BagError, CanLogError)):
             raise CommandError(str(exc)) from None
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise CommandError(f"{log}: cannot read CAN log: {first}") from None
+        if isinstance(exc, OSError):
+            raise CommandError(f"{log}: cannot read CAN log: {exc.strerror or exc}") from None
+        raise
+    summary = can_diag.summary_line(counts, report.bad_lines, report.bad_blocks)
     if not counts["samples"]:
         if not existed:
             shutil.rmtree(out, ignore_errors=True)
         what = ("no CAN frames" if not counts["frames"] else
                 f"no motor samples (ids 0x{decoder.codec.encoder_id:X}/"
                 f"0x{decoder.codec.voltage_id:X}) among {counts['frames']} frames")
-        raise CommandError(f"{log}: {what}; {can_diag.summary_line(counts)}")
-    print(f"{log}: {can_diag.summary_line(counts)}")
+        first = f" (first: {report.warnings[0]})" if report.warnings else ""
+        raise CommandError(f"{log}: {what}; {summary}{first}")
+    for warning in report.warnings:
+        print(f"seca: warning: {warning}", file=sys.stderr)
+    print(f"{log}: {summary}")
     print(f"wrote {out} ({counts['samples']} messages on {MOTOR_STATE}, summary on "
           f"{DIAGNOSTICS})")
     return 0
 
 
-def _summary_status(counts: dict[str, int], log: Path) -> can_diag.DiagStatus:
+def _summary_status(counts: dict[str, int], report: LogReport) -> can_diag.DiagStatus:
     rejected = can_diag.rejected_frames(counts)
-    level = can_diag.WARN if rejected or counts["lost_samples"] else can_diag.OK
+    damaged = report.damaged
+    level = can_diag.WARN if rejected or counts["lost_samples"] or damaged else can_diag.OK
     message = "ok" if level == can_diag.OK else (
-        f"{rejected} frames rejected, {counts['lost_samples']} samples lost")
-    return can_diag.DiagStatus(level, STATUS_NAME, message, f"log:{log.name}",
-                               tuple(can_diag.decoder_values(counts)))
+        f"{rejected} frames rejected, {counts['lost_samples']} samples lost"
+        + (f", {report.bad_lines} bad lines, {report.bad_blocks} bad blocks skipped"
+           if damaged else ""))
+    values = can_diag.decoder_values(counts) + [("bad_lines", str(report.bad_lines)),
+                                                ("bad_blocks", str(report.bad_blocks))]
+    return can_diag.DiagStatus(level, STATUS_NAME, message, f"log:{report.path.name}",
+                               tuple(values))

@@ -272,7 +272,15 @@ SAMPLE_COUNTS: tuple[str, ...] = (
     "lost_samples",  # counter values between published samples without a sample (gaps)
     "reanchors",     # stamp clock re-anchored to the receive times
     "resyncs",       # counter stream restarted (controller reset or a long backwards jump)
+    "time_glitches",  # frames whose receive time jumped and that the next frames contradicted
 )
+
+#: Frames that must agree with a receive-time jump of more than 128 periods before it
+#: is believed (a real outage); fewer, then contradicted: a receive-time glitch.
+JUMP_CONFIRM_FRAMES = 4
+# A frame whose receive time jumped but whose counter is at most this many samples
+# from the newest continues the stream: its receive time was the error.
+_GLITCH_MAX_STEP = 16
 
 _ENC = 0
 _VOLT = 1
@@ -381,11 +389,70 @@ class MotorFrameDecoder:
                 count, counter, status, _, _ = _ENCODER_STRUCT.unpack(data)
             else:
                 count, counter, status, _ = self.codec.decode_encoder(data)
+            payload: tuple = (count,)
         else:
             voltage, current, counter, status, _ = self.codec.decode_voltage(data)
+            payload = (voltage, current)
+        frame = (kind, counter, status, payload, receive_time_s)
+        if self._held or self._is_time_jump(counter, receive_time_s):
+            return self._hold(frame)
         self.last_receive_time_s = receive_time_s
+        return self._accept(frame, self._unwrap_counter(counter, receive_time_s), True)
 
-        seq = self._unwrap_counter(counter, receive_time_s)
+    def _is_time_jump(self, counter: int, t: float) -> bool:
+        """Whether the receive clock puts this frame more than 128 periods away from
+        the newest one (then the counter is unwrapped from the clock, if confirmed)."""
+        return (self._newest is not None
+                and abs(t - self._newest_time) > 128.0 * self.sample_period_s)
+
+    def _hold(self, frame: tuple) -> list[MotorSample]:
+        """Hold frames behind a receive-time jump until the next frames tell whether it
+        is real (an outage: they agree with the new time) or a glitch of the receive
+        time (they agree with the old one). A glitch must not unwrap the counter from
+        the clock nor move the stamp clock: that would drop the samples around it."""
+        held = self._held
+        t_jump = held[0][4] if held else frame[4]
+        if held and abs(frame[4] - t_jump) > 128.0 * self.sample_period_s:
+            # this frame contradicts the jump: the held frames' receive times were wrong
+            self._held = []
+            out = self._accept_unconfirmed(held)
+            if self._is_time_jump(frame[1], frame[4]):
+                return out + self._hold(frame)
+            self.last_receive_time_s = frame[4]
+            return out + self._accept(frame, self._unwrap_counter(frame[1], frame[4]), True)
+        held.append(frame)
+        if len(held) < JUMP_CONFIRM_FRAMES:
+            return []
+        # confirmed: the frames after the jump agree with each other (a real outage)
+        self._held = []
+        out = []
+        for f in held:
+            self.last_receive_time_s = f[4]
+            out += self._accept(f, self._unwrap_counter(f[1], f[4]), True)
+        return out
+
+    def _accept_unconfirmed(self, held: list[tuple]) -> list[MotorSample]:
+        """Frames behind a jump that the next frames (or the end) did not confirm.
+
+        Either the receive time was wrong (a glitch: the counter then continues the
+        stream, a small step from the newest) or the frame is a very late one (its
+        counter lies far behind, where its receive time puts it)."""
+        out: list[MotorSample] = []
+        for f in held:
+            step = (f[1] - self._newest) & 0xFF  # type: ignore[operator]
+            step = step - 256 if step >= 128 else step
+            if abs(step) <= _GLITCH_MAX_STEP:
+                self.counts["time_glitches"] += 1
+                out += self._accept(f, self._unwrap_counter(f[1], None), False)
+            else:
+                out += self._accept(f, self._unwrap_counter(f[1], f[4]), True)
+        return out
+
+    def _accept(self, frame: tuple, seq: int, clock: bool) -> list[MotorSample]:
+        """Pair one decoded frame (``seq`` its unwrapped counter) into its slot;
+        ``clock``: whether its receive time may steer the stamp clock."""
+        kind, _counter, status, payload, receive_time_s = frame
+        counts = self.counts
         bit = _KIND_BIT[kind]
         slot = self._pending.get(seq)
         if slot is None:
@@ -408,7 +475,7 @@ class MotorFrameDecoder:
             counts["duplicate"] += 1
             return []
         slot.seen |= bit
-        if kind == _ENC:
+        if kind == _ENC and clock:
             self._update_clock(seq, receive_time_s)
 
         if status & FAULT_MASK:
@@ -421,9 +488,9 @@ class MotorFrameDecoder:
         elif slot.rejected:
             counts["partner_rejected"] += 1
         elif kind == _ENC:
-            slot.enc = (count, status)
+            slot.enc = (payload[0], status)
         else:
-            slot.volt = (voltage, current, status)
+            slot.volt = (payload[0], payload[1], status)
         if slot.rejected or len(self._pending) > 1 or (
                 slot.enc is not None and slot.volt is not None):
             return self._release(self._newest)  # type: ignore[arg-type]
@@ -442,7 +509,14 @@ class MotorFrameDecoder:
                          msg.timestamp, msg.is_remote_frame, msg.is_error_frame)
 
     def flush(self) -> list[MotorSample]:
-        """End of stream: release complete samples, count frames still waiting."""
+        """End of stream: release complete samples, count frames still waiting.
+
+        Frames still held behind an unconfirmed receive-time jump are paired by their
+        counter alone (nothing confirmed the jump)."""
+        held, self._held = self._held, []
+        carried = self._accept_unconfirmed(held) if held else []
+        if carried:
+            self._carry = carried + self._carry
         if self._newest is None:
             out, self._carry = self._carry, []
             return out
@@ -451,7 +525,8 @@ class MotorFrameDecoder:
     @property
     def pending_frames(self) -> int:
         """Frames held waiting for their partner (not yet in a bucket)."""
-        return sum(bin(s.seen).count("1") for s in self._pending.values())
+        return (sum(bin(s.seen).count("1") for s in self._pending.values())
+                + len(self._held))
 
     def reset_stream(self) -> list[MotorSample]:
         """Forget the stream (counter, clock, velocity history); keep the counts and
@@ -470,6 +545,7 @@ class MotorFrameDecoder:
         self._newest: int | None = None     # newest unwrapped counter seen
         self._newest_time = 0.0
         self._pending: dict[int, _Slot] = {}
+        self._held: list[tuple] = []         # frames behind an unconfirmed time jump
         self._carry: list[MotorSample] = []  # samples flushed by a resync, not yet returned
         self._released = -(1 << 62)         # every counter <= this is resolved
         self._resolved: dict[int, int] = {}  # resolved counter -> kinds seen
@@ -485,7 +561,7 @@ class MotorFrameDecoder:
         self._late_min_drift = 0.0
         self._late_min_at: tuple[int, float] = (0, 0.0)
 
-    def _unwrap_counter(self, counter: int, t: float) -> int:
+    def _unwrap_counter(self, counter: int, t: float | None) -> int:
         """Unwrapped sample index of a uint8 SeqCounter.
 
         Normally the step to the newest counter seen is taken in [-128, 127]. When
@@ -493,21 +569,26 @@ class MotorFrameDecoder:
         newest (a long outage, or a very late repeat), the number of 256-wraps is
         chosen so that the step is closest to what the clock says: a 300 ms outage
         unwraps right, not as a 44-sample gap. (Within ±128 periods the clock is not
-        trusted: a backlog delivered at once carries one receive time.)
+        trusted: a backlog delivered at once carries one receive time.) ``t=None``: a
+        frame whose receive time is known to be wrong, unwrapped by the counter alone
+        (its time then moves nothing).
         """
         newest = self._newest
         if newest is None:
-            self._newest, self._newest_time = counter, t
+            self._newest, self._newest_time = counter, (t if t is not None else 0.0)
             return counter
         step = (counter - newest) & 0xFF
-        elapsed = (t - self._newest_time) / self.sample_period_s
+        elapsed = 0.0 if t is None else (t - self._newest_time) / self.sample_period_s
         if abs(elapsed) > 128.0:
             step += 256 * round((elapsed - step) / 256.0)
         elif step >= 128:
             step -= 256
         seq = newest + step
         if step > 0:
-            self._newest, self._newest_time = seq, t
+            self._newest = seq
+            # a wrong receive time keeps the newest time; one period per sample instead
+            self._newest_time = (t if t is not None
+                                 else self._newest_time + step * self.sample_period_s)
             self._stale_streak = 0
         elif seq < newest - 2 * self.pair_window - 2:
             # far behind: a stray old frame, or the controller restarted its counter
@@ -517,7 +598,8 @@ class MotorFrameDecoder:
                 self._reset_stream()
                 self._carry = carry
                 self.counts["resyncs"] += 1
-                self._newest, self._newest_time = counter, t
+                self._newest = counter
+                self._newest_time = t if t is not None else self._newest_time
                 return counter
         return seq
 
@@ -562,6 +644,11 @@ class MotorFrameDecoder:
             complete = slot.enc is not None and slot.volt is not None
             if not complete and not slot.rejected and seq > newest - self.pair_window:
                 break  # still waiting for its partner
+            missing = self._released + 1
+            if seq > missing > newest - self.pair_window:
+                # an earlier counter may still come (two whole samples swapped on the
+                # bus): publishing this one now would make that sample unpublishable
+                break
             del pending[seq]
             if complete:
                 out.append(self._make_sample(seq, slot))

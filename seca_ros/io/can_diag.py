@@ -52,10 +52,13 @@ def decoder_values(counts: Mapping[str, int]) -> list[tuple[str, str]]:
     return out
 
 
-def summary_line(counts: Mapping[str, int]) -> str:
-    """One line for a terminal: totals, then every non-zero rejection reason."""
+def summary_line(counts: Mapping[str, int], bad_lines: int = 0, bad_blocks: int = 0) -> str:
+    """One line for a terminal: totals, then every non-zero rejection reason
+    (``bad_lines``/``bad_blocks``: what a CAN log reader had to skip)."""
     parts = [f"{counts['frames']} frames", f"{counts['samples']} samples",
              f"{counts['lost_samples']} lost samples"]
+    parts += [f"{n} {what}" for n, what in ((bad_lines, "bad lines"), (bad_blocks, "bad blocks"))
+              if n]
     reasons = [f"{b}={counts[b]}" for b in REJECTION_BUCKETS if counts[b]]
     reasons += [f"{r}={counts[r]}" for r in FAULT_REASONS if counts[r]]
     return ", ".join(parts) + ("; rejected: " + " ".join(reasons) if reasons else

@@ -21,14 +21,17 @@ ACK bits, no error frames), where python-can exposes that:
 
 from __future__ import annotations
 
+import struct
 import threading
 import time
+import zlib
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import can
+import can.io.blf
 
 from seca_ros.io.can_codec import MotorFrameDecoder, MotorSample
 
@@ -191,23 +194,278 @@ class BusReader:
             self._on_status(self.status())
 
 
-def read_log(path: str | Path, decoder: MotorFrameDecoder) -> Iterator[MotorSample]:
+class CanLogError(ValueError):
+    """A CAN log that cannot be read at all (missing, unknown format, no header)."""
+
+
+#: What python-can's text readers raise on a line they cannot parse: ``split``
+#: unpacking, ``int``/``float`` of garbage, a too-short field (IndexError).
+TEXT_PARSE_ERRORS: tuple[type[Exception], ...] = (ValueError, IndexError)
+#: What python-can's BLF reader raises on damaged bytes.
+BLF_PARSE_ERRORS: tuple[type[Exception], ...] = (can.io.blf.BLFParseError, struct.error,
+                                                 zlib.error)
+MAX_WARNINGS = 20  # per log; the rest are counted, not printed
+
+
+@dataclass
+class LogReport:
+    """What :func:`read_log` had to skip in a log: ``bad_lines`` of a text log
+    (``.log``, ``.asc``) that python-can could not parse, ``bad_blocks`` of a ``.blf``
+    (damaged or truncated objects: the frames before the damage are kept), and one
+    warning per item, ``LOG:LINE: reason`` (the first :data:`MAX_WARNINGS`)."""
+
+    path: Path
+    bad_lines: int = 0
+    bad_blocks: int = 0
+    warnings: list[str] = field(default_factory=list)
+
+    def _warn(self, where: str, reason: str) -> None:
+        if len(self.warnings) < MAX_WARNINGS:
+            self.warnings.append(f"{self.path}:{where}: {reason}")
+        elif len(self.warnings) == MAX_WARNINGS:
+            self.warnings.append(f"{self.path}: further damage not listed (see the counts)")
+
+    def bad_line(self, lineno: int, exc: Exception, text: str) -> None:
+        self.bad_lines += 1
+        shown = text.strip()
+        shown = shown if len(shown) <= 60 else shown[:57] + "..."
+        self._warn(str(lineno), f"bad line skipped ({_one_line(exc)}): {shown!r}")
+
+    def bad_block(self, offset: int, reason: str) -> None:
+        self.bad_blocks += 1
+        self._warn(f"byte {offset}", reason)
+
+    @property
+    def damaged(self) -> int:
+        return self.bad_lines + self.bad_blocks
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+class _Lines:
+    """The lines of a text log, numbered, bytes decoded leniently (a garbage byte
+    makes its line a bad line, not the file unreadable). python-can's text readers
+    iterate it like a file; after a bad line a new reader continues on the same
+    ``_Lines`` right after it."""
+
+    def __init__(self, f: BinaryIO, report: LogReport) -> None:
+        self._f = f
+        self._report = report
+        self.lineno = 0
+        self.text = ""
+
+    def __iter__(self) -> _Lines:
+        return self
+
+    def __next__(self) -> str:
+        while True:
+            raw = self._f.readline()
+            if not raw:
+                raise StopIteration
+            self.lineno += 1
+            try:
+                self.text = raw.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                # binary garbage: damage, even where python-can would skip the line
+                # silently as "an event it does not know" (ASC)
+                self._report.bad_line(self.lineno, exc, raw.decode("utf-8", "replace"))
+                continue
+            return self.text
+
+    def close(self) -> None:  # python-can's reader closes "its file" at the end
+        pass
+
+
+class _ResumedASCReader(can.ASCReader):
+    """An ASC reader that continues after a bad line: the header was read before."""
+
+    def _extract_header(self) -> None:
+        pass
+
+
+def _resume_text_reader(suffix: str, lines: _Lines, before: Any) -> Any:
+    if suffix == ".log":
+        return can.CanutilsLogReader(lines)
+    if before is None:
+        return can.ASCReader(lines)
+    reader = _ResumedASCReader(lines, base=before.base,
+                               relative_timestamp=before.relative_timestamp)
+    reader.start_time, reader.date = before.start_time, before.date
+    reader.timestamps_format = before.timestamps_format
+    reader.internal_events_logged = before.internal_events_logged
+    return reader
+
+
+def _text_messages(path: Path, report: LogReport) -> Iterator[can.Message]:
+    """Messages of a candump or ASC log; a line python-can cannot parse is counted
+    and warned with its number, and reading goes on with the next line."""
+    suffix = path.suffix.lower()
+    with path.open("rb") as f:
+        lines = _Lines(f, report)
+        reader = _resume_text_reader(suffix, lines, None)
+        it = iter(reader)
+        while True:
+            try:
+                msg = next(it)
+            except StopIteration:
+                return
+            except TEXT_PARSE_ERRORS as exc:
+                report.bad_line(lines.lineno, exc, lines.text)
+                reader = _resume_text_reader(suffix, lines, reader)
+                it = iter(reader)
+                continue
+            yield msg
+
+
+class _SalvagingBLFReader(can.BLFReader):
+    """python-can's BLF reader, with damage confined to where it is.
+
+    The container loop is python-can's (``BLFReader.__iter__``) with three changes:
+    a zlib stream damaged in the middle gives the frames decompressed before the
+    damage; a container whose inner objects cannot be parsed keeps the frames
+    before the bad object; an outer object without its ``LOBJ`` signature (garbage
+    bytes) is skipped up to the next signature. Each is reported to ``report``; a
+    file shorter than its header says (a logger that died) is reported too."""
+
+    def __init__(self, path: Path, report: LogReport) -> None:
+        super().__init__(str(path))
+        self.report = report
+        self._after_damage = False
+
+    def __iter__(self) -> Iterator[can.Message]:
+        blf = can.io.blf
+        header = blf.OBJ_HEADER_BASE_STRUCT
+        f = self.file
+        while True:
+            offset = f.tell()
+            data = f.read(header.size)
+            if not data:
+                break
+            if len(data) < header.size:
+                self.report.bad_block(offset, f"truncated object header ({len(data)} bytes)")
+                break
+            signature, _, _, obj_size, obj_type = header.unpack(data)
+            if signature != b"LOBJ":
+                self._after_damage = True
+                skipped = self._resync(offset + 1)
+                self.report.bad_block(offset, f"no object signature; {skipped} bytes skipped")
+                continue
+            body = f.read(max(0, obj_size - header.size))
+            f.read(obj_size % 4)  # padding
+            if obj_type != blf.LOG_CONTAINER:
+                continue
+            damaged = len(body) < obj_size - header.size
+            if damaged:
+                self.report.bad_block(offset, f"truncated container ({len(body)} of "
+                                      f"{obj_size - header.size} bytes): its readable "
+                                      f"frames kept")
+            if len(body) < blf.LOG_CONTAINER_STRUCT.size:
+                continue
+            method, _ = blf.LOG_CONTAINER_STRUCT.unpack_from(body)
+            payload = body[blf.LOG_CONTAINER_STRUCT.size:]
+            if method == blf.NO_COMPRESSION:
+                inner = payload
+            elif method == blf.ZLIB_DEFLATE:
+                inner, salvaged = self._inflate(payload, offset)
+                damaged = damaged or salvaged
+            else:
+                self.report.bad_block(offset, f"unknown compression method {method}; "
+                                      f"container skipped")
+                continue
+            yield from self._parse_guarded(inner, offset)
+            # what follows a damaged container may start inside an object it lost
+            self._after_damage = self._after_damage or damaged
+        self.stop()
+
+    def _parse_guarded(self, inner: bytes, offset: int) -> Iterator[can.Message]:
+        """python-can's container parser; past a bad inner object, on at the next
+        object signature. After damage the first bytes may be the rest of an object
+        whose start was lost (objects straddle containers): parsing starts at the
+        first signature then."""
+        if self._after_damage:
+            self._after_damage = False
+            self._tail = b""
+            start = inner.find(b"LOBJ")
+            inner = inner[start:] if start >= 0 else b""
+        data, self._tail = self._tail + inner, b""
+        while data:
+            try:
+                yield from self._parse_container(data)
+                return
+            except can.io.blf.BLFParseError as exc:
+                self.report.bad_block(offset, f"damaged object in container "
+                                      f"({_one_line(exc)}): skipped to the next object")
+                nxt = data.find(b"LOBJ", self._pos + 1)
+                data, self._tail = (data[nxt:] if nxt >= 0 else b""), b""
+
+    def _inflate(self, payload: bytes, offset: int) -> tuple[bytes, bool]:
+        """The inflated container and whether it was damaged."""
+        try:
+            return zlib.decompressobj().decompress(payload), False
+        except zlib.error as exc:
+            # salvage: what inflates before the damaged byte, in small steps
+            z, out, step = zlib.decompressobj(), [], 256
+            try:
+                for i in range(0, len(payload), step):
+                    out.append(z.decompress(payload[i:i + step]))
+            except zlib.error:
+                pass
+            self.report.bad_block(offset, f"damaged compressed container ({_one_line(exc)}):"
+                                  f" {sum(map(len, out))} bytes inflated before the damage")
+            return b"".join(out), True
+
+    def _resync(self, start: int) -> int:
+        """Seek to the next ``LOBJ`` signature at or after ``start``; bytes skipped."""
+        f = self.file
+        f.seek(start)
+        pos, carry = start, b""
+        while True:
+            chunk = f.read(1 << 16)
+            if not chunk:
+                return pos - start + len(carry)
+            buf = carry + chunk
+            i = buf.find(b"LOBJ")
+            if i >= 0:
+                f.seek(pos - len(carry) + i)
+                return pos - len(carry) + i - start + 1
+            carry = buf[-3:]
+            pos += len(chunk)
+
+
+def _blf_messages(path: Path, report: LogReport) -> Iterator[can.Message]:
+    try:
+        reader = _SalvagingBLFReader(path, report)
+    except BLF_PARSE_ERRORS as exc:
+        raise CanLogError(f"{path}: not a readable BLF file ({_one_line(exc)})") from None
+    size = path.stat().st_size
+    if reader.file_size and size < reader.file_size:
+        report.bad_block(size, f"file truncated: {reader.file_size - size} of "
+                         f"{reader.file_size} bytes missing")
+    yield from reader
+
+
+def read_log(path: str | Path, decoder: MotorFrameDecoder,
+             report: LogReport | None = None) -> Iterator[MotorSample]:
     """Decode a CAN log (candump ``.log``, Vector ``.asc``, ``.blf``) into samples.
 
-    The format is chosen by python-can's ``LogReader`` from the suffix; receive
-    times are the log's timestamps. The decoder is flushed at the end, so its counts
-    are final once the iterator is exhausted.
+    The format is chosen from the suffix and parsed by python-can's readers; receive
+    times are the log's timestamps. Damage is confined to where it is: a text line
+    that cannot be parsed, a damaged ``.blf`` block, is skipped, counted and warned
+    in ``report`` (see :class:`LogReport`), and decoding goes on. The decoder is
+    flushed at the end, so its counts are final once the iterator is exhausted.
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"no such CAN log: {path}")
-    if path.suffix.lower() not in LOG_SUFFIXES:
-        raise ValueError(f"{path}: unknown CAN log format {path.suffix!r} "
-                         f"(expected one of {', '.join(LOG_SUFFIXES)})")
-    reader = can.LogReader(str(path))
-    try:
-        for msg in reader:
-            yield from decoder.feed_message(msg)
-    finally:
-        reader.stop()
+        raise CanLogError(f"no such CAN log: {path}")
+    suffix = path.suffix.lower()
+    if suffix not in LOG_SUFFIXES:
+        raise CanLogError(f"{path}: unknown CAN log format {path.suffix!r} "
+                          f"(expected one of {', '.join(LOG_SUFFIXES)})")
+    report = report if report is not None else LogReport(path)
+    messages = _blf_messages(path, report) if suffix == ".blf" else _text_messages(path, report)
+    for msg in messages:
+        yield from decoder.feed_message(msg)
     yield from decoder.flush()
