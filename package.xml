@@ -7,7 +7,10 @@
   <maintainer email="seca-ros@example.com">seca_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <buildtool_depend>ament_python</buildtool_depend>
+  <!-- Only keys rosdep resolves on Jazzy (rosdistro rosdep/base.yaml, rosdep/python.yaml,
+       jazzy/distribution.yaml; checked by test/test_rosdep_keys.py). Python packages
+       without a key (mcap, zstandard, lz4) are pip installs: see README. -->
+  <buildtool_depend>python3-setuptools</buildtool_depend>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
@@ -16,18 +19,17 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-rich</exec_depend>
   <exec_depend>python3-can</exec_depend>
-  <exec_depend>python3-numba-pip</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
-  <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
   <exec_depend>python3-cantools-pip</exec_depend>
-  <exec_depend>python3-rich-pip</exec_depend>
-  <exec_depend>python3-zstandard</exec_depend>
-  <exec_depend>python3-lz4</exec_depend>
+  <exec_depend>mcap-ros2-support</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-rosbags-pip</test_depend>
