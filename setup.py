@@ -18,7 +18,9 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         # README.md only where present: a build from a partial tree must not fail on docs
         (f"share/{PACKAGE}", [f for f in ("package.xml", "README.md") if isfile(f)]),
-        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml") + glob("config/*.dbc"))),
+        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml") + glob("config/*.dbc")
+                                           + glob("config/*.json"))),
+        (f"share/{PACKAGE}/launch", sorted(glob("launch/*.launch.py"))),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
