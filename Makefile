@@ -11,7 +11,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo simulate test lint bench results clean
+.PHONY: demo simulate test test-kilted lint bench results clean
 
 $(STAMP): requirements.txt requirements-dev.txt constraints.txt setup.py package.xml
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,30 @@ simulate: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest test
 
+# ROS 2 Kilted as well as Jazzy: its own venv from the pinned Kilted wheels
+# (requirements-kilted.txt, constraints-kilted.txt); every other requirement is
+# Jazzy's (requirements*.txt without their ros-jazzy-* lines, the same pins). It runs
+# the node tests and `seca demo`. ROS_DISTRO tells the bags which distribution made them.
+KVENV := .venv-kilted
+KPY := $(KVENV)/bin/python
+KSTAMP := $(KVENV)/.installed
+
+$(KSTAMP): requirements-kilted.txt constraints-kilted.txt requirements.txt requirements-dev.txt setup.py package.xml
+	$(PYTHON) -m venv $(KVENV)
+	$(KPY) -m pip install --upgrade pip
+	grep -v '^ros-jazzy-' requirements.txt > $(KVENV)/requirements-common.txt
+	sed -e '/^-r /d' -e '/^ros-jazzy-/d' -e '/^colcon-/d' requirements-dev.txt >> $(KVENV)/requirements-common.txt
+	$(KPY) -m pip install -c constraints-kilted.txt -r requirements-kilted.txt -r $(KVENV)/requirements-common.txt
+	$(KPY) -m pip install --no-deps -e .
+	touch $(KSTAMP)
+
+test-kilted: export ROS_DISTRO := kilted
+test-kilted: export NUMBA_CACHE_DIR := $(CURDIR)/$(KVENV)/numba-cache
+test-kilted: $(KSTAMP)
+	$(KPY) -m pytest test/nodes
+	rm -rf out/demo-kilted
+	$(KVENV)/bin/seca demo --out out/demo-kilted
+
 lint: $(STAMP)
 	$(VENV)/bin/ruff check seca_ros test bench
 
@@ -39,4 +63,4 @@ results: $(STAMP)
 	$(PY) bench/results_table.py
 
 clean:
-	rm -rf $(VENV) build install log out .pytest_cache
+	rm -rf $(VENV) $(KVENV) build install log out .pytest_cache

@@ -90,3 +90,33 @@ def test_colcon_build_install_and_ros2_run(ros_env, tmp_path):
         if node.poll() is None:
             node.kill()
             node.wait(10)
+
+
+def _pins(path: Path) -> dict[str, str]:
+    out = {}
+    for line in path.read_text().splitlines():
+        line = line.split("#", 1)[0].strip()
+        if "==" in line and not line.startswith("-"):
+            name, version = line.split("==", 1)
+            out[name.split("[")[0].lower().replace("_", "-")] = version.strip()
+    return out
+
+
+def test_kilted_environment_is_jazzys_outside_ros():
+    """`make test-kilted` installs requirements*.txt without their ros-jazzy-* lines
+    next to requirements-kilted.txt: every direct non-ROS pin must resolve to the same
+    version in the Kilted environment as in the Jazzy one."""
+    direct = {**_pins(REPO / "requirements.txt"), **_pins(REPO / "requirements-dev.txt")}
+    direct = {n: v for n, v in direct.items() if not n.startswith(("ros-", "colcon-"))}
+    kilted = _pins(REPO / "constraints-kilted.txt")
+    jazzy = _pins(REPO / "constraints.txt")
+    assert len(direct) >= 15
+    for name, version in direct.items():
+        assert kilted.get(name) == version == jazzy.get(name), name
+    rosk = _pins(REPO / "requirements-kilted.txt")
+    assert rosk and all(n.startswith("ros-kilted-") for n in rosk)
+    assert all(kilted[n] == v for n, v in rosk.items())
+    # and the same ROS packages as on Jazzy
+    assert {n.removeprefix("ros-kilted-") for n in rosk} == {
+        n.removeprefix("ros-jazzy-") for n in _pins(REPO / "requirements.txt")
+        if n.startswith("ros-jazzy-")}
