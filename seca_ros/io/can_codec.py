@@ -394,7 +394,7 @@ class MotorFrameDecoder:
             voltage, current, counter, status, _ = self.codec.decode_voltage(data)
             payload = (voltage, current)
         frame = (kind, counter, status, payload, receive_time_s)
-        if self._held or self._is_time_jump(counter, receive_time_s):
+        if self._held or self._newest is None or self._is_time_jump(counter, receive_time_s):
             return self._hold(frame)
         self.last_receive_time_s = receive_time_s
         return self._accept(frame, self._unwrap_counter(counter, receive_time_s), True)
@@ -411,6 +411,10 @@ class MotorFrameDecoder:
         time (they agree with the old one). A glitch must not unwrap the counter from
         the clock nor move the stamp clock: that would drop the samples around it."""
         held = self._held
+        if self._newest is None:
+            # the start of a stream: no frame yet to judge a receive time by
+            held.append(frame)
+            return self._release_start() if len(held) >= JUMP_CONFIRM_FRAMES else []
         t_jump = held[0][4] if held else frame[4]
         if held and abs(frame[4] - t_jump) > 128.0 * self.sample_period_s:
             # this frame contradicts the jump: the held frames' receive times were wrong
@@ -429,6 +433,35 @@ class MotorFrameDecoder:
         for f in held:
             self.last_receive_time_s = f[4]
             out += self._accept(f, self._unwrap_counter(f[1], f[4]), True)
+        return out
+
+    def _release_start(self) -> list[MotorSample]:
+        """The first frames of a stream: the receive time that most of them agree with
+        (the earliest such frame) starts the stream; a frame that disagrees is judged
+        as one behind an unconfirmed jump. Without this a glitch of the very first
+        frame would become the reference every later frame seems to jump from."""
+        held, self._held = self._held, []
+        window = 128.0 * self.sample_period_s
+
+        def agree(a: tuple, b: tuple) -> bool:
+            return abs(a[4] - b[4]) <= window
+
+        ref = max(held, key=lambda f: sum(agree(f, g) for g in held))  # first of the best
+        self._newest, self._newest_time = ref[1], ref[4]
+        for f in held:
+            if f[0] == _ENC and agree(f, ref):
+                # anchor the stamp clock on a trusted encoder frame before any sample
+                # completes (the first frame may be the glitched one)
+                step = (f[1] - ref[1]) & 0xFF
+                self._update_clock(ref[1] + (step - 256 if step >= 128 else step), f[4])
+                break
+        out: list[MotorSample] = []
+        for f in held:
+            if agree(f, ref):
+                self.last_receive_time_s = f[4]
+                out += self._accept(f, self._unwrap_counter(f[1], f[4]), True)
+            else:
+                out += self._accept_unconfirmed([f])
         return out
 
     def _accept_unconfirmed(self, held: list[tuple]) -> list[MotorSample]:
@@ -513,8 +546,11 @@ class MotorFrameDecoder:
 
         Frames still held behind an unconfirmed receive-time jump are paired by their
         counter alone (nothing confirmed the jump)."""
-        held, self._held = self._held, []
-        carried = self._accept_unconfirmed(held) if held else []
+        if self._held and self._newest is None:
+            carried = self._release_start()
+        else:
+            held, self._held = self._held, []
+            carried = self._accept_unconfirmed(held) if held else []
         if carried:
             self._carry = carried + self._carry
         if self._newest is None:
@@ -676,6 +712,9 @@ class MotorFrameDecoder:
         counts["paired"] += 2
         counts["samples"] += 1
         period = self.sample_period_s
+        if self._anchor_seq is None:
+            # no encoder receive time to trust yet (all glitched): the newest frame's
+            self._update_clock(seq, self._newest_time - (self._newest - seq) * period)  # type: ignore[operator]
         # integer ns: the grid stays exact however far from the anchor
         stamp_ns = self._anchor_ns + (seq - self._anchor_seq) * self._period_ns  # type: ignore[operator]
         last_seq = self._last_seq

@@ -91,7 +91,7 @@ def accounted(d: MotorFrameDecoder) -> bool:
 # ------------------------------------------------------------------ decoder, arrival
 
 
-@pytest.mark.parametrize("frame_index", [40, 41, 1, 2 * 59 + 1])
+@pytest.mark.parametrize("frame_index", [40, 41, 0, 1, 2 * 59 + 1])
 @pytest.mark.parametrize("jump_s", [1.0, -1.0, 0.4])
 def test_receive_time_glitch_loses_nothing(frame_index, jump_s):
     d, s = feed_all(glitched(60, frame_index, jump_s))
@@ -99,7 +99,8 @@ def test_receive_time_glitch_loses_nothing(frame_index, jump_s):
     c = d.counts
     assert c["samples"] == 60 and c["paired"] == 120 and c["lost_samples"] == 0
     assert c["unpaired"] == 0 and c["resyncs"] == 0 and c["reanchors"] == 0
-    assert c["time_glitches"] == 1 and s[0].stamp_ns == round(T0 * 1e9)
+    # on the grid of the true receive times (float seconds: within a microsecond)
+    assert c["time_glitches"] == 1 and abs(s[0].stamp_ns - round(T0 * 1e9)) < 1000
     assert accounted(d)
 
 
