@@ -205,7 +205,11 @@ class CanBridge(Node):
         self.diag_pub.publish(arr)
 
     def destroy_node(self) -> None:
-        self.reader.stop()
+        # rclpy 9 (Kilted) also destroys a node whose __init__ raised (a bad parameter)
+        # at shutdown: there may be no reader yet
+        reader = getattr(self, "reader", None)
+        if reader is not None:
+            reader.stop()
         super().destroy_node()
 
 
