@@ -21,6 +21,7 @@ ACK bits, no error frames), where python-can exposes that:
 
 from __future__ import annotations
 
+import re
 import struct
 import threading
 import time
@@ -225,11 +226,12 @@ class LogReport:
         elif len(self.warnings) == MAX_WARNINGS:
             self.warnings.append(f"{self.path}: further damage not listed (see the counts)")
 
-    def bad_line(self, lineno: int, exc: Exception, text: str) -> None:
+    def bad_line(self, lineno: int, reason: Exception | str, text: str) -> None:
         self.bad_lines += 1
         shown = text.strip()
         shown = shown if len(shown) <= 60 else shown[:57] + "..."
-        self._warn(str(lineno), f"bad line skipped ({_one_line(exc)}): {shown!r}")
+        why = reason if isinstance(reason, str) else _one_line(reason)
+        self._warn(str(lineno), f"bad line skipped ({why}): {shown!r}")
 
     def bad_block(self, offset: int, reason: str) -> None:
         self.bad_blocks += 1
@@ -251,11 +253,14 @@ class _Lines:
     iterate it like a file; after a bad line a new reader continues on the same
     ``_Lines`` right after it."""
 
-    def __init__(self, f: BinaryIO, report: LogReport) -> None:
+    def __init__(self, f: BinaryIO, report: LogReport, watch_frames: bool = False) -> None:
         self._f = f
         self._report = report
+        self._watch = watch_frames
         self.lineno = 0
         self.text = ""
+        #: lines that look like frames (ASC: a Rx/Tx direction) not yet seen to yield one
+        self.frame_like: dict[int, str] = {}
 
     def __iter__(self) -> _Lines:
         return self
@@ -273,10 +278,18 @@ class _Lines:
                 # silently as "an event it does not know" (ASC)
                 self._report.bad_line(self.lineno, exc, raw.decode("utf-8", "replace"))
                 continue
+            if self._watch and _ASC_DIRECTION.search(self.text):
+                self.frame_like[self.lineno] = self.text
             return self.text
 
     def close(self) -> None:  # python-can's reader closes "its file" at the end
         pass
+
+
+# An ASC frame line is "<time> <channel> <id> Rx|Tx ..."; python-can skips, without a
+# word, every line its message pattern does not match (comments, statistics, other
+# events), so a frame line with a mangled time or channel would vanish silently.
+_ASC_DIRECTION = re.compile(r"^\s*\S+\s+\S+\s+[0-9A-Fa-f]+x?\s+(?:Rx|Tx)\s", re.IGNORECASE)
 
 
 class _ResumedASCReader(can.ASCReader):
@@ -303,20 +316,33 @@ def _text_messages(path: Path, report: LogReport) -> Iterator[can.Message]:
     """Messages of a candump or ASC log; a line python-can cannot parse is counted
     and warned with its number, and reading goes on with the next line."""
     suffix = path.suffix.lower()
+
+    def passed_over(before: int) -> None:
+        # frame lines before ``before`` that python-can read and dropped silently
+        if not lines.frame_like:
+            return
+        for number in sorted(n for n in lines.frame_like if n < before):
+            report.bad_line(number, "a frame line python-can does not recognize",
+                            lines.frame_like.pop(number))
+        lines.frame_like.pop(before, None)
+
     with path.open("rb") as f:
-        lines = _Lines(f, report)
+        lines = _Lines(f, report, watch_frames=suffix == ".asc")
         reader = _resume_text_reader(suffix, lines, None)
         it = iter(reader)
         while True:
             try:
                 msg = next(it)
             except StopIteration:
+                passed_over(lines.lineno + 1)
                 return
             except TEXT_PARSE_ERRORS as exc:
+                passed_over(lines.lineno)
                 report.bad_line(lines.lineno, exc, lines.text)
                 reader = _resume_text_reader(suffix, lines, reader)
                 it = iter(reader)
                 continue
+            passed_over(lines.lineno)  # this line made ``msg``
             yield msg
 
 

@@ -286,6 +286,27 @@ def test_bad_lines_are_counted_warned_and_skipped(tmp_path, suffix, capsys):
     assert values["bad_lines"] == "3" and values["bad_blocks"] == "0"
 
 
+def test_asc_frame_line_python_can_would_skip_silently_is_a_bad_line(tmp_path):
+    path = tmp_path / "drive.asc"
+    write_log(path, clean(100))
+    where = frame_line_numbers(path)
+    n = where[(0x181, 40)]
+    raw = path.read_bytes().split(b"\n")
+    assert b" Rx " in raw[n - 1]
+    raw[n - 1] = b"   0.0x0000 1  181             Rx   d 8 78 00 00 00 28 00 00 F1"
+    # a comment, a statistic and a J1939 event: none is a CAN frame, none is damage
+    raw.insert(5, b"// a comment")
+    raw.insert(6, b"   0.000500 1  Statistic: D 0 R 0 XD 0 XR 0 E 0 O 0 B 0.00%")
+    raw.insert(7, b"   0.000600 1  J1939TP FEECp 6 0 Rx d 8 00 00 00 00 00 00 00 00")
+    path.write_bytes(b"\n".join(raw))
+    report = LogReport(path)
+    decoder = MotorFrameDecoder()
+    samples = list(read_log(path, decoder, report))
+    assert report.bad_lines == 1, report.warnings
+    assert report.warnings[0].startswith(f"{path}:{n + 3}: bad line skipped (a frame line")
+    assert [s.seq for s in samples] == [k for k in range(100) if k != 40]
+
+
 def test_nothing_usable_is_one_line_exit_2(tmp_path, capsys):
     path = tmp_path / "junk.log"
     path.write_bytes(b"garbage\n\x00\x01\x02\n(1.0) can0\n")
