@@ -499,12 +499,10 @@ def hardware_id_field() -> Any:
                       "empty: the namespace without its slash (seca)", default="")
 
 
-def diagnostics_period_field(default: float = 1.0, ros_name: str | None = None) -> Any:
+def diagnostics_period_field(default: float = 1.0) -> Any:
     """The period of ``/diagnostics`` [s]: 10 ms .. 1 h."""
-    f = rule_field(doc="period of /diagnostics", unit="s", lo=0.01, hi=3600.0, default=default)
-    if ros_name:
-        f.metadata = {**f.metadata, "ros_name": ros_name}
-    return f
+    return rule_field(doc="period of /diagnostics", unit="s", lo=0.01, hi=3600.0,
+                      default=default)
 
 
 def steady_clock() -> Clock:
