@@ -19,7 +19,9 @@ thread takes the GIL for up to its 5 ms switch interval, measured as 5-10 ms lat
 bursts): the runtime calls :meth:`ReplayNode.step`, which publishes every message
 due within :data:`seca_ros.nodes.common.STEP_MARGIN_S` and returns the time to the
 next one; the runtime spins the executor in that gap (parameter services,
-``/diagnostics``), never across a message's target.
+``/diagnostics``), never across a message's target. In a dense bag (no gap of
+that size) the step itself publishes ``/diagnostics`` when due and returns at
+least every :data:`~seca_ros.nodes.common.SPIN_SLICE_S`, so a signal is seen.
 
 QoS per topic: reliability and durability from the bag's
 ``offered_qos_profiles`` (reliable, volatile where absent), keep-last 1000.
@@ -171,6 +173,7 @@ class ReplayNode(common.SecaNode):
         self._k = 0
         self._start = 0.0
         self._last_clock: int | None = None
+        self._next_diag = time.monotonic() + p.diagnostics_period_s
         self._clock_step = int(1e9 / p.clock_rate_hz)
         self.diagnostics = common.NodeDiagnostics(
             self, common.DIAG_TASKS["replay"], p.diagnostics_period_s,
@@ -229,12 +232,20 @@ class ReplayNode(common.SecaNode):
             self._begin_pass()
         msgs = self._messages
         margin = common.STEP_MARGIN_S
+        # back to the runtime at least every slice (signals), even in a dense bag
+        slice_end = time.monotonic() + common.SPIN_SLICE_S
         while self._k < len(msgs):
             t, topic, data = msgs[self._k]
             target = self._start + (t - self._first) / 1e9 / self.cfg.rate
-            left = target - time.monotonic()
+            now = time.monotonic()
+            left = target - now
             if left > margin:
                 return left
+            if now >= self._next_diag:  # ahead of this message's target: no timer needed
+                self.diagnostics.publish()
+                self._next_diag = now + self.cfg.diagnostics_period_s
+            if now >= slice_end:
+                return 0.0
             self._publish(target, t, topic, data)
             self._k += 1
         self.loops += 1
