@@ -277,12 +277,21 @@ class ReplayNode(common.SecaNode):
         self.published += 1
 
     def _finish(self) -> None:
+        """At the end, or when stopped by a signal: drain, last diagnostics, summary."""
+        if self._state == "finished":
+            return
+        self._state = "finished"
         self._drain()
         self.diagnostics.publish()
         self.get_logger().info(
             f"published {self.published} messages; {self.late_1ms} more than 1 ms late, "
             f"latest {self.late_max_s * 1e3:.2f} ms"
         )
+
+    def destroy_node(self) -> None:
+        if self.context.ok():
+            self._finish()  # stopped by a signal mid-bag: still drain and report
+        super().destroy_node()
 
     def _diag_values(self) -> list[tuple[str, Any]]:
         self.diagnostics.samples_in = self.published

@@ -319,3 +319,41 @@ def test_observer_uses_seca_motor_of_a_two_joint_state_live(ros_env, tmp_path):
     diag = res["diag"][status_name("observer")]["last"]
     assert 0 < int(diag["samples_processed"]) <= n and int(diag["dropped"]) == 0
     assert "dropped.wrong_joint_name" not in diag
+
+
+def test_replay_stops_on_sigterm_mid_bag_within_a_slice(ros_env, tmp_path):
+    """The one signal path, for the node that drives its own loop: a dense 1 kHz bag
+    leaves no gap to spin in, and the replay still ends within a spin slice."""
+    import signal
+
+    bag = tmp_path / "long"
+    with BagWriter(bag) as w:
+        w.add_topic("/seca/motor/state", "sensor_msgs/msg/JointState")
+        for k in range(20_000):  # 20 s at 1 kHz
+            t = 1_700_000_000_000_000_000 + k * 1_000_000
+            w.write("/seca/motor/state", cdr.encode_joint_state(
+                t, "seca_motor", ["seca_motor"], [float(k)], [0.0], [0.0]), t)
+    rep = subprocess.Popen(node_cmd("replay", "-p", f"bag:={bag}",
+                                    "-p", "wait_for_subscribers_s:=0.0"),
+                           env=ros_env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                           text=True)
+    try:
+        deadline = time.monotonic() + 30
+        line = ""
+        while "replaying" not in line and time.monotonic() < deadline:
+            line = rep.stderr.readline()
+        assert "replaying 20000 messages" in line, line
+        time.sleep(2.0)
+        rep.send_signal(signal.SIGTERM)
+        t0 = time.monotonic()
+        _, err = rep.communicate(timeout=10)
+        took = time.monotonic() - t0
+    finally:
+        stop(rep)
+    assert rep.returncode == 0, err
+    assert "Traceback" not in err, err
+    assert took < 3.0, took  # a slice (0.1 s) plus the bounded drain (2 s)
+    published = [ln for ln in err.splitlines() if "published" in ln]
+    assert len(published) == 1, err
+    n = int(published[0].split("published ")[1].split(" ")[0])
+    assert 500 < n < 20_000, published[0]
