@@ -55,11 +55,13 @@ _NO_DEFAULT: Any = object()
 
 def _f(rule: str = POSITIVE, choices: tuple[str, ...] = (), *, doc: str = "",
        unit: str = "", lo: float | None = None, hi: float | None = None,
-       default: Any = _NO_DEFAULT) -> Any:
+       constraint: str = "", default: Any = _NO_DEFAULT) -> Any:
     """A parameter field: the validation ``rule`` (and ``choices``), inclusive limits
-    ``lo``/``hi``, a one-line ``doc`` and the SI ``unit`` (shown by ``ros2 param
+    ``lo``/``hi``, a one-line ``doc``, the SI ``unit`` and the cross-field
+    ``constraint`` checked by :func:`validate` (all shown by ``ros2 param
     describe``); with ``default`` the key may be left out of a parameter file."""
-    meta = {"rule": rule, "choices": choices, "doc": doc, "unit": unit, "lo": lo, "hi": hi}
+    meta = {"rule": rule, "choices": choices, "doc": doc, "unit": unit, "lo": lo, "hi": hi,
+            "constraint": constraint}
     if default is _NO_DEFAULT:
         return field(metadata=meta)
     if isinstance(default, list):
@@ -98,7 +100,7 @@ class PlantParams:
     km: float = _f(doc="back-EMF constant", unit="V s/rad")
     Jm: float = _f(doc="motor inertia", unit="kg m^2")
     fcm: float = _f(doc="motor Coulomb friction", unit="N m")
-    fsm: float = _f(doc="motor static friction", unit="N m")
+    fsm: float = _f(doc="motor static friction", unit="N m", constraint="fsm >= fcm")
     omega_ms: float = _f(doc="motor Stribeck speed", unit="rad/s")
     sigma0m: float = _f(doc="motor bristle stiffness", unit="N m/rad")
     sigma1m: float = _f(NONNEGATIVE, doc="motor bristle damping", unit="N m s/rad")
@@ -107,7 +109,7 @@ class PlantParams:
     ka: float = _f(doc="link stiffness, plate side", unit="N m/rad")
     Ja: float = _f(doc="plate inertia", unit="kg m^2")
     fca: float = _f(doc="plate Coulomb friction", unit="N m")
-    fsa: float = _f(doc="plate static friction", unit="N m")
+    fsa: float = _f(doc="plate static friction", unit="N m", constraint="fsa >= fca")
     omega_as: float = _f(doc="plate Stribeck speed", unit="rad/s")
     sigma0a: float = _f(doc="plate bristle stiffness", unit="N m/rad")
     sigma1a: float = _f(NONNEGATIVE, doc="plate bristle damping", unit="N m s/rad")
@@ -115,10 +117,12 @@ class PlantParams:
     rp: float = _f(doc="pinion radius", unit="m")
     # tan α must stay finite: below 90 degrees (1.5 rad = 86 degrees)
     alpha_wedge: float = _f(doc="wedge angle", unit="rad", hi=1.5)
-    mu: float = _f(doc="clutch friction coefficient of the plant", unit="1", hi=2.0)
+    mu: float = _f(doc="clutch friction coefficient of the plant", unit="1", hi=2.0,
+                   constraint="mu_min <= mu <= mu_max")
     mu_min: float = _f(doc="lower end of the configured mu range", unit="1", hi=2.0)
     mu_max: float = _f(doc="upper end of the configured mu range (no self-locking up to it)",
-                       unit="1", hi=2.0)
+                       unit="1", hi=2.0,
+                       constraint="mu_min <= mu_max; 2 rp tan(alpha_wedge) - mu_max Rc > 0")
     Rc: float = _f(doc="effective clutch radius", unit="m")
     kp: float = _f(doc="clutch pack stiffness", unit="N/m")
     x_kiss: float = _f(NONNEGATIVE, doc="free travel before the disks touch", unit="m")
@@ -179,11 +183,17 @@ class ControllerParams:
 class ObserverParams:
     """Observer gains of SECA_MODEL.md §5 and the nominal μ0 of the map (12)."""
 
-    mu0: float = _f(doc="nominal mu of the clutch-torque map (12)", unit="1", hi=2.0)
-    gamma0: float = _f(doc="PI observer gain (gamma0 Ts < 2)", unit="1/s")
-    rise_ks: float = _f(doc="RISE K0 + 1 (rise_ks Ts < 2)", unit="1/s")
-    rise_alpha: float = _f(doc="RISE alpha (rise_alpha Ts < 2)", unit="1/s")
-    rise_k1: float = _f(doc="RISE K1 (rise_k1 Ts^2 < 2)", unit="rad/s^3")
+    mu0: float = _f(doc="nominal mu of the clutch-torque map (12)", unit="1", hi=2.0,
+                    constraint="plant.mu_min <= mu0 <= plant.mu_max")
+    gamma0: float = _f(doc="PI observer gain", unit="1/s",
+                       constraint="gamma0 * sensor.sample_period < 2 (Euler stability)")
+    rise_ks: float = _f(doc="RISE K0 + 1", unit="1/s",
+                        constraint="rise_ks * sensor.sample_period < 2 (Euler stability)")
+    rise_alpha: float = _f(doc="RISE alpha", unit="1/s",
+                           constraint="rise_alpha * sensor.sample_period < 2 "
+                                      "(Euler stability)")
+    rise_k1: float = _f(doc="RISE K1", unit="rad/s^3",
+                        constraint="rise_k1 * sensor.sample_period^2 < 2 (Euler stability)")
     gap_reset: float = _f(doc="a stamp gap longer than this restarts both observers", unit="s")
     # "static": the paper's Tf = φ1 sgn(ω) + φ2 ω; "lugre": friction with memory
     # (nominal motor LuGre driven by the measured speed), beyond the paper.
@@ -196,9 +206,12 @@ class ObserverParams:
 class ScenarioParams:
     """Reference-profile timing of SECA_MODEL.md §3."""
 
-    t_contact: float = _f(doc="contact time tc of the reference profile", unit="s")
-    t_engaged: float = _f(doc="engagement time te of the reference profile", unit="s")
-    duration: float = _f(doc=f"length of the run (at most {MAX_SAMPLES} samples)", unit="s")
+    t_contact: float = _f(doc="contact time tc of the reference profile", unit="s",
+                          constraint="t_contact < t_engaged")
+    t_engaged: float = _f(doc="engagement time te of the reference profile", unit="s",
+                          constraint="t_contact < t_engaged <= duration")
+    duration: float = _f(doc="length of the run", unit="s",
+                         constraint=f"duration / sensor.sample_period <= {MAX_SAMPLES} samples")
     clutch_torque_target: float = _f(doc="clutch torque at full engagement, sets theta_f",
                                      unit="N m")
 
@@ -206,8 +219,8 @@ class ScenarioParams:
 @dataclass(frozen=True)
 class SimulationParams:
     # the plant's RK4 step; 10 MHz is beyond any use and bounds the work per sample
-    internal_rate_hz: float = _f(doc="plant integrator rate (at least the sample rate)",
-                                 unit="Hz", hi=1e7)
+    internal_rate_hz: float = _f(doc="plant integrator rate", unit="Hz", hi=1e7,
+                                 constraint="internal_rate_hz * sensor.sample_period >= 1")
 
 
 GROUPS: dict[str, type] = {

@@ -316,7 +316,8 @@ def descriptor(name: str, meta: Any, read_only: bool, core: bool = False) -> Par
         text += f" (one of: {', '.join(meta['choices'])})"
     elif rule == params_mod.POSITIVE and limits(meta, core)[0] is None:
         text += " (> 0)"
-    d = ParameterDescriptor(name=name, type=ptype.value, description=text, read_only=read_only)
+    d = ParameterDescriptor(name=name, type=ptype.value, description=text, read_only=read_only,
+                            additional_constraints=meta.get("constraint", ""))
     lo, hi = limits(meta, core)
     if rule == params_mod.NONNEGATIVE and lo is None:
         lo = 0.0

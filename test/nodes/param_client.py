@@ -40,6 +40,7 @@ def _descriptor(d) -> dict:
         "type": d.type,
         "description": d.description,
         "read_only": d.read_only,
+        "additional_constraints": d.additional_constraints,
         "floating_point_range": [[r.from_value, r.to_value, r.step]
                                  for r in d.floating_point_range],
         "integer_range": [[r.from_value, r.to_value, r.step] for r in d.integer_range],

@@ -178,6 +178,7 @@ def _check_descriptors(got: dict, expected: dict[str, dict], runtime: set[str]) 
         assert d["name"] == name and d["type"] == exp["type"], (name, d)
         assert d["read_only"] == (name not in runtime), (name, d)
         assert exp["meta"]["doc"] and d["description"].startswith(exp["meta"]["doc"]), (name, d)
+        assert d["additional_constraints"] == exp["meta"].get("constraint", ""), (name, d)
         if exp["meta"]["unit"]:
             assert f"[{exp['meta']['unit']}]" in d["description"], (name, d)
         ranges = d["floating_point_range"] if exp["type"] == 3 else d["integer_range"]
@@ -248,6 +249,8 @@ def test_every_parameter_described_and_changed_as_ros_does(ros_env, tmp_path, co
     _check_descriptors(res["/seca/can_bridge"], _expected(BridgeConfig), set())
 
     obs = res["/seca/observer"]
+    assert "sensor.sample_period < 2" in obs["describe"]["observer.gamma0"][
+        "additional_constraints"]
     assert obs["values"]["observer.rise_k1"] == [TYPE["double"], 30000.0]
     assert obs["values"]["observer.gamma0"] == [TYPE["double"], 100.0]
     assert obs["values"]["plant.Rm"] == [TYPE["double"], 0.35]
