@@ -50,6 +50,12 @@ MAX_SAMPLES = 5_000_000
 # rise_ks, rise_alpha; rise_k1 enters as k1 Ts^2); beyond that the estimates diverge.
 EULER_STABILITY_LIMIT = 2.0
 
+# RK4, the plant's integrator (physics/plant.py), is stable for a real eigenvalue
+# λ only while |λ| h < 2.78 (and for an oscillation ω while ω h < 2.83), h = 1 /
+# simulation.internal_rate_hz; beyond that the simulated rig diverges to NaN.
+RK4_STABILITY_LIMIT = 2.78
+_RK4 = "each plant rate / simulation.internal_rate_hz < 2.78 (RK4 stability)"
+
 _NO_DEFAULT: Any = object()
 
 
@@ -95,10 +101,10 @@ class PlantParams:
     """Full-model parameters of SECA_MODEL.md §1-§2."""
 
     Rm: float = _f(doc="armature resistance", unit="ohm")
-    Lm: float = _f(doc="armature inductance", unit="H")
+    Lm: float = _f(doc="armature inductance", unit="H", constraint=_RK4)
     kt: float = _f(doc="torque constant", unit="N m/A")
     km: float = _f(doc="back-EMF constant", unit="V s/rad")
-    Jm: float = _f(doc="motor inertia", unit="kg m^2")
+    Jm: float = _f(doc="motor inertia", unit="kg m^2", constraint=_RK4)
     fcm: float = _f(doc="motor Coulomb friction", unit="N m")
     fsm: float = _f(doc="motor static friction", unit="N m", constraint="fsm >= fcm")
     omega_ms: float = _f(doc="motor Stribeck speed", unit="rad/s")
@@ -107,7 +113,7 @@ class PlantParams:
     sigma2m: float = _f(NONNEGATIVE, doc="motor viscous friction", unit="N m s/rad")
     Ng: float = _f(doc="gear ratio motor -> plate", unit="1")
     ka: float = _f(doc="link stiffness, plate side", unit="N m/rad")
-    Ja: float = _f(doc="plate inertia", unit="kg m^2")
+    Ja: float = _f(doc="plate inertia", unit="kg m^2", constraint=_RK4)
     fca: float = _f(doc="plate Coulomb friction", unit="N m")
     fsa: float = _f(doc="plate static friction", unit="N m", constraint="fsa >= fca")
     omega_as: float = _f(doc="plate Stribeck speed", unit="rad/s")
@@ -124,7 +130,7 @@ class PlantParams:
                        unit="1", hi=2.0,
                        constraint="mu_min <= mu_max; 2 rp tan(alpha_wedge) - mu_max Rc > 0")
     Rc: float = _f(doc="effective clutch radius", unit="m")
-    kp: float = _f(doc="clutch pack stiffness", unit="N/m")
+    kp: float = _f(doc="clutch pack stiffness", unit="N/m", constraint=_RK4)
     x_kiss: float = _f(NONNEGATIVE, doc="free travel before the disks touch", unit="m")
     u_max: float = _f(doc="supply voltage limit", unit="V")
 
@@ -399,9 +405,35 @@ def validate(params: SecaParams) -> None:
                          f"sensor.sample_period {ts!r} s, above the limit of {MAX_SAMPLES} "
                          f"(about 0.5 kB of memory each)")
     check_gains(params.observer, ts)
+    check_plant_step(pl, params.simulation.internal_rate_hz)
     if params.simulation.internal_rate_hz * params.sensor.sample_period < 1.0 - 1e-9:
         raise ParamError(f"simulation.internal_rate_hz: {params.simulation.internal_rate_hz!r} "
                          f"is below the sample rate")
+
+
+def check_plant_step(pl: PlantParams, internal_rate_hz: float) -> None:
+    """The plant's fastest linear rates (SECA_MODEL.md §1-§2, bristle states frozen
+    as the integrator freezes them) against the RK4 step 1/internal_rate_hz
+    (:data:`RK4_STABILITY_LIMIT`); a :class:`ParamError` naming the key of the
+    fastest one. Nominal rig at 10 kHz: the plate damping, 0.56."""
+    h = 1.0 / internal_rate_hz
+    rates = (
+        ("plant.Lm", pl.Rm / pl.Lm, "Rm/Lm"),
+        ("plant.Jm", (pl.sigma1m + pl.sigma2m) / pl.Jm, "(sigma1m + sigma2m)/Jm"),
+        ("plant.Jm", math.sqrt(pl.kt * pl.km / (pl.Lm * pl.Jm)), "sqrt(kt km/(Lm Jm))"),
+        ("plant.Jm", math.sqrt(pl.ka / (pl.Ng**2 * pl.Jm)), "sqrt(ka/(Ng^2 Jm))"),
+        ("plant.Ja", (pl.sigma1a + pl.sigma2a) / pl.Ja, "(sigma1a + sigma2a)/Ja"),
+        ("plant.Ja", math.sqrt(pl.ka / pl.Ja), "sqrt(ka/Ja)"),
+        ("plant.kp", math.sqrt(pl.kp * pl.beta**2 / pl.Ja), "sqrt(kp beta^2/Ja)"),
+    )
+    key, rate, what = max(rates, key=lambda r: r[1])
+    if rate * h >= RK4_STABILITY_LIMIT:
+        need = rate / RK4_STABILITY_LIMIT
+        value = getattr(pl, key.split(".", 1)[1])
+        raise ParamError(f"{key}: {value!r} makes {what} = {rate:.3g} 1/s, too fast for the "
+                         f"plant's RK4 step of {h:.3g} s (rate x step = {rate * h:.3g} >= "
+                         f"{RK4_STABILITY_LIMIT}); check the value or raise "
+                         f"simulation.internal_rate_hz to at least {need:.3g}")
 
 
 def check_gains(obs: ObserverParams, sample_period: float) -> None:

@@ -80,6 +80,9 @@ def test_cli_bad_param_file_is_one_line_error(tmp_path):
     (lambda s: s["sensor"].update(noise_seed=-1), "sensor.noise_seed", "-1"),
     (lambda s: s["plant"].update(Jm=1e-300), "plant.Jm", "1e-300"),
     (lambda s: s["plant"].update(alpha_wedge=1.6), "plant.alpha_wedge", "1.6"),
+    # inside the magnitude window, but the simulated rig would diverge to NaN at 10 kHz
+    (lambda s: s["plant"].update(Jm=1e-9), "plant.Jm", "internal_rate_hz to at least"),
+    (lambda s: s["plant"].update(Lm=1e-9), "plant.Lm", "Rm/Lm"),
     (lambda s: s["sensor"].update(encoder_counts=0), "sensor.encoder_counts", "0"),
     (lambda s: s["plant"].update(Rm=True), "plant.Rm", "True"),
     (lambda s: s["observer"].update(friction_model=1), "observer.friction_model", "1"),
