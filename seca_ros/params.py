@@ -51,16 +51,24 @@ MAX_SAMPLES = 5_000_000
 # rise_ks, rise_alpha; rise_k1 enters as k1 Ts^2); beyond that the estimates diverge.
 EULER_STABILITY_LIMIT = 2.0
 
+# RK4, the plant's integrator (physics/plant.py), is stable for a real eigenvalue
+# λ only while |λ| h < 2.78 (and for an oscillation ω while ω h < 2.83), h = 1 /
+# simulation.internal_rate_hz; beyond that the simulated rig diverges to NaN.
+RK4_STABILITY_LIMIT = 2.78
+_RK4 = "each plant rate / simulation.internal_rate_hz < 2.78 (RK4 stability)"
+
 _NO_DEFAULT: Any = object()
 
 
 def _f(rule: str = POSITIVE, choices: tuple[str, ...] = (), *, doc: str = "",
        unit: str = "", lo: float | None = None, hi: float | None = None,
-       default: Any = _NO_DEFAULT) -> Any:
+       constraint: str = "", default: Any = _NO_DEFAULT) -> Any:
     """A parameter field: the validation ``rule`` (and ``choices``), inclusive limits
-    ``lo``/``hi``, a one-line ``doc`` and the SI ``unit`` (shown by ``ros2 param
+    ``lo``/``hi``, a one-line ``doc``, the SI ``unit`` and the cross-field
+    ``constraint`` checked by :func:`validate` (all shown by ``ros2 param
     describe``); with ``default`` the key may be left out of a parameter file."""
-    meta = {"rule": rule, "choices": choices, "doc": doc, "unit": unit, "lo": lo, "hi": hi}
+    meta = {"rule": rule, "choices": choices, "doc": doc, "unit": unit, "lo": lo, "hi": hi,
+            "constraint": constraint}
     if default is _NO_DEFAULT:
         return field(metadata=meta)
     if isinstance(default, list):
@@ -94,21 +102,21 @@ class PlantParams:
     """Full-model parameters of SECA_MODEL.md §1-§2."""
 
     Rm: float = _f(doc="armature resistance", unit="ohm")
-    Lm: float = _f(doc="armature inductance", unit="H")
+    Lm: float = _f(doc="armature inductance", unit="H", constraint=_RK4)
     kt: float = _f(doc="torque constant", unit="N m/A")
     km: float = _f(doc="back-EMF constant", unit="V s/rad")
-    Jm: float = _f(doc="motor inertia", unit="kg m^2")
+    Jm: float = _f(doc="motor inertia", unit="kg m^2", constraint=_RK4)
     fcm: float = _f(doc="motor Coulomb friction", unit="N m")
-    fsm: float = _f(doc="motor static friction", unit="N m")
+    fsm: float = _f(doc="motor static friction", unit="N m", constraint="fsm >= fcm")
     omega_ms: float = _f(doc="motor Stribeck speed", unit="rad/s")
     sigma0m: float = _f(doc="motor bristle stiffness", unit="N m/rad")
     sigma1m: float = _f(NONNEGATIVE, doc="motor bristle damping", unit="N m s/rad")
     sigma2m: float = _f(NONNEGATIVE, doc="motor viscous friction", unit="N m s/rad")
     Ng: float = _f(doc="gear ratio motor -> plate", unit="1")
     ka: float = _f(doc="link stiffness, plate side", unit="N m/rad")
-    Ja: float = _f(doc="plate inertia", unit="kg m^2")
+    Ja: float = _f(doc="plate inertia", unit="kg m^2", constraint=_RK4)
     fca: float = _f(doc="plate Coulomb friction", unit="N m")
-    fsa: float = _f(doc="plate static friction", unit="N m")
+    fsa: float = _f(doc="plate static friction", unit="N m", constraint="fsa >= fca")
     omega_as: float = _f(doc="plate Stribeck speed", unit="rad/s")
     sigma0a: float = _f(doc="plate bristle stiffness", unit="N m/rad")
     sigma1a: float = _f(NONNEGATIVE, doc="plate bristle damping", unit="N m s/rad")
@@ -116,12 +124,14 @@ class PlantParams:
     rp: float = _f(doc="pinion radius", unit="m")
     # tan α must stay finite: below 90 degrees (1.5 rad = 86 degrees)
     alpha_wedge: float = _f(doc="wedge angle", unit="rad", hi=1.5)
-    mu: float = _f(doc="clutch friction coefficient of the plant", unit="1", hi=2.0)
+    mu: float = _f(doc="clutch friction coefficient of the plant", unit="1", hi=2.0,
+                   constraint="mu_min <= mu <= mu_max")
     mu_min: float = _f(doc="lower end of the configured mu range", unit="1", hi=2.0)
     mu_max: float = _f(doc="upper end of the configured mu range (no self-locking up to it)",
-                       unit="1", hi=2.0)
+                       unit="1", hi=2.0,
+                       constraint="mu_min <= mu_max; 2 rp tan(alpha_wedge) - mu_max Rc > 0")
     Rc: float = _f(doc="effective clutch radius", unit="m")
-    kp: float = _f(doc="clutch pack stiffness", unit="N/m")
+    kp: float = _f(doc="clutch pack stiffness", unit="N/m", constraint=_RK4)
     x_kiss: float = _f(NONNEGATIVE, doc="free travel before the disks touch", unit="m")
     u_max: float = _f(doc="supply voltage limit", unit="V")
 
@@ -180,11 +190,17 @@ class ControllerParams:
 class ObserverParams:
     """Observer gains of SECA_MODEL.md §5 and the nominal μ0 of the map (12)."""
 
-    mu0: float = _f(doc="nominal mu of the clutch-torque map (12)", unit="1", hi=2.0)
-    gamma0: float = _f(doc="PI observer gain (gamma0 Ts < 2)", unit="1/s")
-    rise_ks: float = _f(doc="RISE K0 + 1 (rise_ks Ts < 2)", unit="1/s")
-    rise_alpha: float = _f(doc="RISE alpha (rise_alpha Ts < 2)", unit="1/s")
-    rise_k1: float = _f(doc="RISE K1 (rise_k1 Ts^2 < 2)", unit="rad/s^3")
+    mu0: float = _f(doc="nominal mu of the clutch-torque map (12)", unit="1", hi=2.0,
+                    constraint="plant.mu_min <= mu0 <= plant.mu_max")
+    gamma0: float = _f(doc="PI observer gain", unit="1/s",
+                       constraint="gamma0 * sensor.sample_period < 2 (Euler stability)")
+    rise_ks: float = _f(doc="RISE K0 + 1", unit="1/s",
+                        constraint="rise_ks * sensor.sample_period < 2 (Euler stability)")
+    rise_alpha: float = _f(doc="RISE alpha", unit="1/s",
+                           constraint="rise_alpha * sensor.sample_period < 2 "
+                                      "(Euler stability)")
+    rise_k1: float = _f(doc="RISE K1", unit="rad/s^3",
+                        constraint="rise_k1 * sensor.sample_period^2 < 2 (Euler stability)")
     gap_reset: float = _f(doc="a stamp gap longer than this restarts both observers", unit="s")
     # "static": the paper's Tf = φ1 sgn(ω) + φ2 ω; "lugre": friction with memory
     # (nominal motor LuGre driven by the measured speed), beyond the paper.
@@ -197,9 +213,12 @@ class ObserverParams:
 class ScenarioParams:
     """Reference-profile timing of SECA_MODEL.md §3."""
 
-    t_contact: float = _f(doc="contact time tc of the reference profile", unit="s")
-    t_engaged: float = _f(doc="engagement time te of the reference profile", unit="s")
-    duration: float = _f(doc=f"length of the run (at most {MAX_SAMPLES} samples)", unit="s")
+    t_contact: float = _f(doc="contact time tc of the reference profile", unit="s",
+                          constraint="t_contact < t_engaged")
+    t_engaged: float = _f(doc="engagement time te of the reference profile", unit="s",
+                          constraint="t_contact < t_engaged <= duration")
+    duration: float = _f(doc="length of the run", unit="s",
+                         constraint=f"duration / sensor.sample_period <= {MAX_SAMPLES} samples")
     clutch_torque_target: float = _f(doc="clutch torque at full engagement, sets theta_f",
                                      unit="N m")
 
@@ -207,8 +226,8 @@ class ScenarioParams:
 @dataclass(frozen=True)
 class SimulationParams:
     # the plant's RK4 step; 10 MHz is beyond any use and bounds the work per sample
-    internal_rate_hz: float = _f(doc="plant integrator rate (at least the sample rate)",
-                                 unit="Hz", hi=1e7)
+    internal_rate_hz: float = _f(doc="plant integrator rate", unit="Hz", hi=1e7,
+                                 constraint="internal_rate_hz * sensor.sample_period >= 1")
 
 
 @dataclass(frozen=True)
@@ -245,9 +264,13 @@ class FusionParams:
                          "(plant.kp) or table (fusion.pack_travel -> fusion.pack_force)",
                          default="linear")
     pack_travel: list = _f(FLOATS, doc="pack table: penetration past the kiss point, "
-                                       "increasing", unit="m", default=[0.0, 1.0e-3])
+                                       "increasing", unit="m", default=[0.0, 1.0e-3],
+                           constraint="with pack_model table: increasing, as many values as "
+                                      "fusion.pack_force, at least 2")
     pack_force: list = _f(FLOATS, doc="pack table: normal force at each penetration",
-                          unit="N", default=[0.0, 5000.0])
+                          unit="N", default=[0.0, 5000.0],
+                          constraint="with pack_model table: non-decreasing, first segment "
+                                     "rising")
     state_file: str = _f(STRING, doc="where the observer node keeps the learned kiss point "
                                      "('' = no persistence)", default="")
 
@@ -434,6 +457,7 @@ def validate(params: SecaParams) -> None:
                          f"sensor.sample_period {ts!r} s, above the limit of {MAX_SAMPLES} "
                          f"(about 0.5 kB of memory each)")
     check_gains(params.observer, ts)
+    check_plant_step(pl, params.simulation.internal_rate_hz)
     fu = params.fusion
     if fu.pack_model == "table":
         xs, fs = fu.pack_travel, fu.pack_force
@@ -449,6 +473,31 @@ def validate(params: SecaParams) -> None:
     if params.simulation.internal_rate_hz * params.sensor.sample_period < 1.0 - 1e-9:
         raise ParamError(f"simulation.internal_rate_hz: {params.simulation.internal_rate_hz!r} "
                          f"is below the sample rate")
+
+
+def check_plant_step(pl: PlantParams, internal_rate_hz: float) -> None:
+    """The plant's fastest linear rates (SECA_MODEL.md §1-§2, bristle states frozen
+    as the integrator freezes them) against the RK4 step 1/internal_rate_hz
+    (:data:`RK4_STABILITY_LIMIT`); a :class:`ParamError` naming the key of the
+    fastest one. Nominal rig at 10 kHz: the plate damping, 0.56."""
+    h = 1.0 / internal_rate_hz
+    rates = (
+        ("plant.Lm", pl.Rm / pl.Lm, "Rm/Lm"),
+        ("plant.Jm", (pl.sigma1m + pl.sigma2m) / pl.Jm, "(sigma1m + sigma2m)/Jm"),
+        ("plant.Jm", math.sqrt(pl.kt * pl.km / (pl.Lm * pl.Jm)), "sqrt(kt km/(Lm Jm))"),
+        ("plant.Jm", math.sqrt(pl.ka / (pl.Ng**2 * pl.Jm)), "sqrt(ka/(Ng^2 Jm))"),
+        ("plant.Ja", (pl.sigma1a + pl.sigma2a) / pl.Ja, "(sigma1a + sigma2a)/Ja"),
+        ("plant.Ja", math.sqrt(pl.ka / pl.Ja), "sqrt(ka/Ja)"),
+        ("plant.kp", math.sqrt(pl.kp * pl.beta**2 / pl.Ja), "sqrt(kp beta^2/Ja)"),
+    )
+    key, rate, what = max(rates, key=lambda r: r[1])
+    if rate * h >= RK4_STABILITY_LIMIT:
+        need = rate / RK4_STABILITY_LIMIT
+        value = getattr(pl, key.split(".", 1)[1])
+        raise ParamError(f"{key}: {value!r} makes {what} = {rate:.3g} 1/s, too fast for the "
+                         f"plant's RK4 step of {h:.3g} s (rate x step = {rate * h:.3g} >= "
+                         f"{RK4_STABILITY_LIMIT}); check the value or raise "
+                         f"simulation.internal_rate_hz to at least {need:.3g}")
 
 
 def check_gains(obs: ObserverParams, sample_period: float) -> None:

@@ -326,7 +326,8 @@ def descriptor(name: str, meta: Any, read_only: bool, core: bool = False) -> Par
         text += f" (one of: {', '.join(meta['choices'])})"
     elif rule == params_mod.POSITIVE and limits(meta, core)[0] is None:
         text += " (> 0)"
-    d = ParameterDescriptor(name=name, type=ptype.value, description=text, read_only=read_only)
+    d = ParameterDescriptor(name=name, type=ptype.value, description=text, read_only=read_only,
+                            additional_constraints=meta.get("constraint", ""))
     lo, hi = limits(meta, core)
     if rule == params_mod.NONNEGATIVE and lo is None:
         lo = 0.0
@@ -509,12 +510,10 @@ def hardware_id_field() -> Any:
                       "empty: the namespace without its slash (seca)", default="")
 
 
-def diagnostics_period_field(default: float = 1.0, ros_name: str | None = None) -> Any:
+def diagnostics_period_field(default: float = 1.0) -> Any:
     """The period of ``/diagnostics`` [s]: 10 ms .. 1 h."""
-    f = rule_field(doc="period of /diagnostics", unit="s", lo=0.01, hi=3600.0, default=default)
-    if ros_name:
-        f.metadata = {**f.metadata, "ros_name": ros_name}
-    return f
+    return rule_field(doc="period of /diagnostics", unit="s", lo=0.01, hi=3600.0,
+                      default=default)
 
 
 def steady_clock() -> Clock:

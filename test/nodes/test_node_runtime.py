@@ -178,6 +178,7 @@ def _check_descriptors(got: dict, expected: dict[str, dict], runtime: set[str]) 
         assert d["name"] == name and d["type"] == exp["type"], (name, d)
         assert d["read_only"] == (name not in runtime), (name, d)
         assert exp["meta"]["doc"] and d["description"].startswith(exp["meta"]["doc"]), (name, d)
+        assert d["additional_constraints"] == exp["meta"].get("constraint", ""), (name, d)
         if exp["meta"]["unit"]:
             assert f"[{exp['meta']['unit']}]" in d["description"], (name, d)
         ranges = d["floating_point_range"] if exp["type"] == 3 else d["integer_range"]
@@ -248,6 +249,8 @@ def test_every_parameter_described_and_changed_as_ros_does(ros_env, tmp_path, co
     _check_descriptors(res["/seca/can_bridge"], _expected(BridgeConfig), set())
 
     obs = res["/seca/observer"]
+    assert "sensor.sample_period < 2" in obs["describe"]["observer.gamma0"][
+        "additional_constraints"]
     assert obs["values"]["observer.rise_k1"] == [TYPE["double"], 30000.0]
     assert obs["values"]["observer.gamma0"] == [TYPE["double"], 100.0]
     assert obs["values"]["plant.Rm"] == [TYPE["double"], 0.35]
@@ -319,3 +322,41 @@ def test_observer_uses_seca_motor_of_a_two_joint_state_live(ros_env, tmp_path):
     diag = res["diag"][status_name("observer")]["last"]
     assert 0 < int(diag["samples_processed"]) <= n and int(diag["dropped"]) == 0
     assert "dropped.wrong_joint_name" not in diag
+
+
+def test_replay_stops_on_sigterm_mid_bag_within_a_slice(ros_env, tmp_path):
+    """The one signal path, for the node that drives its own loop: a dense 1 kHz bag
+    leaves no gap to spin in, and the replay still ends within a spin slice."""
+    import signal
+
+    bag = tmp_path / "long"
+    with BagWriter(bag) as w:
+        w.add_topic("/seca/motor/state", "sensor_msgs/msg/JointState")
+        for k in range(20_000):  # 20 s at 1 kHz
+            t = 1_700_000_000_000_000_000 + k * 1_000_000
+            w.write("/seca/motor/state", cdr.encode_joint_state(
+                t, "seca_motor", ["seca_motor"], [float(k)], [0.0], [0.0]), t)
+    rep = subprocess.Popen(node_cmd("replay", "-p", f"bag:={bag}",
+                                    "-p", "wait_for_subscribers_s:=0.0"),
+                           env=ros_env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                           text=True)
+    try:
+        deadline = time.monotonic() + 30
+        line = ""
+        while "replaying" not in line and time.monotonic() < deadline:
+            line = rep.stderr.readline()
+        assert "replaying 20000 messages" in line, line
+        time.sleep(2.0)
+        rep.send_signal(signal.SIGTERM)
+        t0 = time.monotonic()
+        _, err = rep.communicate(timeout=10)
+        took = time.monotonic() - t0
+    finally:
+        stop(rep)
+    assert rep.returncode == 0, err
+    assert "Traceback" not in err, err
+    assert took < 3.0, took  # a slice (0.1 s) plus the bounded drain (2 s)
+    published = [ln for ln in err.splitlines() if "published" in ln]
+    assert len(published) == 1, err
+    n = int(published[0].split("published ")[1].split(" ")[0])
+    assert 500 < n < 20_000, published[0]
