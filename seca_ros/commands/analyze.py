@@ -1,117 +1,205 @@
-"""``seca analyze BAG``: re-run both observers over a bag's motor-state samples.
+"""``seca analyze BAG [BAG ...]``: re-run the observers over the motor-state samples of
+one bag (report files in ``--out``) or of many (a campaign: ``campaign.csv``,
+``engagements.csv``, ``campaign.png``; per-bag reports with ``--per-bag``).
 
 The same :class:`~seca_ros.estimation.bank.EstimatorBank` as the live observer
 node, fed in the bag's (log-time) order: non-finite samples and stamps not after
 the previous one are rejected and counted, a gap longer than
-``observer.gap_reset`` restarts the observers, exactly as live.
+``observer.gap_reset`` restarts the observers, exactly as live. Every bag goes
+through :func:`seca_ros.campaign.task.analyze_bag`, whether alone, on a local
+worker process or on a Dask worker.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
 from seca_ros import topics as T
-from seca_ros.estimation.bank import EstimatorBank
-from seca_ros.params import load_params
-from seca_ros.report.metrics import EstimateSeries, ReportMeta
-from seca_ros.report.report import write_report
-from seca_ros.report.tables import print_summary
-from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
+from seca_ros.campaign.task import OK, BagOptions, BagResult, find_bags, load_kiss_state
+from seca_ros.report import outdir
+from seca_ros.report.report import FORMATS, check_format
+from seca_ros.scenario.scenarios import SCENARIO_NAMES
 
-HELP = "re-run both observers over the motor-state messages of a bag and write the report"
+HELP = "re-run the observers over the motor-state messages of one bag or a campaign of bags"
 LONG_BAG = 100_000   # samples above which progress is shown
 
 
+class CampaignArgumentError(ValueError):
+    """A bad combination of campaign options (one line, exit status 2)."""
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("bag", help="rosbag2 directory or single .mcap file")
-    p.add_argument("--out", default=None, help="report directory (default: <bag>_analysis)")
+    p.add_argument("bag", nargs="+", metavar="BAG",
+                   help="rosbag2 directory, .mcap file, or a folder holding bags; more than "
+                        "one bag is a campaign")
+    p.add_argument("--out", default=None,
+                   help="report directory (default: <BAG>_analysis; a campaign: "
+                        "<first BAG>_campaign)")
     p.add_argument("--params", default=None, help="parameter file: gains and nominal model")
     p.add_argument("--topic", default=T.MOTOR_STATE, help="motor-state topic (%(default)s)")
     p.add_argument("--scenario", default=None, choices=SCENARIO_NAMES,
                    help="scenario the bag was recorded on: its contact and engagement times "
                         "define the metric windows where the bag has no truth")
-
-
-def analyze(bag: str | Path, params_file: str | None = None, topic: str = T.MOTOR_STATE,
-            progress: Progress | None = None):
-    """(run data, batch estimates, series, params, timings) of a bag."""
-    from seca_ros.io.session import read_run
-
-    params = load_params(params_file)
-    timings = {}
-    t0 = time.perf_counter()
-    task = progress.add_task("reading bag", total=3) if progress else None
-    run = read_run(bag, topic)
-    timings["read_decode_s"] = time.perf_counter() - t0
-    if progress:
-        progress.update(task, advance=1, description=f"estimating {len(run.stamps_ns)} samples")
-    t1 = time.perf_counter()
-    bank = EstimatorBank(params)
-    est = bank.run_batch(run.stamps_ns, run.theta_m, run.omega_m, run.u_volts)
-    timings["estimate_s"] = time.perf_counter() - t1
-    if progress:
-        progress.update(task, advance=1, description="writing report")
-    t_rel = (run.stamps_ns - run.stamps_ns[0]) * 1e-9
-    series = EstimateSeries(t_rel, run.theta_m, run.omega_m, run.u_volts, est.rise_load,
-                            est.pi_load, est.rise_clutch, est.pi_clutch, run.get("truth_load"),
-                            run.get("truth_clutch"), run.get("truth_normal_force"))
-    return run, est, series, params, timings, task
+    p.add_argument("--kiss-state", default=None, metavar="FILE",
+                   help="start the fused estimator from this kiss-point state file (the "
+                        "observer's fusion.state_file); default: the configured x_kiss")
+    p.add_argument("--format", default="csv", choices=FORMATS, dest="fmt",
+                   help="estimates file: estimates.csv or estimates.parquet (%(default)s)")
+    p.add_argument("--per-bag", action="store_true",
+                   help="campaign: also write each bag's report files in DIR/bags/<n>_<stem>/")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=None, metavar="N",
+                       help="campaign: local worker processes (default: all cores)")
+    where.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                       help="campaign: run the bags on this Dask distributed scheduler")
+    outdir.add_overwrite_argument(p)
 
 
 def run(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
+    check_format(args.fmt)
+    if args.kiss_state:
+        load_kiss_state(args.kiss_state)          # one line now, not once per bag
+    if args.workers is not None and args.workers < 1:
+        raise CampaignArgumentError(f"--workers {args.workers}: must be at least 1")
+    options = BagOptions(params_file=args.params, topic=args.topic, scenario=args.scenario,
+                         kiss_state=args.kiss_state, fmt=args.fmt)
+    bags = find_bags(args.bag)
+    if len(bags) == 1:
+        return _single(bags[0], args, options, t_start)
+    return _campaign(bags, args, options, t_start)
+
+
+def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: float) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from seca_ros.campaign.task import analyze_bag
+    from seca_ros.report.report import ESTIMATE_FILES
+    from seca_ros.report.tables import print_summary
+
+    out = Path(args.out) if args.out else Path(bag.rstrip("/") + "_analysis")
+    outdir.prepare(out, args.overwrite)
     err = Console(stderr=True)
     show = err.is_terminal
     progress = Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
                         console=err, transient=True, disable=not show)
     with progress:
-        run_data, est, series, params, timings, task = analyze(args.bag, args.params, args.topic,
-                                                               progress)
-        if len(run_data.stamps_ns) >= LONG_BAG and not show:
-            print(f"analyzing {len(run_data.stamps_ns)} samples ...", file=sys.stderr)
-        t_c = t_e = None
-        name = None
-        if args.scenario:
-            sc = get_scenario(args.scenario, params)
-            name, t_c, t_e = sc.name, sc.t_contact, sc.t_engaged
-        elif series.has_truth:
-            # a bag with truth but no scenario named: the shipped timing
-            t_c, t_e = params.scenario.t_contact, params.scenario.t_engaged
-        t2 = time.perf_counter()
-        out = Path(args.out) if args.out else Path(str(Path(args.bag)).rstrip("/") + "_analysis")
-        metrics = write_report(out, series, ReportMeta(name, t_c, t_e),
-                               title=f"seca analyze {Path(args.bag).name}")
-        timings["report_s"] = time.perf_counter() - t2
-        if task is not None:
-            progress.update(task, advance=1)
-    for w in run_data.warnings:
+        task = progress.add_task("reading bag", total=3)
+        said = []
+
+        def tell(what: str) -> None:
+            if said:
+                progress.update(task, advance=1)
+            said.append(what)
+            progress.update(task, description=what)
+            if not show and what.startswith("estimating") and int(what.split()[1]) >= LONG_BAG:
+                print(f"analyzing {what.split()[1]} samples ...", file=sys.stderr)
+
+        res = analyze_bag(bag, options, report_dir=out, label=bag, progress=tell,
+                          title=f"seca analyze {Path(bag.rstrip('/')).name}")
+        progress.update(task, completed=3)
+    for w in res.warnings:
         print(f"seca: warning: {w}", file=sys.stderr)
-    n = len(run_data.stamps_ns)
-    counts = est.counts
-    lines = [
-        f"{n} samples from {args.topic}: {counts['nonfinite']} non-finite and "
-        f"{counts['out_of_order']} out-of-order/duplicate rejected, {counts['resets']} gap "
-        f"resets, {run_data.invalid} messages without joint '{T.MOTOR_JOINT}'",
-    ]
-    live = [k for k in ("rise_load", "pi_load") if run_data.get(k) is not None]
-    for key in live:
-        rec = run_data.get(key)
-        mine = getattr(est, key)
-        both = np.isfinite(rec) & np.isfinite(mine)
-        if both.any():
-            lines.append(f"recorded live {key} vs re-estimated: max |diff| "
-                         f"{np.max(np.abs(rec[both] - mine[both])):.3g} over {int(both.sum())} "
-                         f"samples")
+    n = res.metrics["samples"]
     total = time.perf_counter() - t_start
-    lines.append(f"wrote {out}/estimates.csv, estimates.png, metrics.json in {total:.2f} s "
-                 f"({n / total:,.0f} samples/s; read+decode {timings['read_decode_s']:.2f} s, "
-                 f"estimate {timings['estimate_s']:.3f} s, report {timings['report_s']:.2f} s)")
-    print_summary(metrics, lines)
+    tm = res.timings
+    lines = [*res.lines,
+             f"wrote {out}/{ESTIMATE_FILES[args.fmt]}, estimates.png, metrics.json in "
+             f"{total:.2f} s ({n / total:,.0f} samples/s; read+decode {tm['read_decode_s']:.2f} "
+             f"s, estimate {tm['estimate_s']:.3f} s, report {tm['report_s']:.2f} s)"]
+    print_summary(res.metrics, lines)
     return 0
+
+
+def _campaign(bags: list[str], args: argparse.Namespace, options: BagOptions,
+              t_start: float) -> int:
+    from dataclasses import replace
+
+    from rich.console import Console
+
+    from seca_ros.campaign import runner
+    from seca_ros.report.tables import print_campaign
+
+    out = Path(args.out) if args.out else Path(args.bag[0].rstrip("/") + "_campaign")
+    outdir.prepare(out, args.overwrite)
+    options = replace(options, keep_going=True)
+    jobs = runner.make_jobs(bags, out, args.per_bag)
+    workers = args.workers or os.cpu_count() or 1
+    err = Console(stderr=True)
+    where = (f"Dask scheduler {args.scheduler}" if args.scheduler
+             else f"{min(workers, len(jobs))} local worker process"
+                  f"{'es' if min(workers, len(jobs)) > 1 else ''}")
+    with _CampaignProgress(err, len(jobs), where) as progress:
+        if args.scheduler:
+            results = runner.run_dask(jobs, options, args.scheduler, progress.done)
+        else:
+            results = runner.run_local(jobs, options, workers, progress.done)
+        progress.status("writing campaign.csv, engagements.csv, campaign.png")
+        from seca_ros.campaign.files import write_campaign_files
+
+        write_campaign_files(out, results, f"seca analyze: campaign of {len(results)} bags")
+    failed = [r for r in results if r.status != OK]
+    for r in results:
+        for w in r.warnings:
+            print(f"seca: warning: {r.bag}: {w}", file=sys.stderr)
+    for r in failed:
+        print(f"seca: error: {r.bag}: {r.error}", file=sys.stderr)
+    total = time.perf_counter() - t_start
+    samples = sum(r.row.get("samples") or 0 for r in results)
+    lines = [f"{len(results) - len(failed)} of {len(results)} bags analyzed on {where}; "
+             f"{samples:,} samples in {total:.2f} s ({samples / total:,.0f} samples/s aggregate)",
+             f"wrote {out}/campaign.csv, engagements.csv, campaign.png"
+             + (f", bags/ ({len(results) - len(failed)} report folders)" if args.per_bag
+                else "")]
+    print_campaign(results, lines)
+    return 2 if failed else 0
+
+
+class _CampaignProgress:
+    """A rich progress bar on stderr when it is a terminal; else one plain line per bag."""
+
+    def __init__(self, console, total: int, where: str) -> None:
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        self.console, self.total, self.count = console, total, 0
+        self.live = console.is_terminal
+        self.progress = Progress(TextColumn("{task.description}"), BarColumn(),
+                                 MofNCompleteColumn(), TimeElapsedColumn(),
+                                 TimeRemainingColumn(), console=console, transient=True,
+                                 disable=not self.live)
+        self.task = self.progress.add_task(f"analyzing {total} bags on {where}", total=total)
+        if not self.live:
+            print(f"analyzing {total} bags on {where} ...", file=sys.stderr, flush=True)
+
+    def __enter__(self) -> _CampaignProgress:
+        self.progress.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.progress.__exit__(*exc)
+
+    def done(self, res: BagResult) -> None:
+        self.count += 1
+        what = (f"{res.row.get('samples'):,} samples" if res.status == OK
+                else f"failed: {res.error}")
+        if self.live:
+            self.progress.update(self.task, advance=1,
+                                 description=f"{Path(res.bag.rstrip('/')).name}: {what}")
+        else:
+            print(f"[{self.count}/{self.total}] {res.bag}: {what}", file=sys.stderr, flush=True)
+
+    def status(self, what: str) -> None:
+        if self.live:
+            self.progress.update(self.task, description=what)

@@ -16,8 +16,11 @@ import numpy as np
 
 ESTIMATORS = ("rise", "pi")
 WINDOWS = ("free", "slip", "engaged")
+# estimates.csv columns of INTERFACES.md "Report files", in that order.
 CSV_COLUMNS = ("t", "theta_m", "omega_m", "u", "rise_load", "pi_load", "rise_clutch",
-               "pi_clutch", "truth_load", "truth_clutch")
+               "pi_clutch", "truth_load", "truth_clutch", "fused_load", "fused_clutch",
+               "fused_normal_force", "mu_hat", "kiss_hat", "truth_normal_force", "truth_mu",
+               "truth_kiss")
 
 
 @dataclass
@@ -36,6 +39,16 @@ class EstimateSeries:
     truth_load: np.ndarray | None = None
     truth_clutch: np.ndarray | None = None
     truth_normal_force: np.ndarray | None = None
+    # The fused estimator's outputs and their truth (None: empty CSV fields). mu_hat is
+    # NaN where the contact gate is closed or F̂n < fusion.mu_min_force; kiss_hat and
+    # truth_kiss are the kiss point held at each sample [m of plate travel].
+    fused_load: np.ndarray | None = None
+    fused_clutch: np.ndarray | None = None
+    fused_normal_force: np.ndarray | None = None
+    mu_hat: np.ndarray | None = None
+    kiss_hat: np.ndarray | None = None
+    truth_mu: np.ndarray | None = None
+    truth_kiss: np.ndarray | None = None
 
     def column(self, name: str) -> np.ndarray:
         v = getattr(self, name)
@@ -97,9 +110,9 @@ def settling_time(t: np.ndarray, err: np.ndarray, truth: np.ndarray, tc: float,
                   average_s: float = 0.020) -> float | None:
     """§6 settling time [s after contact]; None if still outside the band at tc + 0.5 s."""
     finite_truth = truth[np.isfinite(truth)]
-    if finite_truth.size == 0 or len(t) < 2:
+    dt = median_step(t)
+    if finite_truth.size == 0 or dt is None:
         return None
-    dt = float(np.median(np.diff(t)))
     ma = moving_average(err, max(1, int(round(average_s / dt))))
     tol = band * abs(float(finite_truth[-1]))
     inside = (t >= tc) & (t <= tc + window_s)
@@ -114,10 +127,26 @@ def settling_time(t: np.ndarray, err: np.ndarray, truth: np.ndarray, tc: float,
     return float(t[bad[-1] + 1] - tc)
 
 
+def median_step(t: np.ndarray) -> float | None:
+    """Median of the increasing steps of ``t`` [s]; None without one (a single sample, or
+    stamps all equal): duplicated stamps must not divide by zero."""
+    if len(t) < 2:
+        return None
+    steps = np.diff(t)
+    steps = steps[np.isfinite(steps) & (steps > 0.0)]
+    return float(np.median(steps)) if steps.size else None
+
+
+def sample_rate(t: np.ndarray) -> float | None:
+    """1 / :func:`median_step` [Hz], or None."""
+    dt = median_step(t)
+    return None if dt is None else 1.0 / dt
+
+
 def compute_metrics(series: EstimateSeries, meta: ReportMeta) -> dict:
     """metrics.json content, exactly the keys of INTERFACES.md."""
     t = np.asarray(series.t, float)
-    rate = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else None
+    rate = sample_rate(t)
     tc = contact_time(series, meta)
     te = meta.t_engaged
     masks = _window_masks(t, tc, te)

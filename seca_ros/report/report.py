@@ -1,4 +1,5 @@
-"""Report files of INTERFACES.md: estimates.csv, estimates.png, metrics.json."""
+"""Report files of INTERFACES.md: estimates.csv (or estimates.parquet), estimates.png,
+metrics.json."""
 
 from __future__ import annotations
 
@@ -8,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 
-from seca_ros.report.csv_format import format_rows
 from seca_ros.report.metrics import (
     CSV_COLUMNS,
     EstimateSeries,
@@ -18,14 +18,47 @@ from seca_ros.report.metrics import (
 )
 
 PLOT_POINTS = 6000   # per line; longer runs are min/max decimated, so no spike is lost
+FORMATS = ("csv", "parquet")
+ESTIMATE_FILES = {"csv": "estimates.csv", "parquet": "estimates.parquet"}
+PYARROW_HINT = ("--format parquet needs pyarrow, which is not installed "
+                "(pip install -c constraints.txt pyarrow)")
+
+
+class ReportFormatError(ValueError):
+    """An output format seca cannot write here (unknown, or pyarrow missing)."""
+
+
+def check_format(fmt: str) -> None:
+    """:class:`ReportFormatError` (one line) unless ``fmt`` can be written here."""
+    if fmt not in FORMATS:
+        raise ReportFormatError(f"--format {fmt!r} is not one of {', '.join(FORMATS)}")
+    if fmt == "parquet":
+        import importlib.util
+
+        if importlib.util.find_spec("pyarrow") is None:
+            raise ReportFormatError(PYARROW_HINT)
 
 
 def write_csv(path: Path, series: EstimateSeries) -> None:
     """One row per sample, 15 significant digits; empty fields where there is no truth."""
+    from seca_ros.report.csv_format import format_rows  # numba: only when a CSV is written
+
     cols = np.column_stack([series.column(c) for c in CSV_COLUMNS])
     with open(path, "wb") as fh:
         fh.write((",".join(CSV_COLUMNS) + "\n").encode())
         fh.write(format_rows(cols))
+
+
+def write_parquet(path: Path, series: EstimateSeries) -> None:
+    """The CSV's columns as float64 Parquet columns (NaN where the CSV field is empty),
+    zstd-compressed: what pandas.read_parquet / polars.read_parquet load directly."""
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        raise ReportFormatError(PYARROW_HINT) from None
+    table = pa.table({c: pa.array(series.column(c), pa.float64()) for c in CSV_COLUMNS})
+    pq.write_table(table, path, compression="zstd")
 
 
 def _decimate(t: np.ndarray, y: np.ndarray, points: int = PLOT_POINTS):
@@ -94,14 +127,18 @@ def write_plot(path: Path, series: EstimateSeries, meta: ReportMeta, title: str)
 
 
 def write_report(out_dir: str | Path, series: EstimateSeries, meta: ReportMeta,
-                 title: str | None = None) -> dict:
-    """Write the three report files into ``out_dir``; returns the metrics."""
+                 title: str | None = None, fmt: str = "csv", metrics: dict | None = None) -> dict:
+    """Write the three report files into ``out_dir`` (estimates in ``fmt``: csv or
+    parquet); returns the metrics (``metrics`` if given, else computed here)."""
+    check_format(fmt)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    metrics = compute_metrics(series, meta)
-    # The CSV formatter runs without the GIL: format it beside the figure.
+    if metrics is None:
+        metrics = compute_metrics(series, meta)
+    writer = write_csv if fmt == "csv" else write_parquet
+    # The CSV formatter (and Arrow's writer) runs without the GIL: write it beside the figure.
     with ThreadPoolExecutor(max_workers=1) as pool:
-        csv_done = pool.submit(write_csv, out / "estimates.csv", series)
+        csv_done = pool.submit(writer, out / ESTIMATE_FILES[fmt], series)
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         write_plot(out / "estimates.png", series, meta,
                    title or f"SECA load- and clutch-torque estimates ({meta.scenario or 'bag'})")

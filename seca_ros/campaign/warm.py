@@ -1,0 +1,26 @@
+"""Imported by the local workers' forkserver before it forks any worker: the analysis
+modules and the compiled kernels (loaded from numba's on-disk cache by one tiny run)
+are then already in every worker, which starts in milliseconds."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from seca_ros.campaign import task  # noqa: F401 - the task function's module, preloaded
+from seca_ros.estimation.bank import EstimatorBank
+from seca_ros.io import session  # noqa: F401 - the bag reader, preloaded
+from seca_ros.params import load_params
+from seca_ros.report import metrics  # noqa: F401
+
+
+def _warm() -> None:
+    n = 8
+    stamps = np.arange(1, n + 1, dtype=np.int64) * 1_000_000
+    zeros = np.zeros(n)
+    EstimatorBank(load_params()).run_batch(stamps, zeros, zeros, zeros)
+
+
+try:
+    _warm()
+except Exception:  # noqa: BLE001,S110 - a bad shipped config shows in the task itself, not here
+    pass
