@@ -21,7 +21,7 @@ $(STAMP): requirements.txt requirements-dev.txt constraints.txt setup.py package
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/seca demo --out out/demo
+	$(VENV)/bin/seca demo --out out/demo --overwrite
 
 simulate: $(STAMP)
 	$(VENV)/bin/seca simulate --out out/simulate

@@ -15,6 +15,7 @@ from seca_ros.cli import CommandError
 from seca_ros.io import can_diag
 from seca_ros.io.can_codec import MotorCodec, MotorFrameDecoder
 from seca_ros.io.can_source import LOG_SUFFIXES, read_log
+from seca_ros.report import outdir
 
 HELP = ("decode a CAN log (candump .log, Vector .asc, .blf) into a bag with "
         "/seca/motor/state")
@@ -38,6 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--params", metavar="FILE", type=Path, default=None,
                         help="parameter file for sensor.encoder_counts and sample_period "
                              "(default: config/seca_params.yaml)")
+    outdir.add_overwrite_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -55,6 +57,10 @@ def run(args: argparse.Namespace) -> int:
     decoder = MotorFrameDecoder(MotorCodec(args.dbc), counts_per_rev=sensor.encoder_counts,
                                 sample_period_s=sensor.sample_period)
     out: Path = args.out if args.out is not None else log.with_name(f"{log.stem}_bag")
+    try:
+        outdir.prepare_bag(out, args.overwrite)   # an existing bag: refused unless --overwrite
+    except outdir.OutputExistsError as exc:
+        raise CommandError(str(exc)) from None
     existed = out.exists()
     try:
         writer = BagWriter(out, compression="zstd")

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import subprocess
 import sys
 import time
@@ -27,6 +26,7 @@ import numpy as np
 from seca_ros import topics as T
 from seca_ros.params import default_params_file, load_params
 from seca_ros.procs import stop_process
+from seca_ros.report import outdir
 from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
 
 HELP = "run plant_sim, observer and recorder as ROS processes and report the live estimates"
@@ -45,6 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="nominal",
                    help=f"scenario name: {', '.join(SCENARIO_NAMES)} (default %(default)s)")
     p.add_argument("--params", default=None, help="parameter file (default: the shipped one)")
+    outdir.add_overwrite_argument(p)
 
 
 def ros_env() -> dict[str, str]:
@@ -167,11 +168,7 @@ def run_processes(out: Path, scenario_name: str, n_samples: int, params_file: Pa
     os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
     log_dir = out / "logs"
     log_dir.mkdir(parents=True, exist_ok=True)
-    bag = out / "bag"
-    if bag.exists():
-        if not ((bag / "metadata.yaml").exists() or any(bag.glob("*.mcap"))):
-            raise DemoError(f"{bag} exists and is not a bag; not overwriting it")
-        shutil.rmtree(bag)
+    bag = out / "bag"     # run() cleared it (outdir.prepare), or refused
     # 4 Hz diagnostics: the demo waits on them (matching, progress, drained)
     common = ["--params-file", str(params_file), "-p", "diagnostics_period_s:=0.25"]
     watch = DiagnosticsWatch()
@@ -235,6 +232,7 @@ def run(args: argparse.Namespace) -> int:
     params = load_params(params_file)                    # ParamError: one line, exit 2
     scenario = get_scenario(args.scenario, params)       # ValueError if unknown
     out = Path(args.out)
+    outdir.prepare(out, args.overwrite, writes_bag=True)
     try:
         run_processes(out, scenario.name, scenario.n_samples, params_file.resolve())
     except DemoError as exc:

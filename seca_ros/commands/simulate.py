@@ -11,6 +11,7 @@ import numpy as np
 from seca_ros.estimation.bank import EstimatorBank
 from seca_ros.estimation.observers import theorem1_check
 from seca_ros.params import load_params
+from seca_ros.report import outdir
 from seca_ros.report.metrics import EstimateSeries, ReportMeta, ramp_lag
 from seca_ros.report.report import write_report
 from seca_ros.report.tables import print_summary
@@ -26,6 +27,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"scenario name: {', '.join(SCENARIO_NAMES)} (default %(default)s)")
     p.add_argument("--params", default=None, help="parameter file (default: the shipped one)")
     p.add_argument("--no-bag", action="store_true", help="do not write bag/")
+    outdir.add_overwrite_argument(p)
 
 
 def simulate(scenario_name: str, params_file: str | None = None):
@@ -43,8 +45,11 @@ def simulate(scenario_name: str, params_file: str | None = None):
 
 def run(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
-    scenario, sim, est, series = simulate(args.scenario, args.params)
     out = Path(args.out)
+    # Checked before the run; with --overwrite a stale bag/ goes even with --no-bag, so a
+    # report never sits beside the bag of another run.
+    outdir.prepare(out, args.overwrite, writes_bag=True)
+    scenario, sim, est, series = simulate(args.scenario, args.params)
     meta = ReportMeta(scenario.name, scenario.t_contact, scenario.t_engaged)
     metrics = write_report(out, series, meta)
     if not args.no_bag:

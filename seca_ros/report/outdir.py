@@ -125,8 +125,8 @@ def prepare_bag(bag: str | Path, overwrite: bool) -> Path:
         raise OutputExistsError(f"--out {bag} is a file, not a bag folder")
     if is_bag_dir(bag):
         if not overwrite:
-            raise OutputExistsError(f"--out {bag} already holds a bag; pass --overwrite to "
-                                    f"replace it (nothing else there is touched)")
+            raise OutputExistsError(f"--out {bag} already exists as a bag; pass --overwrite "
+                                    f"to replace it (nothing else there is touched)")
         remove_bag(bag)
     return bag
 
