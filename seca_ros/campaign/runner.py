@@ -114,7 +114,7 @@ def run_dask(jobs: list[Job], options: BagOptions, scheduler: str,
             fut = client.submit(run_job, job, options, pure=False,
                                 key=f"seca-analyze-{job.index}-{os.getpid()}-{id(jobs)}")
             futures[fut] = job
-        for fut in as_completed(list(futures)):
+        for fut in as_completed(list(futures), loop=client.loop):
             job = futures[fut]
             try:
                 res = fut.result()

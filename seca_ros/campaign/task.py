@@ -286,9 +286,10 @@ def find_bags(paths: list[str | Path]) -> list[str]:
 
     A path that is a file is a bag (a non-MCAP file fails when read, with its reason); a
     directory with ``metadata.yaml`` is a bag; a directory without it whose ``.mcap``
-    files share one stem (``<stem>_<n>.mcap``, a recorder that died) is a bag; any other
-    directory is searched for bags (sorted by name). A path that does not exist, or a
-    directory holding no bag, stays in the list as itself so its row says why.
+    files share one stem (``<stem>_<n>.mcap``, a recorder that died, or the folder's own
+    name) is a bag; any other directory is searched for bags (sorted by name, hidden
+    entries skipped). A path that does not exist, or a directory holding no bag, stays in
+    the list as itself so its row says why.
     """
     found: list[str] = []
     for given in paths:
@@ -309,10 +310,16 @@ def find_bags(paths: list[str | Path]) -> list[str]:
 
 
 def _is_one_bag(d: Path) -> bool:
+    """metadata.yaml, or split files of one stem (``<stem>_<n>.mcap``, as a recorder names
+    them): a lone ``notes.mcap`` beside other bags is a bag of its own, not the folder."""
     if (d / "metadata.yaml").is_file():
         return True
-    stems = {_split_stem(f.stem) for f in d.glob("*.mcap") if f.is_file()}
-    return len(stems) == 1
+    files = [f for f in d.glob("*.mcap") if f.is_file()]
+    stems = {_split_stem(f.stem) for f in files}
+    if len(stems) != 1:
+        return False
+    split = all(_split_stem(f.stem) != f.stem for f in files)
+    return split or stems == {d.name}
 
 
 def _split_stem(stem: str) -> str:
