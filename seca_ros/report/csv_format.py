@@ -6,10 +6,15 @@ with 15 significant digits, positional where that is short (``0.00123``,
 ``199.5``), scientific otherwise (``-1.23456789012345e-7``),
 enough to keep 1e-12 comparisons meaningful; NaN becomes an empty field (no
 truth); ``±inf`` is written as ``inf``/``-inf``; exact zeros as ``0``. The kernel
-releases the GIL, so the report renders its figure while the CSV is formatted.
+releases the GIL: :func:`write_columns` formats blocks of rows on a few threads while
+the report renders its figure, and writes them in order.
 """
 
 from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import numpy as np
 from numba import njit
@@ -18,10 +23,24 @@ _DIGITS = 15                       # significant digits
 _WIDTH = _DIGITS + 26              # sign, up to 20 leading zeros or 'e-308', ','
 # Correctly rounded powers of ten (a table: pow() per value would cost as much as the rest).
 _POW10 = np.array([float(f"1e{k}") for k in range(309)])
+# "00".."99": two digits per division (half the divisions of one digit at a time).
+_PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), np.uint8).copy()
+BLOCK_ROWS = 32_768                # rows per formatting task
+# 10**k for k in [-_P10_OFF, 310): the exponent test of a normal double
+_P10_OFF = 330
+_P10 = np.array([float(f"1e{k}") for k in range(-_P10_OFF, 310)])
+# unsigned constants: numba turns uint64 (op) int64 into float64
+_U1, _U2, _U10, _U100 = np.uint64(1), np.uint64(2), np.uint64(10), np.uint64(100)
+_U52, _U7FF = np.uint64(52), np.uint64(0x7FF)
+_E8 = np.uint64(100_000_000)
+_TOP = np.uint64(10 ** _DIGITS)
+_TOP_10 = np.uint64(10 ** (_DIGITS - 1))
 
 
-@njit(cache=True, nogil=True)
-def _emit(buf: np.ndarray, pos: int, x: float, digits: np.ndarray, pow10: np.ndarray) -> int:
+
+@njit(cache=True, nogil=True, inline="always")
+def _emit(buf: np.ndarray, pos: int, x: float, xbits: np.uint64, digits: np.ndarray,
+          pow10: np.ndarray, pairs: np.ndarray) -> int:
     if np.isnan(x):
         return pos
     if x < 0.0:
@@ -34,7 +53,14 @@ def _emit(buf: np.ndarray, pos: int, x: float, digits: np.ndarray, pow10: np.nda
     if x == 0.0:
         buf[pos] = 48
         return pos + 1
-    e = int(np.floor(np.log10(x)))
+    # decimal exponent from the binary one (a table lookup, not log10: 2-10x cheaper)
+    e2 = np.int64((xbits >> _U52) & _U7FF)
+    if e2 == 0:                                         # subnormal
+        e = int(np.floor(np.log10(x)))
+    else:
+        e = ((e2 - 1023) * 78913) >> 18                 # floor((e2 - 1023) log10 2)
+        if x >= _P10[e + 1 + _P10_OFF]:
+            e += 1
     scale = _DIGITS - 1 - e
     # x * 10**scale, in two steps so neither factor overflows for tiny/huge x
     if scale >= 0:
@@ -43,17 +69,29 @@ def _emit(buf: np.ndarray, pos: int, x: float, digits: np.ndarray, pow10: np.nda
             m *= pow10[scale - 300]
     else:
         m = x / pow10[-scale]
-    mi = np.int64(np.rint(m))
-    top = np.int64(10) ** _DIGITS
-    if mi >= top:                                       # rounding carried: 9.99.. -> 10.0
-        mi = mi // 10
+    mi = np.uint64(np.rint(m))
+    if mi >= _TOP:                                      # rounding carried: 9.99.. -> 10.0
+        mi = mi // _U10
         e += 1
-    elif mi < top // 10:                                # log10 rounded up
-        mi = np.int64(np.rint(m * 10.0))
+    elif mi < _TOP_10:                                  # exponent one too high
+        mi = np.uint64(np.rint(m * 10.0))
         e -= 1
-    for i in range(_DIGITS - 1, -1, -1):
-        digits[i] = 48 + mi % 10
-        mi //= 10
+    # 15 digits = 7 + 8, two at a time; unsigned: signed // and % cost 2-4x more here
+    hi = mi // _E8
+    lo = mi - hi * _E8
+    for j in range(4):
+        q = lo // _U100
+        r = (lo - q * _U100) * _U2
+        digits[13 - 2 * j] = pairs[r]
+        digits[14 - 2 * j] = pairs[r + _U1]
+        lo = q
+    for j in range(3):
+        q = hi // _U100
+        r = (hi - q * _U100) * _U2
+        digits[5 - 2 * j] = pairs[r]
+        digits[6 - 2 * j] = pairs[r + _U1]
+        hi = q
+    digits[0] = pairs[hi * _U2 + _U1]                   # "0d": its second character
     last = _DIGITS - 1
     while last > 0 and digits[last] == 48:              # trailing zeros off
         last -= 1
@@ -105,24 +143,61 @@ def _emit(buf: np.ndarray, pos: int, x: float, digits: np.ndarray, pow10: np.nda
 
 
 @njit(cache=True, nogil=True)
-def _format(data: np.ndarray, buf: np.ndarray, pow10: np.ndarray) -> int:
+def _format_block(cols: np.ndarray, r0: int, r1: int, buf: np.ndarray, pow10: np.ndarray,
+                  pairs: np.ndarray) -> int:
+    """Rows r0..r1-1 of ``cols`` (one row per *column*: cols[c, r]) as CSV lines."""
     digits = np.empty(_DIGITS, np.uint8)
+    bits = cols.view(np.uint64)
     pos = 0
-    n, m = data.shape
-    for r in range(n):
+    m = cols.shape[0]
+    for r in range(r0, r1):
         for c in range(m):
             if c:
                 buf[pos] = 44                           # ','
                 pos += 1
-            pos = _emit(buf, pos, data[r, c], digits, pow10)
+            pos = _emit(buf, pos, cols[c, r], bits[c, r], digits, pow10, pairs)
         buf[pos] = 10                                   # '\n'
         pos += 1
     return pos
 
 
+def _block(cols: np.ndarray, r0: int, r1: int) -> memoryview:
+    buf = np.empty((r1 - r0) * (cols.shape[0] * _WIDTH + 1) + 16, np.uint8)
+    end = _format_block(cols, r0, r1, buf, _POW10, _PAIRS)
+    return memoryview(buf[:end])
+
+
 def format_rows(data: np.ndarray) -> bytes:
-    """CSV body (no header) of a 2-D float array."""
-    data = np.ascontiguousarray(data, dtype=np.float64)
-    buf = np.empty(data.size * _WIDTH + data.shape[0] + 16, np.uint8)
-    end = _format(data, buf, _POW10)
-    return buf[:end].tobytes()
+    """CSV body (no header) of a 2-D float array (one row per line)."""
+    cols = np.ascontiguousarray(np.asarray(data, dtype=np.float64).T)
+    return bytes(_block(cols, 0, cols.shape[1])) if cols.shape[1] else b""
+
+
+def write_columns(path: str | Path, header: str, cols: np.ndarray,
+                  threads: int | None = None) -> int:
+    """Write ``header`` and the CSV lines of ``cols`` (cols[c, r]: one array per column)
+    to ``path``, formatting blocks of rows on ``threads`` threads (default: the cores,
+    at most 4) and writing them in order; returns the bytes written."""
+    cols = np.ascontiguousarray(cols, dtype=np.float64)
+    n = cols.shape[1]
+    threads = threads or min(4, os.cpu_count() or 1)
+    starts = list(range(0, n, BLOCK_ROWS))
+    written = 0
+    with open(path, "wb") as fh:
+        written += fh.write(header.encode())
+        if threads <= 1 or len(starts) <= 1:
+            for r0 in starts:
+                written += fh.write(_block(cols, r0, min(n, r0 + BLOCK_ROWS)))
+            return written
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            # A few blocks ahead of the writer: bounded memory, the cores kept busy.
+            ahead = 2 * threads
+            futures = [pool.submit(_block, cols, r0, min(n, r0 + BLOCK_ROWS))
+                       for r0 in starts[:ahead]]
+            for i in range(len(starts)):
+                if i + ahead < len(starts):
+                    r0 = starts[i + ahead]
+                    futures.append(pool.submit(_block, cols, r0, min(n, r0 + BLOCK_ROWS)))
+                written += fh.write(futures[i].result())
+                futures[i] = None
+    return written

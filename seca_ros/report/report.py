@@ -41,12 +41,13 @@ def check_format(fmt: str) -> None:
 
 def write_csv(path: Path, series: EstimateSeries) -> None:
     """One row per sample, 15 significant digits; empty fields where there is no truth."""
-    from seca_ros.report.csv_format import format_rows  # numba: only when a CSV is written
+    from seca_ros.report.csv_format import write_columns  # numba: only when a CSV is written
 
-    cols = np.column_stack([series.column(c) for c in CSV_COLUMNS])
-    with open(path, "wb") as fh:
-        fh.write((",".join(CSV_COLUMNS) + "\n").encode())
-        fh.write(format_rows(cols))
+    # one contiguous row per column (a row-major stack would be written with strides)
+    cols = np.empty((len(CSV_COLUMNS), len(series.t)))
+    for i, c in enumerate(CSV_COLUMNS):
+        cols[i] = series.column(c)
+    write_columns(path, ",".join(CSV_COLUMNS) + "\n", cols)
 
 
 def write_parquet(path: Path, series: EstimateSeries) -> None:
@@ -82,13 +83,16 @@ def _decimate(t: np.ndarray, y: np.ndarray, points: int = PLOT_POINTS):
 
 def write_plot(path: Path, series: EstimateSeries, meta: ReportMeta, title: str) -> None:
     """The paper's Fig. 2 side by side: load torque, its error, clutch torque."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # Figure + Agg canvas, not pyplot: no figure manager, no backend switch, less to import.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     t = np.asarray(series.t)
-    fig, axes = plt.subplots(1, 3, figsize=(17, 4.8), constrained_layout=True)
+    fig = Figure(figsize=(17, 4.8))
+    FigureCanvasAgg(fig)
+    # Fixed margins: constrained layout measured every text twice (a third of the time).
+    fig.subplots_adjust(left=0.045, right=0.99, bottom=0.11, top=0.88, wspace=0.2)
+    axes = fig.subplots(1, 3)
     colors = {"rise": "tab:red", "pi": "tab:blue", "truth": "black"}
     panels = (("load torque $\\tau_L$ [N m]", "load"), ("clutch torque $T_c$ [N m]", "clutch"))
     ax_load, ax_err, ax_clutch = axes
@@ -122,8 +126,8 @@ def write_plot(path: Path, series: EstimateSeries, meta: ReportMeta, title: str)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(loc="best", fontsize=8)
     fig.suptitle(title)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    # zlib level 1: the plot's flat colours compress almost as well, in a third of the time
+    fig.savefig(path, dpi=110, pil_kwargs={"compress_level": 1})
 
 
 def write_report(out_dir: str | Path, series: EstimateSeries, meta: ReportMeta,
