@@ -193,19 +193,21 @@ def _summary_lines(run, est, topic: str) -> list[str]:
 
 def analyze_bag(path: str | Path, options: BagOptions, report_dir: str | Path | None = None,
                 title: str | None = None, label: str | None = None,
-                progress=None) -> BagResult:
+                progress=None, figure=None) -> BagResult:
     """The whole per-bag work of ``seca analyze``.
 
     ``label`` is the bag as the user named it (the ``bag`` column; default ``path``);
     ``report_dir``: write the per-bag report files there (None: metrics only);
-    ``progress``: a callable(description) told of each stage. With
+    ``progress``: a callable(description) told of each stage; ``figure``: a started
+    :class:`~seca_ros.report.background.BackgroundFigure` to render the figure in
+    (the caller waits for it). With
     ``options.keep_going`` any failure becomes a ``failed`` result with the one-line
     message; otherwise it is raised, so the CLI tells bad input from a bug.
     """
     label = str(path) if label is None else label
     worker = {"pid": os.getpid(), "rclpy": "rclpy" in sys.modules}
     try:
-        result = _analyze(Path(path), options, report_dir, title, label, progress)
+        result = _analyze(Path(path), options, report_dir, title, label, progress, figure)
     except Exception as exc:  # noqa: BLE001 - campaign: the bag's row says why, the rest goes on
         if not options.keep_going:
             raise
@@ -230,7 +232,8 @@ def _is_bag_error(exc: BaseException) -> bool:
     return isinstance(exc, BagError)
 
 
-def _analyze(path: Path, options: BagOptions, report_dir, title, label, progress) -> BagResult:
+def _analyze(path: Path, options: BagOptions, report_dir, title, label, progress,
+             figure) -> BagResult:
     from seca_ros.estimation.bank import EstimatorBank
     from seca_ros.io.session import read_run
     from seca_ros.params import load_params
@@ -269,7 +272,7 @@ def _analyze(path: Path, options: BagOptions, report_dir, title, label, progress
 
         tell("writing report")
         write_report(report_dir, series, meta, title=title or f"seca analyze {path.name}",
-                     fmt=options.fmt, metrics=metrics)
+                     fmt=options.fmt, metrics=metrics, figure=figure)
     timings["report_s"] = time.perf_counter() - t2
     start = int(run.stamps_ns[0])
     duration = (int(run.stamps_ns[-1]) - start) * 1e-9

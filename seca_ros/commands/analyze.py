@@ -75,15 +75,30 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: float) -> int:
+    from seca_ros.report.background import BackgroundFigure
+
+    out = Path(args.out) if args.out else Path(bag.rstrip("/") + "_analysis")
+    outdir.prepare(out, args.overwrite)
+    # matplotlib in a forked child while this process reads and estimates (before any
+    # thread: the progress bar's starts below)
+    figure = BackgroundFigure().start()
+    try:
+        return _single_run(bag, out, args, options, t_start, figure)
+    finally:
+        figure.wait()
+
+
+def _single_run(bag: str, out: Path, args: argparse.Namespace, options: BagOptions,
+                t_start: float, figure) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from seca_ros.campaign.task import analyze_bag
+    from seca_ros.commands.startup import load_numba
     from seca_ros.report.report import ESTIMATE_FILES
     from seca_ros.report.tables import print_summary
 
-    out = Path(args.out) if args.out else Path(bag.rstrip("/") + "_analysis")
-    outdir.prepare(out, args.overwrite)
+    load_numba()
     err = Console(stderr=True)
     show = err.is_terminal
     progress = Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
@@ -101,8 +116,9 @@ def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: fl
                 print(f"analyzing {what.split()[1]} samples ...", file=sys.stderr)
 
         res = analyze_bag(bag, options, report_dir=out, label=bag, progress=tell,
-                          title=f"seca analyze {Path(bag.rstrip('/')).name}")
+                          title=f"seca analyze {Path(bag.rstrip('/')).name}", figure=figure)
         progress.update(task, completed=3)
+    figure.wait()                 # estimates.png is complete before the summary says so
     for w in res.warnings:
         print(f"seca: warning: {w}", file=sys.stderr)
     n = res.metrics["samples"]

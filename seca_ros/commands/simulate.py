@@ -8,15 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from seca_ros.estimation.bank import EstimatorBank
-from seca_ros.estimation.observers import theorem1_check
 from seca_ros.params import load_params
 from seca_ros.report import outdir
-from seca_ros.report.metrics import EstimateSeries, ReportMeta, ramp_lag
-from seca_ros.report.report import write_report
-from seca_ros.report.tables import print_summary
-from seca_ros.scenario.rig import run_scenario
 from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
+
+# numba (plant, estimators, CSV) and matplotlib are imported inside run(): after the
+# figure's process has forked, so it imports matplotlib while this one imports numba.
 
 HELP = "run a scenario on the embedded simulator without ROS and write the report files"
 
@@ -32,6 +29,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def simulate(scenario_name: str, params_file: str | None = None):
     """Run a scenario and both observers; returns (scenario, run, batch, series)."""
+    from seca_ros.estimation.bank import EstimatorBank
+    from seca_ros.report.metrics import EstimateSeries
+    from seca_ros.scenario.rig import run_scenario
+
     params = load_params(params_file)
     scenario = get_scenario(scenario_name, params)
     run = run_scenario(scenario)
@@ -49,15 +50,30 @@ def run(args: argparse.Namespace) -> int:
     # Checked before the run; with --overwrite a stale bag/ goes even with --no-bag, so a
     # report never sits beside the bag of another run.
     outdir.prepare(out, args.overwrite, writes_bag=True)
-    scenario, sim, est, series = simulate(args.scenario, args.params)
-    meta = ReportMeta(scenario.name, scenario.t_contact, scenario.t_engaged)
-    metrics = write_report(out, series, meta)
-    if not args.no_bag:
-        from seca_ros.io.session import write_run_bag
+    get_scenario(args.scenario, load_params(args.params))   # bad input: before any work
+    from seca_ros.report.background import BackgroundFigure
 
-        # Stamps t0 + k Ts on the wall clock, as plant_sim stamps them live.
-        t0_ns = (time.time_ns() // 1_000_000) * 1_000_000
-        write_run_bag(out / "bag", sim.stamps_ns + t0_ns, sim, est)
+    figure = BackgroundFigure().start()
+    try:
+        from seca_ros.commands.startup import load_numba
+
+        load_numba()
+        from seca_ros.estimation.observers import theorem1_check
+        from seca_ros.report.metrics import ReportMeta, ramp_lag
+        from seca_ros.report.report import write_report
+        from seca_ros.report.tables import print_summary
+
+        scenario, sim, est, series = simulate(args.scenario, args.params)
+        meta = ReportMeta(scenario.name, scenario.t_contact, scenario.t_engaged)
+        metrics = write_report(out, series, meta, figure=figure)
+        if not args.no_bag:
+            from seca_ros.io.session import write_run_bag
+
+            # Stamps t0 + k Ts on the wall clock, as plant_sim stamps them live.
+            t0_ns = (time.time_ns() // 1_000_000) * 1_000_000
+            write_run_bag(out / "bag", sim.stamps_ns + t0_ns, sim, est)
+    finally:
+        figure.wait()
     th1 = theorem1_check(sim.t, sim.tau_load, scenario.nominal_params.plant,
                          scenario.nominal_params.observer.rise_k1,
                          scenario.nominal_params.observer.rise_alpha)

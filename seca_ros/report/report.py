@@ -81,70 +81,100 @@ def _decimate(t: np.ndarray, y: np.ndarray, points: int = PLOT_POINTS):
     return ti, yi
 
 
-def write_plot(path: Path, series: EstimateSeries, meta: ReportMeta, title: str) -> None:
+def plot_data(series: EstimateSeries, meta: ReportMeta, title: str) -> dict:
+    """What the figure draws, min/max decimated to what a screen shows: every line has at
+    most PLOT_POINTS points, whatever the run's length (plain arrays: cheap to send to
+    the process that renders it)."""
+    t = np.asarray(series.t)
+    truth = series.has_truth
+    lines: dict[str, list] = {"load": [], "error": [], "clutch": []}
+    for key in ("load", "clutch"):
+        if truth:
+            lines[key].append(("truth", "truth", *_decimate(t, series.column(f"truth_{key}"))))
+        for est in ("rise", "pi"):
+            lines[key].append((est, est.upper(), *_decimate(t, series.column(f"{est}_{key}"))))
+    if truth:
+        for est in ("rise", "pi"):
+            err = series.column(f"{est}_load") - series.column("truth_load")
+            lines["error"].append((est, f"{est.upper()} − truth", *_decimate(t, err)))
+    return {"title": title, "truth": truth, "lines": lines,
+            "marks": [(x, name) for x, name in ((contact_time(series, meta), "contact"),
+                                                (meta.t_engaged, "engaged")) if x is not None]}
+
+
+def render_plot(path: Path, data: dict) -> None:
     """The paper's Fig. 2 side by side: load torque, its error, clutch torque."""
     # Figure + Agg canvas, not pyplot: no figure manager, no backend switch, less to import.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    t = np.asarray(series.t)
     fig = Figure(figsize=(17, 4.8))
     FigureCanvasAgg(fig)
     # Fixed margins: constrained layout measured every text twice (a third of the time).
     fig.subplots_adjust(left=0.045, right=0.99, bottom=0.11, top=0.88, wspace=0.2)
     axes = fig.subplots(1, 3)
     colors = {"rise": "tab:red", "pi": "tab:blue", "truth": "black"}
-    panels = (("load torque $\\tau_L$ [N m]", "load"), ("clutch torque $T_c$ [N m]", "clutch"))
     ax_load, ax_err, ax_clutch = axes
-    for ax, (label, key) in zip((ax_load, ax_clutch), panels, strict=True):
-        if series.has_truth:
-            ax.plot(*_decimate(t, series.column(f"truth_{key}")), "--", color=colors["truth"],
-                    lw=1.6, label="truth")
-        for est in ("rise", "pi"):
-            ax.plot(*_decimate(t, series.column(f"{est}_{key}")), "-", color=colors[est],
-                    lw=1.0, label=est.upper())
+    for ax, key, label in ((ax_load, "load", "load torque $\\tau_L$ [N m]"),
+                           (ax_clutch, "clutch", "clutch torque $T_c$ [N m]")):
+        for who, name, x, y in data["lines"][key]:
+            if who == "truth":
+                ax.plot(x, y, "--", color=colors["truth"], lw=1.6, label=name)
+            else:
+                ax.plot(x, y, "-", color=colors[who], lw=1.0, label=name)
         ax.set_ylabel(label)
-    if series.has_truth:
-        for est in ("rise", "pi"):
-            err = series.column(f"{est}_load") - series.column("truth_load")
-            ax_err.plot(*_decimate(t, err), "-", color=colors[est], lw=0.9,
-                        label=f"{est.upper()} − truth")
+    if data["truth"]:
+        for who, name, x, y in data["lines"]["error"]:
+            ax_err.plot(x, y, "-", color=colors[who], lw=0.9, label=name)
         ax_err.axhline(0.0, color="black", lw=0.6)
     else:
         ax_err.text(0.5, 0.5, "no truth in this run", ha="center", va="center",
                     transform=ax_err.transAxes)
     ax_err.set_ylabel("load-torque error [N m]")
-    tc, te = contact_time(series, meta), meta.t_engaged
     for ax in axes:
-        for x, name in ((tc, "contact"), (te, "engaged")):
-            if x is not None:
-                ax.axvline(x, color="0.5", lw=0.8, ls=":")
-                ax.text(x, 1.0, f" {name}", transform=ax.get_xaxis_transform(), fontsize=8,
-                        va="top", color="0.35")
+        for x, name in data["marks"]:
+            ax.axvline(x, color="0.5", lw=0.8, ls=":")
+            ax.text(x, 1.0, f" {name}", transform=ax.get_xaxis_transform(), fontsize=8,
+                    va="top", color="0.35")
         ax.set_xlabel("time [s]")
         ax.grid(True, alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(loc="best", fontsize=8)
-    fig.suptitle(title)
+    fig.suptitle(data["title"])
     # zlib level 1: the plot's flat colours compress almost as well, in a third of the time
     fig.savefig(path, dpi=110, pil_kwargs={"compress_level": 1})
 
 
+def write_plot(path: Path, series: EstimateSeries, meta: ReportMeta, title: str) -> None:
+    """estimates.png, rendered here."""
+    render_plot(path, plot_data(series, meta, title))
+
+
 def write_report(out_dir: str | Path, series: EstimateSeries, meta: ReportMeta,
-                 title: str | None = None, fmt: str = "csv", metrics: dict | None = None) -> dict:
+                 title: str | None = None, fmt: str = "csv", metrics: dict | None = None,
+                 figure=None) -> dict:
     """Write the three report files into ``out_dir`` (estimates in ``fmt``: csv or
-    parquet); returns the metrics (``metrics`` if given, else computed here)."""
+    parquet); returns the metrics (``metrics`` if given, else computed here).
+
+    ``figure``: a started :class:`seca_ros.report.background.BackgroundFigure`: the
+    figure is rendered there, and the caller calls its ``wait()``; else here."""
     check_format(fmt)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if metrics is None:
         metrics = compute_metrics(series, meta)
     writer = write_csv if fmt == "csv" else write_parquet
+    data = plot_data(series, meta, title or f"SECA load- and clutch-torque estimates "
+                                             f"({meta.scenario or 'bag'})")
+    if figure is not None and figure.render(out / "estimates.png", data):
+        # the figure renders in its own process meanwhile; the caller waits for it
+        writer(out / ESTIMATE_FILES[fmt], series)
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        return metrics
     # The CSV formatter (and Arrow's writer) runs without the GIL: write it beside the figure.
     with ThreadPoolExecutor(max_workers=1) as pool:
         csv_done = pool.submit(writer, out / ESTIMATE_FILES[fmt], series)
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        write_plot(out / "estimates.png", series, meta,
-                   title or f"SECA load- and clutch-torque estimates ({meta.scenario or 'bag'})")
+        render_plot(out / "estimates.png", data)
         csv_done.result()
     return metrics

@@ -1,0 +1,98 @@
+"""estimates.png rendered by a forked child while this process does the numerics.
+
+Importing matplotlib and rendering the figure cost about as much as everything else of a
+short ``seca simulate`` or ``seca analyze``, and all of it is single-threaded Python. A
+child forked at the start of the command (before numba or any thread exists, so the fork
+is cheap and safe) imports matplotlib on the second core while the parent imports numba,
+simulates and estimates; it then receives the decimated lines (a few hundred kB) over a
+pipe and renders them. Where ``fork`` is not available, or the child fails, the parent
+renders the figure itself, so the report never depends on it.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import sys
+import threading
+from pathlib import Path
+
+
+class BackgroundFigure:
+    """``start()`` early; ``render(path, data)`` once the data is there; ``wait()``."""
+
+    def __init__(self) -> None:
+        self.pid: int | None = None
+        self._w: int | None = None
+        self._pending: tuple[Path, dict] | None = None
+
+    def start(self) -> BackgroundFigure:
+        # fork only from a single-threaded process: a lock held by another thread would
+        # stay locked in the child forever
+        if not hasattr(os, "fork") or threading.active_count() > 1:
+            return self
+        r, w = os.pipe()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:                                   # the child: never returns
+            os.close(w)
+            _child(r)
+        os.close(r)
+        self.pid, self._w = pid, w
+        return self
+
+    def render(self, path: Path, data: dict) -> bool:
+        """Hand the figure to the child; False if there is none (render it yourself)."""
+        if self._w is None:
+            return False
+        payload = pickle.dumps((str(path), data), protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            with os.fdopen(self._w, "wb") as fh:
+                fh.write(payload)
+        except OSError:
+            self._w = None
+            return False
+        self._w = None
+        self._pending = (Path(path), data)
+        return True
+
+    def wait(self) -> None:
+        """Wait for the child; if it failed, render the figure here after all."""
+        if self._w is not None:                        # never used: let the child go
+            os.close(self._w)
+            self._w = None
+        if self.pid is None:
+            return
+        _pid, status = os.waitpid(self.pid, 0)
+        self.pid = None
+        pending, self._pending = self._pending, None
+        if pending is not None and os.waitstatus_to_exitcode(status) != 0:
+            from seca_ros.report.report import render_plot
+
+            render_plot(*pending)
+
+
+def _child(r: int) -> None:
+    code = 1
+    try:
+        # nothing of the child's may reach the user, nor hold their pipes open
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        # the child's whole point: matplotlib imported while the parent computes
+        from matplotlib import figure  # noqa: F401
+        from matplotlib.backends import backend_agg  # noqa: F401
+
+        from seca_ros.report.report import render_plot
+
+        with os.fdopen(r, "rb") as fh:
+            payload = fh.read()
+        if payload:                                    # empty: the parent needs no figure
+            path, data = pickle.loads(payload)
+            render_plot(Path(path), data)
+        code = 0
+    except BaseException:  # noqa: BLE001 - the parent renders it instead
+        code = 1
+    finally:
+        os._exit(code)
