@@ -1,10 +1,13 @@
-"""`seca analyze` end to end (MCAP read, CDR decode, both observers, report) on a
-synthetic 10-minute 1 kHz bag (600,000 motor-state samples: the nominal run
-repeated), median of three runs, with the share of each stage. The command is
-run in a fresh process each time (`python -m seca_ros.cli analyze`), so the
-figure includes start-up, imports and the numba cache load.
+"""`seca analyze` end to end (MCAP read, CDR decode, the observers, report: the
+18-column estimates.csv, estimates.png, metrics.json) on a synthetic 10-minute 1 kHz
+bag (600,000 motor-state samples: the nominal run repeated), median of three runs,
+with the share of each stage. The command is run in a fresh process each time
+(`python -m seca_ros.cli analyze`), so the figure includes start-up, imports and the
+numba cache load. The figure renders in a child process beside the numerics, so the
+report stage is the CSV and metrics; what the figure adds shows in the wall time.
+`--format parquet` times the Parquet output instead of the CSV.
 
-    .venv/bin/python bench/bench_analyze.py [--minutes 10]
+    .venv/bin/python bench/bench_analyze.py [--minutes 10] [--format csv|parquet]
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--format", default="csv", choices=("csv", "parquet"))
     args = ap.parse_args()
     run = run_scenario(get_scenario("nominal", load_params()))
     n = int(args.minutes * 60_000)
@@ -54,7 +58,8 @@ def main() -> None:
         for i in range(args.runs):
             t0 = time.perf_counter()
             r = subprocess.run([sys.executable, "-m", "seca_ros.cli", "analyze", str(bag),
-                                "--out", str(Path(tmp) / f"rep{i}")], capture_output=True,
+                                "--out", str(Path(tmp) / f"rep{i}"), "--format", args.format],
+                               capture_output=True,
                                text=True, timeout=600)
             walls.append(time.perf_counter() - t0)
             if r.returncode != 0:
@@ -64,11 +69,12 @@ def main() -> None:
             stages.append(tuple(float(x) for x in m.groups()))
         w = statistics.median(walls)
         rd, es, rp = (statistics.median(s[i] for s in stages) for i in range(3))
-        print(f"seca analyze, median of {args.runs} fresh processes: {w:.2f} s -> "
+        print(f"seca analyze ({args.format}), median of {args.runs} fresh processes: {w:.2f} s -> "
               f"{n / w:,.0f} samples/s end to end")
         print(f"  stages (median): read+decode {rd:.2f} s ({rd / w:.0%}), estimate {es:.3f} s "
-              f"({es / w:.0%}), report (CSV+PNG+JSON) {rp:.2f} s ({rp / w:.0%}), "
-              f"start-up and imports {w - rd - es - rp:.2f} s ({(w - rd - es - rp) / w:.0%})")
+              f"({es / w:.0%}), report ({args.format}+JSON; the PNG beside it) {rp:.2f} s "
+              f"({rp / w:.0%}), start-up, imports, figure wait {w - rd - es - rp:.2f} s "
+              f"({(w - rd - es - rp) / w:.0%})")
         print(f"  without start-up: {n / (rd + es + rp):,.0f} samples/s; read+decode alone "
               f"{n / rd:,.0f} samples/s, estimation alone {n / es:,.0f} samples/s")
 
