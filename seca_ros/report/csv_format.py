@@ -25,7 +25,7 @@ _WIDTH = _DIGITS + 26              # sign, up to 20 leading zeros or 'e-308', ',
 _POW10 = np.array([float(f"1e{k}") for k in range(309)])
 # "00".."99": two digits per division (half the divisions of one digit at a time).
 _PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), np.uint8).copy()
-BLOCK_ROWS = 32_768                # rows per formatting task
+BLOCK_ROWS = 8_192                 # rows per formatting task (its scratch fits a cache)
 # 10**k for k in [-_P10_OFF, 310): the exponent test of a normal double
 _P10_OFF = 330
 _P10 = np.array([float(f"1e{k}") for k in range(-_P10_OFF, 310)])
@@ -38,124 +38,152 @@ _TOP_10 = np.uint64(10 ** (_DIGITS - 1))
 
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _emit(buf: np.ndarray, pos: int, x: float, xbits: np.uint64, digits: np.ndarray,
-          pow10: np.ndarray, pairs: np.ndarray) -> int:
-    if np.isnan(x):
-        return pos
-    if x < 0.0:
-        buf[pos] = 45                                   # '-'
-        pos += 1
-        x = -x
-    if np.isinf(x):
-        buf[pos], buf[pos + 1], buf[pos + 2] = 105, 110, 102   # 'inf'
-        return pos + 3
-    if x == 0.0:
-        buf[pos] = 48
-        return pos + 1
-    # decimal exponent from the binary one (a table lookup, not log10: 2-10x cheaper)
-    e2 = np.int64((xbits >> _U52) & _U7FF)
-    if e2 == 0:                                         # subnormal
-        e = int(np.floor(np.log10(x)))
-    else:
-        e = ((e2 - 1023) * 78913) >> 18                 # floor((e2 - 1023) log10 2)
-        if x >= _P10[e + 1 + _P10_OFF]:
-            e += 1
-    scale = _DIGITS - 1 - e
-    # x * 10**scale, in two steps so neither factor overflows for tiny/huge x
-    if scale >= 0:
-        m = x * pow10[min(scale, 300)]
-        if scale > 300:
-            m *= pow10[scale - 300]
-    else:
-        m = x / pow10[-scale]
-    mi = np.uint64(np.rint(m))
-    if mi >= _TOP:                                      # rounding carried: 9.99.. -> 10.0
-        mi = mi // _U10
-        e += 1
-    elif mi < _TOP_10:                                  # exponent one too high
-        mi = np.uint64(np.rint(m * 10.0))
-        e -= 1
-    # 15 digits = 7 + 8, two at a time; unsigned: signed // and % cost 2-4x more here
-    hi = mi // _E8
-    lo = mi - hi * _E8
-    for j in range(4):
-        q = lo // _U100
-        r = (lo - q * _U100) * _U2
-        digits[13 - 2 * j] = pairs[r]
-        digits[14 - 2 * j] = pairs[r + _U1]
-        lo = q
-    for j in range(3):
-        q = hi // _U100
-        r = (hi - q * _U100) * _U2
-        digits[5 - 2 * j] = pairs[r]
-        digits[6 - 2 * j] = pairs[r + _U1]
-        hi = q
-    digits[0] = pairs[hi * _U2 + _U1]                   # "0d": its second character
-    last = _DIGITS - 1
-    while last > 0 and digits[last] == 48:              # trailing zeros off
-        last -= 1
-    if -5 <= e < _DIGITS:                               # positional: 0.00123, 199.5
-        if e < 0:
-            buf[pos] = 48
-            buf[pos + 1] = 46
-            pos += 2
-            for _ in range(-e - 1):
-                buf[pos] = 48
-                pos += 1
-            for i in range(last + 1):
-                buf[pos] = digits[i]
-                pos += 1
-        else:
-            for i in range(e + 1):
-                buf[pos] = digits[i]
-                pos += 1
-            if last > e:
-                buf[pos] = 46
-                pos += 1
-                for i in range(e + 1, last + 1):
-                    buf[pos] = digits[i]
-                    pos += 1
-        return pos
-    buf[pos] = digits[0]                                # scientific: 1.5e-07
-    pos += 1
-    if last > 0:
-        buf[pos] = 46                                   # '.'
-        pos += 1
-        for i in range(1, last + 1):
-            buf[pos] = digits[i]
-            pos += 1
-    buf[pos] = 101                                      # 'e'
-    pos += 1
-    if e < 0:
-        buf[pos] = 45
-        pos += 1
-        e = -e
-    if e >= 100:
-        buf[pos] = 48 + e // 100
-        pos += 1
-    if e >= 10:
-        buf[pos] = 48 + (e // 10) % 10
-        pos += 1
-    buf[pos] = 48 + e % 10
-    pos += 1
-    return pos
+_NAN, _ZERO, _INF = 10_000, 10_001, 10_002          # exponent codes of the special values
+
+
+@njit(cache=True, nogil=True)
+def _digits(cols: np.ndarray, r0: int, r1: int, exp10: np.ndarray, digits: np.ndarray,
+            last: np.ndarray, pow10: np.ndarray, pairs: np.ndarray) -> None:
+    """Pass 1, column by column: each value's decimal exponent, its 15 significant
+    digits and the index of its last non-zero digit. Values are independent here (no
+    output position to wait for), which keeps the core's pipeline full: this pass and
+    the emission below together cost a third of doing both value by value."""
+    bits = cols.view(np.uint64)
+    for c in range(cols.shape[0]):
+        for r in range(r0, r1):
+            k = r - r0
+            x = cols[c, r]
+            if np.isnan(x):
+                exp10[c, k] = _NAN
+                continue
+            x = abs(x)
+            if x == 0.0:
+                exp10[c, k] = _ZERO
+                continue
+            if np.isinf(x):
+                exp10[c, k] = _INF
+                continue
+            # decimal exponent from the binary one (a table lookup, not log10)
+            e2 = np.int64((bits[c, r] >> _U52) & _U7FF)
+            if e2 == 0:                                 # subnormal
+                e = int(np.floor(np.log10(x)))
+            else:
+                e = ((e2 - 1023) * 78913) >> 18         # floor((e2 - 1023) log10 2)
+                if x >= _P10[e + 1 + _P10_OFF]:
+                    e += 1
+            scale = _DIGITS - 1 - e
+            # x * 10**scale, in two steps so neither factor overflows for tiny/huge x
+            if scale >= 0:
+                m = x * pow10[min(scale, 300)]
+                if scale > 300:
+                    m *= pow10[scale - 300]
+            else:
+                m = x / pow10[-scale]
+            mi = np.uint64(np.rint(m))
+            if mi >= _TOP:                              # rounding carried: 9.99.. -> 10.0
+                mi = mi // _U10
+                e += 1
+            elif mi < _TOP_10:                          # exponent one too high
+                mi = np.uint64(np.rint(m * 10.0))
+                e -= 1
+            exp10[c, k] = e
+            # 15 digits = 7 + 8, two at a time; unsigned: signed // and % cost 2-4x more
+            hi = mi // _E8
+            lo = mi - hi * _E8
+            for j in range(4):
+                q = lo // _U100
+                t = (lo - q * _U100) * _U2
+                digits[c, k, 13 - 2 * j] = pairs[t]
+                digits[c, k, 14 - 2 * j] = pairs[t + _U1]
+                lo = q
+            for j in range(3):
+                q = hi // _U100
+                t = (hi - q * _U100) * _U2
+                digits[c, k, 5 - 2 * j] = pairs[t]
+                digits[c, k, 6 - 2 * j] = pairs[t + _U1]
+                hi = q
+            digits[c, k, 0] = pairs[hi * _U2 + _U1]     # "0d": its second character
+            n = _DIGITS - 1
+            while n > 0 and digits[c, k, n] == 48:      # trailing zeros off
+                n -= 1
+            last[c, k] = n
 
 
 @njit(cache=True, nogil=True)
 def _format_block(cols: np.ndarray, r0: int, r1: int, buf: np.ndarray, pow10: np.ndarray,
                   pairs: np.ndarray) -> int:
     """Rows r0..r1-1 of ``cols`` (one row per *column*: cols[c, r]) as CSV lines."""
-    digits = np.empty(_DIGITS, np.uint8)
-    bits = cols.view(np.uint64)
-    pos = 0
     m = cols.shape[0]
-    for r in range(r0, r1):
+    rows = r1 - r0
+    exp10 = np.empty((m, rows), np.int64)
+    digits = np.empty((m, rows, 16), np.uint8)
+    last = np.empty((m, rows), np.int64)
+    _digits(cols, r0, r1, exp10, digits, last, pow10, pairs)
+    pos = 0
+    for k in range(rows):
         for c in range(m):
             if c:
                 buf[pos] = 44                           # ','
                 pos += 1
-            pos = _emit(buf, pos, cols[c, r], bits[c, r], digits, pow10, pairs)
+            e = exp10[c, k]
+            if e == _NAN:
+                continue
+            if cols[c, r0 + k] < 0.0:
+                buf[pos] = 45                           # '-'
+                pos += 1
+            if e == _ZERO:
+                buf[pos] = 48
+                pos += 1
+                continue
+            if e == _INF:
+                buf[pos], buf[pos + 1], buf[pos + 2] = 105, 110, 102   # 'inf'
+                pos += 3
+                continue
+            n = last[c, k]
+            if -5 <= e < _DIGITS:                       # positional: 0.00123, 199.5
+                if e < 0:
+                    buf[pos] = 48
+                    buf[pos + 1] = 46
+                    pos += 2
+                    for _ in range(-e - 1):
+                        buf[pos] = 48
+                        pos += 1
+                    for i in range(n + 1):
+                        buf[pos] = digits[c, k, i]
+                        pos += 1
+                else:
+                    for i in range(e + 1):
+                        buf[pos] = digits[c, k, i]
+                        pos += 1
+                    if n > e:
+                        buf[pos] = 46
+                        pos += 1
+                        for i in range(e + 1, n + 1):
+                            buf[pos] = digits[c, k, i]
+                            pos += 1
+                continue
+            buf[pos] = digits[c, k, 0]                  # scientific: 1.5e-07
+            pos += 1
+            if n > 0:
+                buf[pos] = 46                           # '.'
+                pos += 1
+                for i in range(1, n + 1):
+                    buf[pos] = digits[c, k, i]
+                    pos += 1
+            buf[pos] = 101                              # 'e'
+            pos += 1
+            if e < 0:
+                buf[pos] = 45
+                pos += 1
+                e = -e
+            if e >= 100:
+                buf[pos] = 48 + e // 100
+                pos += 1
+            if e >= 10:
+                buf[pos] = 48 + (e // 10) % 10
+                pos += 1
+            buf[pos] = 48 + e % 10
+            pos += 1
         buf[pos] = 10                                   # '\n'
         pos += 1
     return pos
