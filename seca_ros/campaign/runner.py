@@ -66,9 +66,11 @@ def _lost(job: Job, exc: BaseException) -> BagResult:
 
 
 def run_local(jobs: list[Job], options: BagOptions, workers: int,
-              done: Callable[[BagResult], None]) -> list[BagResult]:
+              done: Callable[[BagResult], None],
+              idle: Callable[[], None] | None = None) -> list[BagResult]:
     """``workers`` local processes (1: in this process); ``done`` is called per bag as
-    it finishes. Results come back in job order."""
+    it finishes; ``idle`` once the bags are submitted (work of this process that can
+    overlap with theirs). Results come back in job order."""
     results: list[BagResult | None] = [None] * len(jobs)
     if workers <= 1 or len(jobs) == 1:
         for job in jobs:
@@ -82,6 +84,8 @@ def run_local(jobs: list[Job], options: BagOptions, workers: int,
     ctx.set_forkserver_preload(["seca_ros.campaign.warm"])
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
         futures = {pool.submit(run_job, job, options): job for job in jobs}
+        if idle is not None:
+            idle()
         for fut in as_completed(futures):
             job = futures[fut]
             try:
@@ -94,7 +98,8 @@ def run_local(jobs: list[Job], options: BagOptions, workers: int,
 
 
 def run_dask(jobs: list[Job], options: BagOptions, scheduler: str,
-             done: Callable[[BagResult], None]) -> list[BagResult]:
+             done: Callable[[BagResult], None],
+             idle: Callable[[], None] | None = None) -> list[BagResult]:
     """The same jobs on a Dask distributed cluster; workers need seca_ros installed and
     the bags (and, with ``--per-bag``, the output folder) on a shared file system."""
     try:
@@ -114,6 +119,8 @@ def run_dask(jobs: list[Job], options: BagOptions, scheduler: str,
             fut = client.submit(run_job, job, options, pure=False,
                                 key=f"seca-analyze-{job.index}-{os.getpid()}-{id(jobs)}")
             futures[fut] = job
+        if idle is not None:
+            idle()
         for fut in as_completed(list(futures), loop=client.loop):
             job = futures[fut]
             try:

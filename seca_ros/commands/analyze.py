@@ -152,9 +152,11 @@ def _campaign(bags: list[str], args: argparse.Namespace, options: BagOptions,
                   f"{'es' if min(workers, len(jobs)) > 1 else ''}")
     with _CampaignProgress(err, len(jobs), where) as progress:
         if args.scheduler:
-            results = runner.run_dask(jobs, options, args.scheduler, progress.done)
+            results = runner.run_dask(jobs, options, args.scheduler, progress.done,
+                                      idle=_import_matplotlib)
         else:
-            results = runner.run_local(jobs, options, workers, progress.done)
+            results = runner.run_local(jobs, options, workers, progress.done,
+                                       idle=_import_matplotlib)
         progress.status("writing campaign.csv, engagements.csv, campaign.png")
         from seca_ros.campaign.files import write_campaign_files
 
@@ -174,6 +176,12 @@ def _campaign(bags: list[str], args: argparse.Namespace, options: BagOptions,
                 else "")]
     print_campaign(results, lines)
     return 2 if failed else 0
+
+
+def _import_matplotlib() -> None:
+    """campaign.png's modules, imported while the workers analyze the bags."""
+    from matplotlib import figure  # noqa: F401
+    from matplotlib.backends import backend_agg  # noqa: F401
 
 
 class _CampaignProgress:
