@@ -143,7 +143,10 @@ def _campaign(bags: list[str], args: argparse.Namespace, options: BagOptions,
 
     out = Path(args.out) if args.out else Path(args.bag[0].rstrip("/") + "_campaign")
     outdir.prepare(out, args.overwrite)
-    options = replace(options, keep_going=True)
+    # workers (Dask ones on other machines) open these files: absolute paths
+    options = replace(options, keep_going=True,
+                      params_file=_absolute(options.params_file),
+                      kiss_state=_absolute(options.kiss_state))
     jobs = runner.make_jobs(bags, out, args.per_bag)
     workers = args.workers or os.cpu_count() or 1
     err = Console(stderr=True)
@@ -176,6 +179,10 @@ def _campaign(bags: list[str], args: argparse.Namespace, options: BagOptions,
                 else "")]
     print_campaign(results, lines)
     return 2 if failed else 0
+
+
+def _absolute(path: str | None) -> str | None:
+    return None if path is None else os.path.abspath(path)
 
 
 def _import_matplotlib() -> None:
