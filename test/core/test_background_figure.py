@@ -1,0 +1,62 @@
+"""estimates.png from the forked child equals the one rendered in-process, the lines are
+decimated before they are sent, and a child that fails leaves the figure to the parent."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from seca_ros.report.background import BackgroundFigure
+from seca_ros.report.metrics import EstimateSeries, ReportMeta
+from seca_ros.report.report import PLOT_POINTS, plot_data, render_plot
+
+
+def _series(n: int) -> EstimateSeries:
+    t = np.arange(n) * 1e-3
+    s = np.sin(t)
+    fn = np.where(t > 0.3 * t[-1], 100.0, 0.0)
+    return EstimateSeries(t, s, s, s, s + 0.01, s - 0.01, 2 * s, 2 * s + 0.1, s, 2 * s, fn)
+
+
+def test_plot_data_is_decimated_whatever_the_length():
+    data = plot_data(_series(600_000), ReportMeta("x", 0.2, 0.4), "long")
+    lines = [ln for panel in data["lines"].values() for ln in panel]
+    assert len(lines) == 8                                   # 3 + 3 + 2 error lines
+    for _who, _name, x, y in lines:
+        assert len(x) == len(y) <= PLOT_POINTS
+    # min/max per bucket: the extremes survive decimation
+    assert max(float(np.max(y)) for w, _n, _x, y in data["lines"]["load"] if w == "rise") == \
+        pytest.approx(1.01, abs=1e-6)
+
+
+def test_child_renders_the_same_png_as_this_process(tmp_path):
+    assert threading.active_count() == 1, "the child is only forked from one thread"
+    data = plot_data(_series(5000), ReportMeta("x", 1.0, 2.0), "same bytes")
+    fig = BackgroundFigure().start()
+    assert fig.pid is not None
+    assert fig.render(tmp_path / "child.png", data)
+    fig.wait()
+    render_plot(tmp_path / "here.png", data)
+    child = (tmp_path / "child.png").read_bytes()
+    assert child[:8] == b"\x89PNG\r\n\x1a\n" and len(child) > 20_000
+    assert child == (tmp_path / "here.png").read_bytes()
+
+
+def test_failed_child_leaves_the_figure_to_the_parent(tmp_path):
+    data = plot_data(_series(500), ReportMeta("x", 0.1, 0.2), "fallback")
+    missing = tmp_path / "no_such_dir" / "e.png"
+    fig = BackgroundFigure().start()
+    assert fig.render(missing, data)
+    # the child cannot write there either; the parent's own render raises the real error
+    with pytest.raises(FileNotFoundError):
+        fig.wait()
+    assert fig.pid is None
+
+
+def test_unused_child_exits_when_let_go():
+    fig = BackgroundFigure().start()
+    pid = fig.pid
+    fig.wait()                              # never given a figure: it just ends
+    assert pid is not None and fig.pid is None
