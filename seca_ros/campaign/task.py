@@ -193,21 +193,22 @@ def _summary_lines(run, est, topic: str) -> list[str]:
 
 def analyze_bag(path: str | Path, options: BagOptions, report_dir: str | Path | None = None,
                 title: str | None = None, label: str | None = None,
-                progress=None, figure=None) -> BagResult:
+                progress=None, figure=None, run=None) -> BagResult:
     """The whole per-bag work of ``seca analyze``.
 
     ``label`` is the bag as the user named it (the ``bag`` column; default ``path``);
     ``report_dir``: write the per-bag report files there (None: metrics only);
     ``progress``: a callable(description) told of each stage; ``figure``: a started
     :class:`~seca_ros.report.background.BackgroundFigure` to render the figure in
-    (the caller waits for it). With
+    (the caller waits for it); ``run``: the bag's RunData if already read (by
+    :func:`seca_ros.io.session.read_run` with ``options.topic``). With
     ``options.keep_going`` any failure becomes a ``failed`` result with the one-line
     message; otherwise it is raised, so the CLI tells bad input from a bug.
     """
     label = str(path) if label is None else label
     worker = {"pid": os.getpid(), "rclpy": "rclpy" in sys.modules}
     try:
-        result = _analyze(Path(path), options, report_dir, title, label, progress, figure)
+        result = _analyze(Path(path), options, report_dir, title, label, progress, figure, run)
     except Exception as exc:  # noqa: BLE001 - campaign: the bag's row says why, the rest goes on
         if not options.keep_going:
             raise
@@ -233,7 +234,7 @@ def _is_bag_error(exc: BaseException) -> bool:
 
 
 def _analyze(path: Path, options: BagOptions, report_dir, title, label, progress,
-             figure) -> BagResult:
+             figure, run) -> BagResult:
     from seca_ros.estimation.bank import EstimatorBank
     from seca_ros.io.session import read_run
     from seca_ros.params import load_params
@@ -247,7 +248,8 @@ def _analyze(path: Path, options: BagOptions, report_dir, title, label, progress
     del kiss_state  # wired into the fused estimator when it lands
     t0 = time.perf_counter()
     tell("reading bag")
-    run = read_run(path, options.topic)
+    if run is None:
+        run = read_run(path, options.topic)
     timings["read_decode_s"] = time.perf_counter() - t0
     n = len(run.stamps_ns)
     tell(f"estimating {n} samples")

@@ -81,7 +81,12 @@ def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: fl
     outdir.prepare(out, args.overwrite)
     # matplotlib in a forked child while this process reads and estimates (before any
     # thread: the progress bar's starts below)
-    figure = BackgroundFigure().start()
+    def read():      # in the child, while this process imports numba
+        from seca_ros.io.session import read_run
+
+        return read_run(bag, options.topic)
+
+    figure = BackgroundFigure().start(prefetch=read)
     try:
         return _single_run(bag, out, args, options, t_start, figure)
     finally:
@@ -115,8 +120,16 @@ def _single_run(bag: str, out: Path, args: argparse.Namespace, options: BagOptio
             if not show and what.startswith("estimating") and int(what.split()[1]) >= LONG_BAG:
                 print(f"analyzing {what.split()[1]} samples ...", file=sys.stderr)
 
+        from seca_ros.estimation import bank  # noqa: F401 - numba, while the child reads
+
+        t_read = time.perf_counter()
+        _ok, run = figure.prefetched()
+        waited = time.perf_counter() - t_read
         res = analyze_bag(bag, options, report_dir=out, label=bag, progress=tell,
-                          title=f"seca analyze {Path(bag.rstrip('/')).name}", figure=figure)
+                          title=f"seca analyze {Path(bag.rstrip('/')).name}", figure=figure,
+                          run=run)
+        if run is not None:   # read beside numba's start-up: what this process waited for it
+            res.timings["read_decode_s"] += waited
         progress.update(task, completed=3)
     figure.wait()                 # estimates.png is complete before the summary says so
     for w in res.warnings:

@@ -7,6 +7,11 @@ is cheap and safe) imports matplotlib on the second core while the parent import
 simulates and estimates; it then receives the decimated lines (a few hundred kB) over a
 pipe and renders them. Where ``fork`` is not available, or the child fails, the parent
 renders the figure itself, so the report never depends on it.
+
+``start(prefetch=fn)`` has the child first run ``fn()`` (``seca analyze``: read the bag)
+and send its result back, so that reading overlaps with the parent's numba start-up; a
+prefetch that fails sends nothing, and the parent simply does the work itself (and meets
+the error there, as it would have).
 """
 
 from __future__ import annotations
@@ -24,23 +29,44 @@ class BackgroundFigure:
     def __init__(self) -> None:
         self.pid: int | None = None
         self._w: int | None = None
+        self._back: int | None = None
         self._pending: tuple[Path, dict] | None = None
 
-    def start(self) -> BackgroundFigure:
+    def start(self, prefetch=None) -> BackgroundFigure:
         # fork only from a single-threaded process: a lock held by another thread would
         # stay locked in the child forever
         if not hasattr(os, "fork") or threading.active_count() > 1:
             return self
         r, w = os.pipe()
+        back_r, back_w = os.pipe() if prefetch is not None else (None, None)
         sys.stdout.flush()
         sys.stderr.flush()
         pid = os.fork()
         if pid == 0:                                   # the child: never returns
             os.close(w)
-            _child(r)
+            if back_r is not None:
+                os.close(back_r)
+            _child(r, prefetch, back_w)
         os.close(r)
-        self.pid, self._w = pid, w
+        if back_w is not None:
+            os.close(back_w)
+        self.pid, self._w, self._back = pid, w, back_r
         return self
+
+    def prefetched(self):
+        """(True, what ``prefetch`` returned) once the child sent it; (False, None) if it
+        failed or there is no child: do the work yourself."""
+        if self._back is None:
+            return False, None
+        with os.fdopen(self._back, "rb") as fh:
+            payload = fh.read()
+        self._back = None
+        if not payload:
+            return False, None
+        try:
+            return True, pickle.loads(payload)
+        except Exception:  # noqa: BLE001 - a torn message: do the work here instead
+            return False, None
 
     def render(self, path: Path, data: dict) -> bool:
         """Hand the figure to the child; False if there is none (render it yourself)."""
@@ -59,6 +85,9 @@ class BackgroundFigure:
 
     def wait(self) -> None:
         """Wait for the child; if it failed, render the figure here after all."""
+        if self._back is not None:                     # prefetch never collected
+            os.close(self._back)
+            self._back = None
         if self._w is not None:                        # never used: let the child go
             os.close(self._w)
             self._w = None
@@ -73,13 +102,20 @@ class BackgroundFigure:
             render_plot(*pending)
 
 
-def _child(r: int) -> None:
+def _child(r: int, prefetch=None, back: int | None = None) -> None:
     code = 1
     try:
         # nothing of the child's may reach the user, nor hold their pipes open
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, 1)
         os.dup2(devnull, 2)
+        if back is not None:
+            try:
+                payload = pickle.dumps(prefetch(), protocol=pickle.HIGHEST_PROTOCOL)
+            except Exception:  # noqa: BLE001 - the parent does it and meets the error
+                payload = b""
+            with os.fdopen(back, "wb") as fh:
+                fh.write(payload)
         # the child's whole point: matplotlib imported while the parent computes
         from matplotlib import figure  # noqa: F401
         from matplotlib.backends import backend_agg  # noqa: F401

@@ -60,3 +60,20 @@ def test_unused_child_exits_when_let_go():
     pid = fig.pid
     fig.wait()                              # never given a figure: it just ends
     assert pid is not None and fig.pid is None
+
+
+def test_prefetch_comes_back_from_the_child_and_a_failure_is_left_to_the_parent():
+    import os
+
+    fig = BackgroundFigure().start(prefetch=lambda: {"pid": os.getpid(),
+                                                     "x": np.arange(100_000)})
+    ok, value = fig.prefetched()
+    fig.wait()
+    assert ok and value["pid"] != os.getpid() and np.array_equal(value["x"], np.arange(100_000))
+
+    def broken():
+        raise ValueError("not a bag")
+
+    fig = BackgroundFigure().start(prefetch=broken)
+    assert fig.prefetched() == (False, None)      # the parent reads, and meets the error
+    fig.wait()
