@@ -3,8 +3,10 @@
 bag (600,000 motor-state samples: the nominal run repeated), median of three runs,
 with the share of each stage. The command is run in a fresh process each time
 (`python -m seca_ros.cli analyze`), so the figure includes start-up, imports and the
-numba cache load. The figure renders in a child process beside the numerics, so the
-report stage is the CSV and metrics; what the figure adds shows in the wall time.
+numba cache load. A child process forked at the start reads the bag while the command
+starts numba, then renders the figure beside the CSV: the read+decode stage is what the
+command waited for the bag beyond its start-up, the report stage the CSV and metrics;
+what the figure adds shows in the wall time.
 `--format parquet` times the Parquet output instead of the CSV.
 
     .venv/bin/python bench/bench_analyze.py [--minutes 10] [--format csv|parquet]
