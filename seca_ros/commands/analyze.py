@@ -79,13 +79,14 @@ def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: fl
 
     out = Path(args.out) if args.out else Path(bag.rstrip("/") + "_analysis")
     outdir.prepare(out, args.overwrite)
-    # matplotlib in a forked child while this process reads and estimates (before any
-    # thread: the progress bar's starts below)
+
     def read():      # in the child, while this process imports numba
         from seca_ros.io.session import read_run
 
         return read_run(bag, options.topic)
 
+    # A child forked before any thread (the progress bar's starts below): it reads the bag,
+    # then imports matplotlib and renders the figure while this process estimates.
     figure = BackgroundFigure().start(prefetch=read)
     try:
         return _single_run(bag, out, args, options, t_start, figure)
