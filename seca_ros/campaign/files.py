@@ -83,12 +83,18 @@ def write_campaign_plot(path: Path, results: list[BagResult], title: str) -> Non
         erows = [e for _s, e in eng]
         for ax, key, true_key, label in ((ax_mu, "mu_hat", "mu_true", "μ̂"),
                                          (ax_kiss, "kiss_hat", "kiss_true", "kiss point [m]")):
-            if erows:
-                ax.plot(eng_t / div, col(erows, key), "o-", ms=3, lw=0.8, label="per engagement")
-                truth = col(erows, true_key)
-                if np.isfinite(truth).any():
-                    ax.plot(eng_t / div, truth, "k--", lw=1.0, label="truth")
-            ax.plot(bag_t / div, col(rows, key), "s", ms=6, mfc="none", label="per bag")
+            per_bag = col(rows, key)
+            per_eng = col(erows, key) if erows else np.array([])
+            if not (np.isfinite(per_bag).any() or np.isfinite(per_eng).any()):
+                ax.text(0.5, 0.5, "no fused estimate in these bags", ha="center",
+                        va="center", transform=ax.transAxes)
+            else:
+                if np.isfinite(per_eng).any():
+                    ax.plot(eng_t / div, per_eng, "o-", ms=3, lw=0.8, label="per engagement")
+                    truth = col(erows, true_key)
+                    if np.isfinite(truth).any():
+                        ax.plot(eng_t / div, truth, "k--", lw=1.0, label="truth")
+                ax.plot(bag_t / div, per_bag, "s", ms=6, mfc="none", label="per bag")
             ax.set_ylabel(label)
         for est, color in (("rise", "tab:red"), ("pi", "tab:blue"), ("fused", "tab:green")):
             for window, style in (("engaged", "o-"), ("free", "x:")):
