@@ -29,23 +29,30 @@ class KissStateError(ParamError):
     """A kiss-point state file that cannot be read or holds no valid kiss point."""
 
 
-def load_kiss_state(path: str | Path) -> float:
-    """The kiss point [m] stored in ``path``; KissStateError (one line) if it is bad."""
+def load_kiss_state(path: str | Path, what: str = "fusion.state_file") -> float:
+    """The kiss point [m] stored in ``path``; KissStateError (one line starting with
+    ``what`` and the path) if it cannot be read or holds no valid kiss point."""
     p = Path(path)
     try:
-        text = p.read_text()
+        text = p.read_text("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
-        raise KissStateError(f"kiss state {p}: cannot read ({exc})") from None
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else "not text"
+        raise KissStateError(f"{what} {p}: cannot read it ({reason})") from None
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise KissStateError(f"kiss state {p}: not YAML ({str(exc).splitlines()[0]})") from None
-    if not isinstance(doc, dict) or "kiss_point_m" not in doc:
-        raise KissStateError(f"kiss state {p}: no kiss_point_m")
+        where = getattr(exc, "problem_mark", None)
+        line = f" at line {where.line + 1}" if where is not None else ""
+        raise KissStateError(f"{what} {p}: not YAML/JSON{line}") from None
+    if not isinstance(doc, dict):
+        raise KissStateError(f"{what} {p}: expected a mapping with kiss_point_m (the "
+                             f"observer's fusion.state_file), got {type(doc).__name__}")
+    if "kiss_point_m" not in doc:
+        raise KissStateError(f"{what} {p}: no kiss_point_m")
     value = doc["kiss_point_m"]
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(
             value) or not KISS_RANGE[0] < value < KISS_RANGE[1]:
-        raise KissStateError(f"kiss state {p}: kiss_point_m must be a number in "
+        raise KissStateError(f"{what} {p}: kiss_point_m must be a number in "
                              f"({KISS_RANGE[0]}, {KISS_RANGE[1]}) m, got {value!r}")
     return float(value)
 

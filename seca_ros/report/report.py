@@ -1,4 +1,5 @@
-"""Report files of INTERFACES.md: estimates.csv, estimates.png, metrics.json."""
+"""Report files of INTERFACES.md: estimates.csv (or estimates.parquet), estimates.png,
+metrics.json."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from seca_ros.report.csv_format import format_rows
+from seca_ros.errors import SecaError
 from seca_ros.report.metrics import (
     CSV_COLUMNS,
     EstimateSeries,
@@ -18,14 +19,48 @@ from seca_ros.report.metrics import (
 )
 
 PLOT_POINTS = 6000   # per line; longer runs are min/max decimated, so no spike is lost
+FORMATS = ("csv", "parquet")
+ESTIMATE_FILES = {"csv": "estimates.csv", "parquet": "estimates.parquet"}
+PYARROW_HINT = ("--format parquet needs pyarrow, which is not installed "
+                "(pip install -c constraints.txt pyarrow)")
+
+
+class ReportFormatError(SecaError):
+    """An output format seca cannot write here (unknown, or pyarrow missing)."""
+
+
+def check_format(fmt: str) -> None:
+    """:class:`ReportFormatError` (one line) unless ``fmt`` can be written here."""
+    if fmt not in FORMATS:
+        raise ReportFormatError(f"--format {fmt!r} is not one of {', '.join(FORMATS)}")
+    if fmt == "parquet":
+        import importlib.util
+
+        if importlib.util.find_spec("pyarrow") is None:
+            raise ReportFormatError(PYARROW_HINT)
 
 
 def write_csv(path: Path, series: EstimateSeries) -> None:
     """One row per sample, 15 significant digits; empty fields where there is no truth."""
-    cols = np.column_stack([series.column(c) for c in CSV_COLUMNS])
-    with open(path, "wb") as fh:
-        fh.write((",".join(CSV_COLUMNS) + "\n").encode())
-        fh.write(format_rows(cols))
+    from seca_ros.report.csv_format import write_columns  # numba: only when a CSV is written
+
+    # one contiguous row per column (a row-major stack would be written with strides)
+    cols = np.empty((len(CSV_COLUMNS), len(series.t)))
+    for i, c in enumerate(CSV_COLUMNS):
+        cols[i] = series.column(c)
+    write_columns(path, ",".join(CSV_COLUMNS) + "\n", cols)
+
+
+def write_parquet(path: Path, series: EstimateSeries) -> None:
+    """The CSV's columns as float64 Parquet columns (NaN where the CSV field is empty),
+    zstd-compressed: what pandas.read_parquet / polars.read_parquet load directly."""
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        raise ReportFormatError(PYARROW_HINT) from None
+    table = pa.table({c: pa.array(series.column(c), pa.float64()) for c in CSV_COLUMNS})
+    pq.write_table(table, path, compression="zstd")
 
 
 def _decimate(t: np.ndarray, y: np.ndarray, points: int = PLOT_POINTS):
@@ -47,37 +82,82 @@ def _decimate(t: np.ndarray, y: np.ndarray, points: int = PLOT_POINTS):
     return ti, yi
 
 
-def write_plot(path: Path, series: EstimateSeries, meta: ReportMeta, title: str) -> None:
-    """The paper's Fig. 2 side by side (load torque, its error, clutch torque), the fused
-    clutch torque beside the static map, and μ̂ against the true μ with the kiss point."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def plot_data(series: EstimateSeries, meta: ReportMeta, title: str) -> dict:
+    """What the figure draws, min/max decimated to what a screen shows: every line has at
+    most PLOT_POINTS points, whatever the run's length (plain arrays: cheap to send to
+    the process that renders it). With the fused estimator: its lines beside the static
+    map's, and μ̂ against the true μ with the kiss points (a fourth panel)."""
     t = np.asarray(series.t)
+    truth = series.has_truth
     fused = series.fused_load is not None
-    fig, axes = plt.subplots(1, 4 if fused else 3, figsize=(22 if fused else 17, 4.8),
-                             constrained_layout=True)
-    colors = {"rise": "tab:red", "pi": "tab:blue", "fused": "tab:green", "truth": "black"}
     names = ("rise", "pi", "fused") if fused else ("rise", "pi")
-    labels = {"rise": "RISE", "pi": "PI", "fused": "fused (§7)"}
-    panels = (("load torque $\\tau_L$ [N m]", "load"), ("clutch torque $T_c$ [N m]", "clutch"))
-    ax_load, ax_err, ax_clutch = axes[:3]
-    for ax, (label, key) in zip((ax_load, ax_clutch), panels, strict=True):
-        if series.has_truth:
-            ax.plot(*_decimate(t, series.column(f"truth_{key}")), "--", color=colors["truth"],
-                    lw=1.4, label="truth", zorder=5)
+    label = {"rise": "RISE", "pi": "PI", "fused": "fused (§7)"}
+    lines: dict[str, list] = {"load": [], "error": [], "clutch": [], "mu": [], "kiss": []}
+    for key in ("load", "clutch"):
+        if truth:
+            lines[key].append(("truth", "truth", *_decimate(t, series.column(f"truth_{key}"))))
         for est in names:
             suffix = " (map 12)" if key == "clutch" and est != "fused" else ""
-            ax.plot(*_decimate(t, series.column(f"{est}_{key}")), "-", color=colors[est],
-                    lw=1.0, label=labels[est] + suffix)
-        ax.set_ylabel(label)
-    if series.has_truth:
+            lines[key].append((est, label[est] + suffix,
+                               *_decimate(t, series.column(f"{est}_{key}"))))
+    if truth:
         for est in names:
             err = series.column(f"{est}_load") - series.column("truth_load")
-            ax_err.plot(*_decimate(t, err), "-", color=colors[est], lw=0.9,
-                        label=f"{labels[est]} − truth")
+            lines["error"].append((est, f"{label[est]} − truth", *_decimate(t, err)))
+    limits: dict[str, tuple[float, float]] = {}
+    if fused:
+        if series.truth_mu is not None:
+            lines["mu"].append(("truth", "true $\\mu$",
+                                *_decimate(t, series.column("truth_mu"))))
+        mu = series.column("mu_hat")
+        lines["mu"].append(("fused", "$\\hat\\mu$ (fused)", *_decimate(t, mu)))
+        mu = mu[np.isfinite(mu)]
+        if mu.size:   # the bulk, not the first samples after the gate opens
+            lo, hi = np.percentile(mu, [2, 98])
+            limits["mu"] = (float(lo) - 0.03, float(hi) + 0.03)
+        k = []
+        for who, name, col in (("truth", "true kiss point", "truth_kiss"),
+                               ("fused", "learned kiss point", "kiss_hat")):
+            if getattr(series, col) is not None:
+                y = series.column(col) * 1e3
+                lines["kiss"].append((who, name, *_decimate(t, y)))
+                k.append(y[np.isfinite(y)])
+        k = np.concatenate(k) if k else np.empty(0)
+        if k.size:
+            limits["kiss"] = (float(k.min()) - 0.05, float(k.max()) + 0.05)
+    return {"title": title, "truth": truth, "fused": fused, "lines": lines, "limits": limits,
+            "marks": [(x, name) for x, name in ((contact_time(series, meta), "contact"),
+                                                (meta.t_engaged, "engaged")) if x is not None]}
+
+
+def render_plot(path: Path, data: dict) -> None:
+    """The paper's Fig. 2 side by side: load torque, its error, clutch torque."""
+    # Figure + Agg canvas, not pyplot: no figure manager, no backend switch, less to import.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fused = data.get("fused", False)
+    fig = Figure(figsize=(22, 4.8) if fused else (17, 4.8))
+    FigureCanvasAgg(fig)
+    # Fixed margins: constrained layout measured every text twice (a third of the time).
+    if fused:
+        fig.subplots_adjust(left=0.035, right=0.965, bottom=0.11, top=0.88, wspace=0.25)
+    else:
+        fig.subplots_adjust(left=0.045, right=0.99, bottom=0.11, top=0.88, wspace=0.2)
+    axes = fig.subplots(1, 4 if fused else 3)
+    colors = {"rise": "tab:red", "pi": "tab:blue", "fused": "tab:green", "truth": "black"}
+    ax_load, ax_err, ax_clutch = axes[:3]
+    for ax, key, label in ((ax_load, "load", "load torque $\\tau_L$ [N m]"),
+                           (ax_clutch, "clutch", "clutch torque $T_c$ [N m]")):
+        for who, name, x, y in data["lines"][key]:
+            if who == "truth":   # on top: the estimates that match it must not hide it
+                ax.plot(x, y, "--", color=colors["truth"], lw=1.4, label=name, zorder=5)
+            else:
+                ax.plot(x, y, "-", color=colors[who], lw=1.0, label=name)
+        ax.set_ylabel(label)
+    if data["truth"]:
+        for who, name, x, y in data["lines"]["error"]:
+            ax_err.plot(x, y, "-", color=colors[who], lw=0.9, label=name)
         ax_err.axhline(0.0, color="black", lw=0.6)
     else:
         ax_err.text(0.5, 0.5, "no truth in this run", ha="center", va="center",
@@ -85,57 +165,69 @@ def write_plot(path: Path, series: EstimateSeries, meta: ReportMeta, title: str)
     ax_err.set_ylabel("load-torque error [N m]")
     if fused:
         ax_mu = axes[3]
-        if series.truth_mu is not None:
-            ax_mu.plot(*_decimate(t, series.column("truth_mu")), "--", color="black", lw=1.4,
-                       label="true $\\mu$", zorder=5)
-        ax_mu.plot(*_decimate(t, series.column("mu_hat")), "-", color=colors["fused"], lw=1.0,
-                   label="$\\hat\\mu$ (fused)")
+        for who, name, x, y in data["lines"]["mu"]:
+            if who == "truth":
+                ax_mu.plot(x, y, "--", color="black", lw=1.4, label=name, zorder=5)
+            else:
+                ax_mu.plot(x, y, "-", color=colors["fused"], lw=1.0, label=name)
         ax_mu.set_ylabel("friction coefficient $\\mu$ [-]")
-        mu = series.column("mu_hat")
-        mu = mu[np.isfinite(mu)]
-        if mu.size:   # the bulk, not the first samples after the gate opens
-            lo, hi = np.percentile(mu, [2, 98])
-            ax_mu.set_ylim(lo - 0.03, hi + 0.03)
+        if "mu" in data["limits"]:
+            ax_mu.set_ylim(*data["limits"]["mu"])
         ax_mu.legend(loc="upper left", fontsize=8)
         ax_kiss = ax_mu.twinx()
-        if series.truth_kiss is not None:
-            ax_kiss.plot(t, series.column("truth_kiss") * 1e3, ":", color="0.3", lw=1.4,
-                         label="true kiss point")
-        ax_kiss.plot(t, series.column("kiss_hat") * 1e3, "-", color="tab:purple", lw=1.2,
-                     label="learned kiss point")
+        for who, name, x, y in data["lines"]["kiss"]:
+            if who == "truth":
+                ax_kiss.plot(x, y, ":", color="0.3", lw=1.4, label=name)
+            else:
+                ax_kiss.plot(x, y, "-", color="tab:purple", lw=1.2, label=name)
         ax_kiss.set_ylabel("kiss point [mm of plate travel]")
-        k = np.concatenate([series.column("kiss_hat"), series.column("truth_kiss")]) * 1e3
-        k = k[np.isfinite(k)]
-        if k.size:
-            ax_kiss.set_ylim(k.min() - 0.05, k.max() + 0.05)
+        if "kiss" in data["limits"]:
+            ax_kiss.set_ylim(*data["limits"]["kiss"])
         ax_kiss.legend(loc="lower right", fontsize=8)
-    tc, te = contact_time(series, meta), meta.t_engaged
     for i, ax in enumerate(axes):
-        for x, name in ((tc, "contact"), (te, "engaged")):
-            if x is not None:
-                ax.axvline(x, color="0.5", lw=0.8, ls=":")
-                ax.text(x, 1.0, f" {name}", transform=ax.get_xaxis_transform(), fontsize=8,
-                        va="top", color="0.35")
+        for x, name in data["marks"]:
+            ax.axvline(x, color="0.5", lw=0.8, ls=":")
+            ax.text(x, 1.0, f" {name}", transform=ax.get_xaxis_transform(), fontsize=8,
+                    va="top", color="0.35")
         ax.set_xlabel("time [s]")
         ax.grid(True, alpha=0.3)
         if i < 3 and ax.get_legend_handles_labels()[0]:
             ax.legend(loc="best", fontsize=8)
-    fig.suptitle(title)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    fig.suptitle(data["title"])
+    # zlib level 1: the plot's flat colours compress almost as well, in a third of the time
+    fig.savefig(path, dpi=110, pil_kwargs={"compress_level": 1})
+
+
+def write_plot(path: Path, series: EstimateSeries, meta: ReportMeta, title: str) -> None:
+    """estimates.png, rendered here."""
+    render_plot(path, plot_data(series, meta, title))
 
 
 def write_report(out_dir: str | Path, series: EstimateSeries, meta: ReportMeta,
-                 title: str | None = None) -> dict:
-    """Write the three report files into ``out_dir``; returns the metrics."""
+                 title: str | None = None, fmt: str = "csv", metrics: dict | None = None,
+                 figure=None) -> dict:
+    """Write the three report files into ``out_dir`` (estimates in ``fmt``: csv or
+    parquet); returns the metrics (``metrics`` if given, else computed here).
+
+    ``figure``: a started :class:`seca_ros.report.background.BackgroundFigure`: the
+    figure is rendered there, and the caller calls its ``wait()``; else here."""
+    check_format(fmt)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    metrics = compute_metrics(series, meta)
-    # The CSV formatter runs without the GIL: format it beside the figure.
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        csv_done = pool.submit(write_csv, out / "estimates.csv", series)
+    if metrics is None:
+        metrics = compute_metrics(series, meta)
+    writer = write_csv if fmt == "csv" else write_parquet
+    data = plot_data(series, meta, title or f"SECA load- and clutch-torque estimates "
+                                             f"({meta.scenario or 'bag'})")
+    if figure is not None and figure.render(out / "estimates.png", data):
+        # the figure renders in its own process meanwhile; the caller waits for it
+        writer(out / ESTIMATE_FILES[fmt], series)
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        write_plot(out / "estimates.png", series, meta,
-                   title or f"SECA load- and clutch-torque estimates ({meta.scenario or 'bag'})")
+        return metrics
+    # The CSV formatter (and Arrow's writer) runs without the GIL: write it beside the figure.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        csv_done = pool.submit(writer, out / ESTIMATE_FILES[fmt], series)
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        render_plot(out / "estimates.png", data)
         csv_done.result()
     return metrics
