@@ -122,3 +122,30 @@ def full_definition(msgtype: str) -> str:
         return result
 
     return append(msgtype, _MAX_DEPTH)
+
+
+@functools.lru_cache(maxsize=128)
+def type_description_hash(msgtype: str) -> str:
+    """The RIHS01 type hash of ``msgtype`` (``RIHS01_<64 hex>``) as the installed
+    interface package declares it (``share/<pkg>/msg/<Type>.json``, written by
+    rosidl since Iron: the value rosbag2 records from the publishers' endpoint
+    info); empty when the package ships no such file (as rosbag2 then records)."""
+    import json
+
+    try:
+        pkg, ns, name = split_type(msgtype)
+    except MessageDefinitionError:
+        return ""
+    share = _share_dir(pkg)
+    if share is None:
+        return ""
+    try:
+        doc = json.loads((share / ns / f"{name}.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return ""
+    wanted = f"{pkg}/{ns}/{name}"
+    for entry in doc.get("type_hashes", []) if isinstance(doc, dict) else []:
+        if isinstance(entry, dict) and entry.get("type_name") == wanted:
+            value = entry.get("hash_string", "")
+            return value if isinstance(value, str) and value.startswith("RIHS01_") else ""
+    return ""

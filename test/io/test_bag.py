@@ -117,7 +117,7 @@ def test_metadata_yaml_has_jazzy_layout(tmp_path):
         JS,
         "cdr",
     )
-    qos = yaml.safe_load(meta["offered_qos_profiles"])
+    qos = meta["offered_qos_profiles"]  # version 9: a YAML sequence, not a string
     assert qos[0]["reliability"] == "reliable" and qos[0]["history"] == "keep_last"
     assert set(info) >= {"compression_format", "compression_mode", "custom_data", "ros_distro"}
 
@@ -213,11 +213,11 @@ def test_truncated_file_yields_valid_chunks_and_reindex_repairs(tmp_path):
 
     reader = BagReader(bag)
     assert reader.complete is False
-    assert any("bytes lost" in w for w in reader.warnings)
+    assert any("bytes skipped at offset" in w for w in reader.warnings)
     assert any("no summary" in w for w in reader.warnings)
     batch, _ = reader.joint_states()
     n = len(batch)
-    assert 2000 < n < 5000  # most of the first 60 % survives, in whole chunks
+    assert 2800 < n < 5000  # the first 60 % survives, the cut chunk's decodable prefix too
     np.testing.assert_allclose(batch.position, np.arange(n) * 1e-3)  # a gap-free prefix
     assert sum(1 for _ in reader.messages()) == reader.message_count
 
@@ -247,7 +247,7 @@ def test_corrupt_chunk_in_the_middle_is_skipped(tmp_path):
     mcap.write_bytes(bytes(data))
     reader = BagReader(bag)
     batch, _ = reader.joint_states()
-    assert any("unreadable record" in w for w in reader.warnings)
+    assert any("chunk at offset" in w and "skipped" in w for w in reader.warnings)
     assert 2500 < len(batch) < 4000
     assert batch.position[-1] == pytest.approx(3.999)  # chunks after the damage are read
 
@@ -343,16 +343,16 @@ def test_seca_reindex_command_errors(tmp_path):
 
 @pytest.mark.parametrize("compression", ["none", "zstd"])
 def test_fast_writer_writes_the_same_bytes_as_mcap(compression):
-    """The recorder's per-message fast path (:class:`_FastWriter`) produces exactly the
+    """The recorder's per-message fast path (:class:`FastWriter`) produces exactly the
     file ``mcap.Writer`` produces: chunks, message indexes, statistics, summary."""
     import io
     import random
 
     from mcap.writer import Writer
 
-    from seca_ros.io import bag as bagmod
+    from seca_ros.io.bag import fast_writer, writer
 
-    assert bagmod._WRITER_CLASS is bagmod._FastWriter, "mcap changed: fast path disabled"
+    assert fast_writer.WRITER_CLASS is fast_writer.FastWriter, "mcap changed: fast path disabled"
     rng = random.Random(7)
     msgs = []
     for k in range(5000):
@@ -362,7 +362,7 @@ def test_fast_writer_writes_the_same_bytes_as_mcap(compression):
 
     def write(cls) -> bytes:
         out = io.BytesIO()
-        w = cls(out, chunk_size=16_384, compression=bagmod._COMPRESSION[compression])
+        w = cls(out, chunk_size=16_384, compression=writer.COMPRESSION[compression])
         w.start("ros2", "test")
         sid = w.register_schema(JS, "ros2msg", full_definition(JS).encode())
         chans = [w.register_channel(f"/t{i}", "cdr", sid, {"k": str(i)}) for i in range(3)]
@@ -373,4 +373,4 @@ def test_fast_writer_writes_the_same_bytes_as_mcap(compression):
         w.finish()
         return out.getvalue()
 
-    assert write(bagmod._FastWriter) == write(Writer)
+    assert write(fast_writer.FastWriter) == write(Writer)

@@ -1,0 +1,218 @@
+"""Reading a bag (:class:`BagReader`): every readable message of every file.
+
+Reading does not use ``mcap``'s reader: it stops at the first bad byte, while
+we want every chunk that survived a crash, a truncated copy or a flipped bit
+(:mod:`seca_ros.io.bag.scan`), every ``.mcap`` of the directory whether or not
+``metadata.yaml`` lists it (:mod:`seca_ros.io.bag.layout`), and a column-wise
+fast path (:meth:`BagReader.joint_states`, :mod:`seca_ros.io.bag.columns`)
+that never builds a Python object per message.
+"""
+
+from __future__ import annotations
+
+import heapq
+import os
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from seca_ros.io import cdr
+from seca_ros.io.bag import columns
+from seca_ros.io.bag.errors import BagError
+from seca_ros.io.bag.layout import bag_files
+from seca_ros.io.bag.metadata import TopicInfo, parse_qos, qos_list_yaml
+from seca_ros.io.bag.scan import McapFile, chunk_messages
+
+
+@dataclass(frozen=True, slots=True)
+class BagMessage:
+    """One message as stored: CDR bytes and times in ns."""
+
+    topic: str
+    msgtype: str
+    data: bytes
+    log_time_ns: int
+    publish_time_ns: int
+
+
+def count_messages(f: McapFile) -> dict[int, int]:
+    """Messages per channel id of a file, by scanning its chunks."""
+    counts: dict[int, int] = {}
+    for chunk in f.chunks():
+        for _t, cid, _s, _p, _d in chunk_messages(chunk):
+            counts[cid] = counts.get(cid, 0) + 1
+    return counts
+
+
+def foreign_warnings(f: McapFile, counts: dict[int, int]) -> list[str]:
+    """One warning per channel of ``f`` that is not ROS 2 CDR, with its message count."""
+    out = []
+    for cid, ch in sorted(f.channels.items()):
+        if ch.foreign:
+            n = counts.get(cid, 0)
+            out.append(
+                f"{f.path.name}: channel {ch.topic} ignored ({ch.foreign}, not ROS 2 CDR): "
+                f"{n} message{'s' if n != 1 else ''} skipped"
+            )
+    return out
+
+
+class BagReader:
+    """Read a rosbag2 directory (all its ``.mcap`` files, in split order) or one ``.mcap``.
+
+    ``topics`` maps name to :class:`TopicInfo` (ROS 2 CDR channels only);
+    ``warnings`` lists what could not be read or was skipped, one line each,
+    naming the file and counting what was lost; :class:`BagError` only when
+    nothing is readable.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        found = bag_files(self.path)
+        self.paths = found.files
+        self.metadata: dict[str, Any] | None = found.metadata
+        self.warnings: list[str] = list(found.warnings)
+        self.topics: dict[str, TopicInfo] = {}
+        self.complete = True  # every file closed properly
+        self._files: list[McapFile] = []
+        self._pending_warnings: list[McapFile] = []
+        for p in self.paths:
+            try:
+                f = McapFile(p)
+            except BagError as exc:
+                self.warnings.append(str(exc))
+                self.complete = False
+                continue
+            if not f.has_summary:
+                self.complete = False
+            if not f.has_summary or f.summary_counts is None:
+                f.summary_counts = count_messages(f)
+                if not f.has_summary:
+                    f.warnings.insert(0, f"{p.name}: no summary (writer did not close it); scanned")
+            self._files.append(f)
+            self._merge_topics(f)
+            self._add_warnings(f.warnings)
+            self._add_warnings(foreign_warnings(f, f.summary_counts))
+            f.data = b""  # re-read on iteration: keep memory to one file at a time
+        if not self._files:
+            raise BagError(f"bag {self.path} has no readable file: {'; '.join(self.warnings)}")
+        self._qos_from_metadata()
+        if not self.complete and not any(t.count for t in self.topics.values()):
+            raise BagError(
+                f"bag {self.path} has no readable messages"
+                + (f": {self.warnings[0]}" if self.warnings else "")
+            )
+
+    def _add_warnings(self, warnings: Iterable[str]) -> None:
+        for w in warnings:
+            if w not in self.warnings:
+                self.warnings.append(w)
+
+    def _merge_topics(self, f: McapFile) -> None:
+        for cid, ch in f.channels.items():
+            if ch.foreign:
+                continue
+            info = self.topics.get(ch.topic)
+            if info is None:
+                info = self.topics[ch.topic] = TopicInfo(
+                    ch.topic, ch.msgtype, 0, ch.qos, "cdr", ch.metadata.get("topic_type_hash", "")
+                )
+            info.count += (f.summary_counts or {}).get(cid, 0)
+
+    def _qos_from_metadata(self) -> None:
+        """Fill QoS and type hash missing from the channels from ``metadata.yaml``."""
+        listed = (self.metadata or {}).get("topics_with_message_count")
+        if not isinstance(listed, list):
+            return
+        for entry in listed:
+            meta = entry.get("topic_metadata") if isinstance(entry, dict) else None
+            info = self.topics.get(meta.get("name")) if isinstance(meta, dict) else None
+            if info is None:
+                continue
+            if not parse_qos(info.qos):
+                profiles = parse_qos(meta.get("offered_qos_profiles"))
+                if profiles:
+                    info.qos = qos_list_yaml(profiles)
+            hash_ = meta.get("type_description_hash")
+            if not info.type_description_hash and isinstance(hash_, str):
+                info.type_description_hash = hash_
+
+    def _open(self, f: McapFile) -> McapFile:
+        """A fresh scan of ``f`` with its bytes loaded; what it finds unreadable
+        is added to :attr:`warnings` (a corrupt chunk in a file with a summary
+        shows only when read)."""
+        g = McapFile(f.path)
+        self._pending_warnings.append(g)
+        return g
+
+    def _collect_warnings(self) -> None:
+        for g in self._pending_warnings:
+            self._add_warnings(g.warnings)
+        self._pending_warnings.clear()
+
+    @property
+    def message_count(self) -> int:
+        return sum(t.count for t in self.topics.values())
+
+    def messages(
+        self, topics: Iterable[str] | None = None
+    ) -> Iterator[tuple[str, str, bytes, int, int]]:
+        """Yield ``(topic, msgtype, data, log_time_ns, publish_time_ns)`` in log-time
+        order (ties keep file order). Chunks are merged as they stream: a message is
+        held back only while a later chunk could still start before it."""
+        wanted = None if topics is None else set(topics)
+        heap: list[tuple[int, int, str, str, bytes, int]] = []
+        order = 0
+        for f0 in self._files:
+            f = self._open(f0)
+            for chunk in f.chunks():
+                while heap and heap[0][0] < chunk.start_ns:
+                    t, _, topic, msgtype, data, pub = heapq.heappop(heap)
+                    yield topic, msgtype, data, t, pub
+                chans = f.channels
+                for log_t, cid, _seq, pub_t, data in chunk_messages(chunk):
+                    ch = chans.get(cid)
+                    if ch is None or ch.foreign or (wanted is not None and ch.topic not in wanted):
+                        continue
+                    order += 1
+                    heapq.heappush(heap, (log_t, order, ch.topic, ch.msgtype, bytes(data), pub_t))
+        self._collect_warnings()
+        while heap:
+            t, _, topic, msgtype, data, pub = heapq.heappop(heap)
+            yield topic, msgtype, data, t, pub
+
+    def read_messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+        """:meth:`messages` as :class:`BagMessage` objects."""
+        for m in self.messages(topics):
+            yield BagMessage(*m)
+
+    def joint_states(
+        self, topic: str = "/seca/motor/state", joint: int | str = 0
+    ) -> tuple[cdr.JointStateBatch, np.ndarray]:
+        """All JointState messages of ``topic`` as columns, plus their log times [ns],
+        sorted by log time (:mod:`seca_ros.io.bag.columns`)."""
+        info = self.topics.get(topic)
+        if info is None:
+            raise BagError(f"bag {self.path} has no topic {topic}")
+        if info.msgtype != "sensor_msgs/msg/JointState":
+            raise BagError(f"topic {topic} has type {info.msgtype}, not sensor_msgs/msg/JointState")
+        parts = []
+        for f0 in self._files:
+            f = self._open(f0)
+            for chunk in f.chunks():
+                for cid, ch in f.channels.items():
+                    if ch.topic == topic and not ch.foreign:
+                        got = columns.chunk_joint_states(chunk, cid, joint)
+                        if got is not None:
+                            parts.append(got)
+        self._collect_warnings()
+        return columns.concatenate(parts, joint)
+
+    def __enter__(self) -> BagReader:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
