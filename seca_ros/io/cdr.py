@@ -70,6 +70,15 @@ class WrenchStampedData:
 
 
 @dataclass(frozen=True, slots=True)
+class PointStampedData:
+    """A decoded ``geometry_msgs/msg/PointStamped``: point (x, y, z) [m]."""
+
+    stamp_ns: int
+    frame_id: str
+    point: tuple[float, float, float]
+
+
+@dataclass(frozen=True, slots=True)
 class JointStateBatch:
     """Many JointState messages as columns (one joint each).
 
@@ -219,6 +228,29 @@ def encode_wrench_stamped(
             raw,
             _ZEROS[: 1 + pad],
             _VEC6.pack(fx, fy, fz, tx, ty, tz),
+        )
+    )
+
+
+def encode_point_stamped(
+    stamp_ns: int, frame_id: str, point: Sequence[float] = (0.0, 0.0, 0.0)
+) -> bytes:
+    """Serialize a ``geometry_msgs/msg/PointStamped``: point (x, y, z) [m] (the kiss
+    point topics of INTERFACES.md: ``point.x`` = plate travel)."""
+    sec, nsec = divmod(int(stamp_ns), _NS)
+    if not _INT32_MIN <= sec <= _INT32_MAX:
+        raise CdrError(f"stamp {stamp_ns} ns does not fit builtin_interfaces/Time")
+    raw = frame_id.encode("utf-8")
+    pad = -(12 + len(raw) + 1) % 8  # the Point doubles align to 8
+    x, y, z = point
+    return b"".join(
+        (
+            ENCAPSULATION,
+            _TIME.pack(sec, nsec),
+            _U32.pack(len(raw) + 1),
+            raw,
+            _ZEROS[: 1 + pad],
+            _VEC3.pack(x, y, z),
         )
     )
 
@@ -377,6 +409,21 @@ def decode_wrench_stamped(data: bytes | bytearray | memoryview) -> WrenchStamped
     except UnicodeDecodeError as exc:
         raise CdrError("CDR WrenchStamped string is not UTF-8") from exc
     return WrenchStampedData(sec * _NS + nsec, frame_id, (fx, fy, fz), (tx, ty, tz))
+
+
+def decode_point_stamped(data: bytes | bytearray | memoryview) -> PointStampedData:
+    """Parse a serialized ``geometry_msgs/msg/PointStamped``; raises :class:`CdrError`."""
+    _check_header(data)
+    try:
+        sec, nsec = _TIME.unpack_from(data, 4)
+        frame_id, pos = _string_at(data, 12)
+        pos += -(pos - _HEADER_LEN) % 8
+        x, y, z = _VEC3.unpack_from(data, pos)
+    except struct.error as exc:
+        raise CdrError(f"CDR PointStamped payload of {len(data)} bytes is truncated") from exc
+    except UnicodeDecodeError as exc:
+        raise CdrError("CDR PointStamped string is not UTF-8") from exc
+    return PointStampedData(sec * _NS + nsec, frame_id, (x, y, z))
 
 
 def decode_float64(data: bytes | bytearray | memoryview) -> float:

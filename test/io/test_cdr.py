@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import PointStamped, WrenchStamped
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -126,6 +126,36 @@ def test_wrench_stamped_matches_rclpy(frame_id):
     assert deserialize_message(mine, WrenchStamped) == m
     got = cdr.decode_wrench_stamped(theirs)
     assert (got.stamp_ns, got.frame_id, got.force, got.torque) == (stamp, frame_id, force, torque)
+
+
+@pytest.mark.parametrize("frame_id", ["", "a", "abc", "abcd", "seca_clutch", "abcdefgh", "αβ"])
+def test_point_stamped_matches_rclpy(frame_id):
+    stamp = 1_700_000_000 * NS + 5
+    point = (0.0015, -2.5e-9, 1e300)
+    mine = cdr.encode_point_stamped(stamp, frame_id, point)
+    m = PointStamped()
+    m.header.stamp = Time(sec=1_700_000_000, nanosec=5)
+    m.header.frame_id = frame_id
+    m.point.x, m.point.y, m.point.z = point
+    theirs = bytes(serialize_message(m))
+    w = _Pad()
+    w.prim(4, 2)
+    w.string(frame_id)
+    w.prim(8, 3)
+    assert len(mine) == len(theirs) == w.pos
+    assert _same_except(mine, theirs, w.pads) == []
+    assert deserialize_message(mine, PointStamped) == m
+    got = cdr.decode_point_stamped(theirs)
+    assert (got.stamp_ns, got.frame_id, got.point) == (stamp, frame_id, point)
+
+
+def test_truncated_point_stamped_is_an_error():
+    full = cdr.encode_point_stamped(1, "seca_clutch", (1.0, 2.0, 3.0))
+    for cut in range(0, len(full)):
+        with pytest.raises(cdr.CdrError):
+            cdr.decode_point_stamped(full[:cut])
+    with pytest.raises(cdr.CdrError):
+        cdr.encode_point_stamped(2**31 * NS, "x")
 
 
 @pytest.mark.parametrize("value", [0.0, -1.5, 1e308, float("inf")])
