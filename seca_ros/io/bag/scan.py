@@ -444,7 +444,9 @@ class McapFile:
         pos, n = 0, len(buf)
         while pos + 9 <= n:
             end = self._plausible(buf, pos, t0, t1)
-            if end:
+            # a record is kept only if another (or the chunk's end) follows it: garbage
+            # that starts inside a payload is then caught with that payload
+            if end and (end == n or self._plausible(buf, end, t0, t1)):
                 out.append(buf[pos:end])
                 kept += buf[pos] == OP_MESSAGE
                 pos = end
