@@ -66,10 +66,18 @@ CONTRACT_TOPICS: dict[str, str] = {
     "pi/load_torque": "geometry_msgs/msg/WrenchStamped",
     "rise/clutch": "geometry_msgs/msg/WrenchStamped",
     "pi/clutch": "geometry_msgs/msg/WrenchStamped",
+    "fused/load_torque": "geometry_msgs/msg/WrenchStamped",
+    "fused/clutch": "geometry_msgs/msg/WrenchStamped",
+    "fused/kiss_point": "geometry_msgs/msg/PointStamped",
+    "truth/kiss_point": "geometry_msgs/msg/PointStamped",
     "motor/voltage_cmd": "std_msgs/msg/Float64",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/clock": "rosgraph_msgs/msg/Clock",
 }
+
+# Latched topics of the contract: subscribed transient-local from the start, so that
+# the value published before the recorder joined is recorded too.
+TRANSIENT_LOCAL_TOPICS = frozenset({"fused/kiss_point", "truth/kiss_point"})
 
 PARAMS: dict[str, tuple[Any, str]] = {
     "output": ("", "bag directory to create; empty: rosbag2_<date-time> in the working dir"),
@@ -165,6 +173,7 @@ class Recorder(Node):
         self.done = Future()
         self._subs: dict[str, Any] = {}
         self._best_effort: set[str] = set()
+        self._durable: set[str] = set()  # subscribed transient-local
         self._types: dict[str, str] = {}
         self._fixed = {self.resolve_topic_name(t): CONTRACT_TOPICS.get(t) for t in p["topics"]}
         ns = self.get_namespace()
@@ -172,9 +181,10 @@ class Recorder(Node):
         self._rate_mark = (time.monotonic(), 0)
         self._rates: dict[str, float] = {}
         self._last_counts: dict[str, int] = {}
+        latched = {self.resolve_topic_name(t) for t in TRANSIENT_LOCAL_TOPICS}
         for topic, msgtype in self._fixed.items():
             if msgtype is not None:
-                self._subscribe(topic, msgtype)
+                self._subscribe(topic, msgtype, durable=topic in latched)
         self._discover()
         self.create_timer(p["discovery_period_s"], self._discover, clock=steady_clock())
         self.create_timer(min(0.25, p["flush_period_s"] / 2), self._flush, clock=steady_clock())
@@ -184,17 +194,19 @@ class Recorder(Node):
         self.get_logger().info(f"recording to {self.writer.path} ({len(self._subs)} topics)")
 
     # -- subscriptions
-    def _qos(self, best_effort: bool) -> QoSProfile:
+    def _qos(self, best_effort: bool, durable: bool = False) -> QoSProfile:
         return QoSProfile(
             reliability=ReliabilityPolicy.BEST_EFFORT
             if best_effort
             else ReliabilityPolicy.RELIABLE,
             history=HistoryPolicy.KEEP_LAST,
             depth=self.params["queue_depth"],
-            durability=DurabilityPolicy.VOLATILE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE,
         )
 
-    def _subscribe(self, topic: str, msgtype: str, best_effort: bool = False) -> None:
+    def _subscribe(
+        self, topic: str, msgtype: str, best_effort: bool = False, durable: bool = False
+    ) -> None:
         try:
             cls = message_class(msgtype)
         except (ImportError, AttributeError, ValueError):
@@ -206,10 +218,14 @@ class Recorder(Node):
             self.destroy_subscription(old)
         self._types[topic] = msgtype
         self._subs[topic] = self.create_subscription(
-            cls, topic, self._callback(topic, msgtype), self._qos(best_effort), raw=True
+            cls, topic, self._callback(topic, msgtype), self._qos(best_effort, durable), raw=True
         )
+        self._best_effort.discard(topic)
+        self._durable.discard(topic)
         if best_effort:
             self._best_effort.add(topic)
+        if durable:
+            self._durable.add(topic)
 
     def _callback(self, topic: str, msgtype: str):
         writer = self.writer
@@ -221,7 +237,7 @@ class Recorder(Node):
             t = now_ns()
             try:
                 if topic not in writer.topics:
-                    writer.add_topic(topic, msgtype, self._offered_qos(topic))
+                    writer.add_topic(topic, msgtype, *self._offered_qos(topic))
                 writer.write(topic, data, t)
             except BagWriteError as exc:
                 self._fail(exc)
@@ -232,12 +248,16 @@ class Recorder(Node):
 
         return on_message
 
-    def _offered_qos(self, topic: str) -> str:
+    def _offered_qos(self, topic: str) -> tuple[str, str | None]:
+        """The publishers' offered QoS (rosbag2's per-channel YAML) and the type hash
+        they announce (RIHS01; ``None``: let the writer take the installed one)."""
         try:
             infos = self.get_publishers_info_by_topic(topic)
         except Exception:  # noqa: BLE001 - graph query failed: record without QoS
-            return ""
-        return qos_list_yaml([qos_to_dict(i.qos_profile) for i in infos])
+            return "", None
+        hashes = [str(i.topic_type_hash) for i in infos]
+        type_hash = next((h for h in hashes if h.startswith("RIHS01_")), None)
+        return qos_list_yaml([qos_to_dict(i.qos_profile) for i in infos]), type_hash
 
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
@@ -256,10 +276,22 @@ class Recorder(Node):
             best_effort = bool(infos) and all(
                 i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos
             )
+            # as rosbag2's adapt_request_to_offers: transient-local when every publisher
+            # offers it (latched values are then received), else volatile (matches all)
+            durable = (
+                all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+                if infos
+                else topic in self._durable
+            )
             if topic not in self._types:
-                self._subscribe(topic, msgtype, best_effort)
-            elif topic in self._subs and best_effort and topic not in self._best_effort:
-                self._subscribe(topic, self._types[topic], best_effort=True)
+                self._subscribe(topic, msgtype, best_effort, durable)
+            elif topic in self._subs and (
+                (best_effort and topic not in self._best_effort)
+                or (not durable and topic in self._durable)
+                # to transient-local only before the first message: no duplicate
+                or (durable and topic not in self._durable and topic not in self.writer.topics)
+            ):
+                self._subscribe(topic, self._types[topic], best_effort, durable)
 
     # -- durability and errors
     def _flush(self) -> None:

@@ -64,13 +64,15 @@ def check_bag(bag: Path, mcap_files: int | None = None) -> jazzy.BagMetadata:
     assert sorted(meta.relative_file_paths) == sorted(p.name for p in bag.glob("*.mcap"))
     assert meta.message_count == sum(f.message_count for f in meta.files)
     assert meta.message_count == sum(n for _t, n in meta.topics)
-    assert meta.starting_time_ns == min(f.starting_time_ns for f in meta.files)
+    assert meta.starting_time_ns == min(f.starting_time_ns for f in meta.files if f.message_count)
     for topic, _n in meta.topics:
         assert topic.serialization_format == "cdr"
         assert topic.type_description_hash == TYPESTORE.hash_rihs01(topic.type), topic.name
         assert topic.offered_qos_profiles, f"{topic.name}: no QoS profile"
         for q in topic.offered_qos_profiles:
-            for policy in (q.history, q.reliability, q.durability, q.liveliness):
+            # history is "unknown" in a publisher's endpoint info (DDS does not share
+            # it), and rosbag2 records it so; what playback uses must be known
+            for policy in (q.reliability, q.durability, q.liveliness):
                 assert policy != jazzy.UNKNOWN, topic.name
     total = 0
     for info in meta.files:
