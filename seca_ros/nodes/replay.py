@@ -33,7 +33,6 @@ import time
 from typing import Any
 
 import rclpy
-import yaml
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
@@ -43,7 +42,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 
 from seca_ros.io import cdr
-from seca_ros.io.bag import BagError, BagReader
+from seca_ros.io.bag import BagError, BagReader, parse_qos
 from seca_ros.nodes.common import (
     DEFAULT_NAMESPACE,
     NodeDiagnostics,
@@ -74,18 +73,17 @@ LIST_PARAMS = {
 SPIN_S = 0.0005  # busy-wait this close to a target: a sleep overshoots ~0.07 ms (p90)
 
 
-def qos_from_yaml(text: str, depth: int) -> QoSProfile:
-    """Reliability and durability of the first recorded publisher profile."""
+def qos_from_yaml(text: str | list, depth: int) -> QoSProfile:
+    """Reliability and durability of the first recorded publisher profile, in any
+    form rosbag2 wrote it (:func:`seca_ros.io.bag.parse_qos`: a sequence or its
+    YAML string, policy names or the enum integers of metadata version <= 8)."""
     reliability, durability = ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE
-    try:
-        profiles = yaml.safe_load(text) if text else None
-    except yaml.YAMLError:
-        profiles = None
-    if isinstance(profiles, list) and profiles and isinstance(profiles[0], dict):
+    profiles = parse_qos(text)
+    if profiles:
         first = profiles[0]
-        if str(first.get("reliability", "")).lower() in ("best_effort", "2"):
+        if first.get("reliability") == "best_effort":
             reliability = ReliabilityPolicy.BEST_EFFORT
-        if str(first.get("durability", "")).lower() in ("transient_local", "1"):
+        if first.get("durability") == "transient_local":
             durability = DurabilityPolicy.TRANSIENT_LOCAL
     return QoSProfile(
         reliability=reliability,

@@ -359,3 +359,64 @@ def test_random_damage_never_crashes_and_never_invents_messages(tmp_path):
             assert "\n" not in str(exc)
         if case % 10 == 0:
             assert_clean_exit(run_seca("reindex", str(bag)))
+
+
+# ---------------------------------------------------------------- the commands
+
+
+def damaged_bags(tmp_path: Path) -> dict[str, Path]:
+    """One bag per class of damage, all partly readable."""
+    bags = {}
+    bags["bad_index"] = write_bag(tmp_path / "bad_index", compression="none")
+    mcap = bags["bad_index"] / "bad_index_0.mcap"
+    (index_at,) = chunk_indexes(mcap)[1].message_index_offsets.values()
+    data = bytearray(mcap.read_bytes())
+    data[index_at + 9 + 6 + 8 : index_at + 9 + 6 + 16] = struct.pack("<Q", 2**63 + 1)
+    mcap.write_bytes(bytes(data))
+    bags["metadata_5"] = write_bag(tmp_path / "metadata_5")
+    (bags["metadata_5"] / "metadata.yaml").write_text("rosbag2_bagfile_information: 5\n")
+    bags["foreign"] = write_bag(tmp_path / "foreign", n=2000)
+    add_foreign_channel(bags["foreign"] / "foreign_0.mcap")
+    bags["cut"] = write_bag(tmp_path / "cut", compression="zstd")
+    mcap = bags["cut"] / "cut_0.mcap"
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size * 2 // 3])
+    bags["garbage_chunk"] = write_bag(tmp_path / "garbage_chunk", compression="lz4")
+    mcap = bags["garbage_chunk"] / "garbage_chunk_0.mcap"
+    victim = chunk_indexes(mcap)[2]
+    data = bytearray(mcap.read_bytes())
+    at = victim.chunk_start_offset + victim.chunk_length // 3
+    data[at : at + 500] = bytes(random.Random(5).randrange(256) for _ in range(500))
+    mcap.write_bytes(bytes(data))
+    return bags
+
+
+def test_commands_on_damaged_bags_exit_0_with_a_warning(tmp_path):
+    for name, bag in damaged_bags(tmp_path).items():
+        proc = run_seca("analyze", str(bag), "--out", str(tmp_path / f"report_{name}"))
+        assert_clean_exit(proc)
+        assert proc.returncode == 0, (name, proc.stderr)
+        assert "warning" in proc.stderr, (name, proc.stderr)
+        assert (tmp_path / f"report_{name}" / "metrics.json").exists()
+        proc = run_seca("reindex", str(bag))
+        assert_clean_exit(proc)
+        assert proc.returncode == 0, (name, proc.stderr)
+        meta = jazzy.read_metadata_yaml((bag / "metadata.yaml").read_bytes())
+        assert meta.message_count > 1000, name
+
+
+def test_commands_on_unusable_bags_exit_2_with_one_line(tmp_path):
+    zeros = tmp_path / "zeros.mcap"
+    zeros.write_bytes(bytes(5000))
+    junk = tmp_path / "junk"
+    junk.mkdir()
+    (junk / "junk_0.mcap").write_bytes(b"\x89MCAP0\r\n" + bytes(random.Random(1).randrange(256)
+                                                               for _ in range(3000)))  # fmt: skip
+    (junk / "metadata.yaml").write_bytes(b"\xff\xfe\x00")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    for bag in (zeros, junk, empty, tmp_path / "missing"):
+        for cmd in ("analyze", "reindex"):
+            proc = run_seca(cmd, str(bag), "--out", str(tmp_path / "r")) if cmd == "analyze" \
+                else run_seca(cmd, str(bag))  # fmt: skip
+            assert_clean_exit(proc)
+            assert proc.returncode == 2, (cmd, bag, proc.stdout, proc.stderr)

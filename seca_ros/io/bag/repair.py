@@ -36,6 +36,7 @@ class ReindexResult:
     messages: int
     lost_bytes: int
     warnings: list[str] = field(default_factory=list)
+    metadata_path: Path | None = None  # the metadata.yaml written (a directory bag)
 
 
 def _topic(ch) -> TopicInfo:
@@ -109,28 +110,23 @@ def reindex(path: str | os.PathLike[str]) -> ReindexResult:
     """Rewrite every file of the bag at ``path`` that lacks a summary or has damage,
     and write its ``metadata.yaml`` from the files (a directory bag). Raises
     :class:`BagError` (one line) when no file is readable."""
-    path = Path(path)
     found = bag_files(path)
+    path = found.path  # the bag itself (a directory holding one bag names it)
     topics: dict[str, TopicInfo] = {}
     all_stats: list[FileStats] = []
     rewritten: list[str] = []
     warnings = list(found.warnings)
     lost = 0
-    for p in found.files:
+    damaged: list[McapFile] = []
+    for p in found.files:  # scan everything first: nothing is rewritten for a hopeless bag
         try:
             f = McapFile(p)
-            stats, counts = _scan(f)
-            if not f.has_summary or f.warnings:
-                f = McapFile(p)
-                tmp = p.with_name(p.name + ".reindex")
-                _rewrite_file(f, tmp)
-                tmp.replace(p)
-                rewritten.append(p.name)
         except BagError as exc:
             warnings.append(str(exc))
             continue
-        except OSError as exc:
-            raise BagError(f"cannot rewrite {p}: {exc.strerror or exc}") from exc
+        stats, counts = _scan(f)
+        if not f.has_summary or f.warnings:
+            damaged.append(f)
         lost += f.lost_bytes
         warnings.extend(w for w in f.warnings if w not in warnings)
         warnings.extend(foreign_warnings(f, counts))
@@ -140,7 +136,20 @@ def reindex(path: str | os.PathLike[str]) -> ReindexResult:
                 topics.setdefault(ch.topic, _topic(ch)).count += counts.get(cid, 0)
     if not all_stats:
         raise BagError(f"bag {path} has no readable file: {'; '.join(warnings)}")
+    total = sum(st.count for st in all_stats)
+    if total == 0 and (damaged or len(all_stats) < len(found.files)):
+        raise BagError(f"bag {path} has no readable messages: {warnings[0] if warnings else ''}")
+    for f in damaged:
+        tmp = f.path.with_name(f.path.name + ".reindex")
+        try:
+            _rewrite_file(McapFile(f.path), tmp)
+            tmp.replace(f.path)
+        except OSError as exc:
+            raise BagError(f"cannot rewrite {f.path}: {exc.strerror or exc}") from exc
+        rewritten.append(f.path.name)
+    metadata_path = None
     if path.is_dir():
+        metadata_path = path / metadata.METADATA_FILE
         old = found.metadata or {}
         custom = old.get("custom_data") if isinstance(old.get("custom_data"), dict) else None
         info = metadata.metadata_dict(topics.values(), all_stats, custom)
@@ -150,5 +159,6 @@ def reindex(path: str | os.PathLike[str]) -> ReindexResult:
             target = path / metadata.METADATA_FILE
             raise BagError(f"cannot write {target}: {exc.strerror or exc}") from exc
     return ReindexResult(
-        [s.path for s in all_stats], rewritten, sum(s.count for s in all_stats), lost, warnings
+        [s.path for s in all_stats], rewritten, sum(s.count for s in all_stats), lost, warnings,
+        metadata_path,
     )
