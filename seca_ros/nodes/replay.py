@@ -132,8 +132,6 @@ class Replay(Node):
             reader = BagReader(p["bag"])
         except BagError as exc:
             raise ParamError(f"bag: {exc}") from exc
-        for warning in reader.warnings:
-            self.get_logger().warning(warning)
 
         wanted = [
             t
@@ -155,6 +153,8 @@ class Replay(Node):
         self._clock_pub = self.create_publisher(Clock, "/clock", 10) if p["publish_clock"] else None
         offset_ns = int(p["start_offset_s"] * 1e9)
         msgs = [(t, topic, data) for topic, _ty, data, t, _pub in reader.messages(list(self._pubs))]
+        for warning in reader.warnings:  # after reading: damage inside chunks shows only then
+            self.get_logger().warning(warning)
         if msgs and offset_ns:
             first = msgs[0][0]
             msgs = [m for m in msgs if m[0] - first >= offset_ns]

@@ -26,7 +26,8 @@ from test_recorder import RECORDER, _wait_line
 from seca_ros.procs import stop_process
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "io"))
-from test_rosbag2_jazzy import check_bag  # noqa: E402 - the decoder lives with the io tests
+from test_bag_recovery import damaged_bags  # noqa: E402 - the bag fuzz lives with the io tests
+from test_rosbag2_jazzy import check_bag  # noqa: E402 - and so does the decoder
 
 pytestmark = pytest.mark.ros
 
@@ -196,7 +197,7 @@ def test_transient_local_topic_is_recorded_latched_and_replay_relatches(tmp_path
         rec = subprocess.Popen([*RECORDER, "--ros-args", "-p", f"output:={bag}"], env=ros_env,
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         _wait_line(rec, "recording to", 30)
-        time.sleep(4.0)  # the bag spans ~4 s: the kiss point at its start, diagnostics after
+        time.sleep(7.0)  # the bag spans ~7 s: the kiss point at its start, diagnostics after
         rec.send_signal(signal.SIGINT)
         assert rec.wait(timeout=20) == 0
     finally:
@@ -217,9 +218,49 @@ def test_transient_local_topic_is_recorded_latched_and_replay_relatches(tmp_path
         _wait_line(replay, "replaying", 30)
         # the kiss point is the bag's first message: published once, at once; the
         # subscriber joins later, while the replay still plays the diagnostics
-        late = subprocess.run([sys.executable, "-c", LATE_SUB, "1.5"], env=ros_env,
+        late = subprocess.run([sys.executable, "-c", LATE_SUB, "4.0"], env=ros_env,
                               capture_output=True, text=True, timeout=60)  # fmt: skip
         assert replay.poll() is None, "replay ended before the subscriber asked"
     finally:
         stop_process(replay, interrupt_wait_s=3)
     assert "GOT 0.0015" in late.stdout, late.stdout + late.stderr
+
+
+def test_replay_on_damaged_bags_plays_what_is_readable_or_says_why_not(tmp_path, ros_env):
+    """Replay on a bag with ``rosbag2_bagfile_information: 5``, a foreign channel and
+    a bad message index: plays every readable message (exit 0) with a warning; on a
+    bag with nothing readable: exit 2 with one line."""
+    bags = damaged_bags(tmp_path)
+    for name in ("metadata_5", "foreign", "bad_index"):
+        out = tmp_path / f"{name}.txt"
+        n = 2000 if name == "foreign" else 4000
+        sub = subprocess.Popen(
+            [sys.executable, ROSPROC, "sub", "--topic", MOTOR, "--count", str(n),
+             "--out", str(out), "--timeout", "40"],
+            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+        try:
+            _wait_line(sub, "READY", 30)
+            rep = subprocess.run(
+                [sys.executable, "-m", "seca_ros.nodes.replay", "--ros-args", "-p",
+                 f"bag:={bags[name]}", "-p", "rate:=4.0"],
+                env=ros_env, capture_output=True, text=True, timeout=90,
+            )  # fmt: skip
+            assert sub.wait(timeout=60) == 0
+        finally:
+            stop_process(sub, interrupt_wait_s=3)
+        assert rep.returncode == 0, (name, rep.stderr[-2000:])
+        assert "Traceback" not in rep.stderr
+        assert "WARN" in rep.stderr + rep.stdout, name
+        assert f"replaying {n} messages on 1 topics" in rep.stderr + rep.stdout, name
+        k = np.rint(np.loadtxt(out, usecols=(1,), ndmin=1) / 1e-3)
+        # received in order; the first few may race DDS matching (not the bag's doing)
+        assert k.size >= n - 20 and (np.diff(k) > 0).all() and k[-1] == n - 1, name
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"\x89MCAP0\r\n" + bytes(4000))
+    rep = subprocess.run(
+        [sys.executable, "-m", "seca_ros.nodes.replay", "--ros-args", "-p", f"bag:={junk}"],
+        env=ros_env, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert rep.returncode == 2 and "Traceback" not in rep.stderr
+    assert rep.stderr.strip().count("\n") == 0 and "junk.mcap" in rep.stderr, rep.stderr
