@@ -169,10 +169,9 @@ def rows(arr: np.ndarray, offs: np.ndarray, width: int) -> np.ndarray:
     return windows[offs]
 
 
-def chunk_messages(chunk: Chunk) -> Iterator[tuple[int, int, int, int, memoryview]]:
+def chunk_messages(chunk: Chunk) -> Iterator[tuple[int, int, int, int, bytes]]:
     """(log time, channel id, sequence, publish time, data) of every message record."""
     buf = chunk.records
-    mv = memoryview(buf)
     n = len(buf)
     pos = 0
     rec = REC.unpack_from
@@ -184,7 +183,7 @@ def chunk_messages(chunk: Chunk) -> Iterator[tuple[int, int, int, int, memoryvie
             return
         if op == OP_MESSAGE and ln >= 22:
             cid, seq, log_t, pub_t = msg(buf, pos + 9)
-            yield log_t, cid, seq, pub_t, mv[pos + 31 : end]
+            yield log_t, cid, seq, pub_t, buf[pos + 31 : end]
         pos = end
 
 
