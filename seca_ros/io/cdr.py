@@ -27,6 +27,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -253,6 +254,38 @@ def encode_point_stamped(
             _VEC3.pack(x, y, z),
         )
     )
+
+
+class DiagnosticStatusLike(Protocol):
+    """What :func:`encode_diagnostic_array` reads of a status (e.g.
+    ``seca_ros.io.can_diag.DiagStatus``): level 0-3, texts, (key, value) pairs."""
+
+    level: int
+    name: str
+    message: str
+    hardware_id: str
+    values: Sequence[tuple[str, str]]
+
+
+def encode_diagnostic_array(
+    stamp_ns: int, statuses: Sequence[DiagnosticStatusLike], frame_id: str = ""
+) -> bytes:
+    """Serialize a ``diagnostic_msgs/msg/DiagnosticArray`` (``level`` is a ``byte``)."""
+    enc = _Encoder()
+    enc.header(stamp_ns, frame_id)
+    enc.align(4)
+    enc.buf += _U32.pack(len(statuses))
+    for st in statuses:
+        enc.buf.append(int(st.level) & 0xFF)
+        enc.string(st.name)
+        enc.string(st.message)
+        enc.string(st.hardware_id)
+        enc.align(4)
+        enc.buf += _U32.pack(len(st.values))
+        for key, value in st.values:
+            enc.string(key)
+            enc.string(value)
+    return bytes(enc.buf)
 
 
 def encode_float64(value: float) -> bytes:

@@ -158,6 +158,38 @@ def test_truncated_point_stamped_is_an_error():
         cdr.encode_point_stamped(2**31 * NS, "x")
 
 
+def test_diagnostic_array_matches_rclpy():
+    from dataclasses import dataclass
+
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    @dataclass
+    class Status:
+        level: int
+        name: str
+        message: str
+        hardware_id: str
+        values: tuple
+
+    statuses = [Status(0, "recorder: bag", "ok", "seca", (("a", "1"), ("bc", ""))),
+                Status(2, "x", "", "rig2", ()), Status(1, "αβ", "warn", "", (("k", "v" * 7),))]
+    mine = cdr.encode_diagnostic_array(1_700_000_000 * NS + 3, statuses, "frame")
+    ref = DiagnosticArray()
+    ref.header.stamp = Time(sec=1_700_000_000, nanosec=3)
+    ref.header.frame_id = "frame"
+    for st in statuses:
+        ref.status.append(DiagnosticStatus(
+            level=bytes([st.level]), name=st.name, message=st.message,
+            hardware_id=st.hardware_id,
+            values=[KeyValue(key=k, value=v) for k, v in st.values]))  # fmt: skip
+    theirs = bytes(serialize_message(ref))
+    assert len(mine) == len(theirs)
+    assert deserialize_message(mine, DiagnosticArray) == ref
+    empty = cdr.encode_diagnostic_array(0, [])
+    assert len(empty) == 4 + 8 + 4 + 1 + 3 + 4  # header, stamp, "" + pad, count
+    assert deserialize_message(empty, DiagnosticArray) == DiagnosticArray()
+
+
 @pytest.mark.parametrize("value", [0.0, -1.5, 1e308, float("inf")])
 def test_float64_matches_rclpy(value):
     mine = cdr.encode_float64(value)
