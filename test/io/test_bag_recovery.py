@@ -420,3 +420,22 @@ def test_commands_on_unusable_bags_exit_2_with_one_line(tmp_path):
                 else run_seca(cmd, str(bag))  # fmt: skip
             assert_clean_exit(proc)
             assert proc.returncode == 2, (cmd, bag, proc.stdout, proc.stderr)
+
+
+def test_writer_errors_are_one_line_bag_errors(tmp_path):
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    for bad in (a_file / "bag", Path("/proc/seca_no_such/bag")):
+        with pytest.raises(BagError, match="cannot create bag") as err:
+            BagWriter(bad)
+        assert "\n" not in str(err.value)
+    bag = tmp_path / "vanish"
+    w = BagWriter(bag)
+    w.add_topic(MOTOR, JS)
+    shutil.rmtree(bag)  # the output folder disappears before the first message
+    data = cdr.encode_joint_state(T0, "seca_motor", ["seca_motor"], [0.0], [0.0], [0.0])
+    with pytest.raises(BagError, match="cannot create .*vanish_0.mcap"):
+        w.write(MOTOR, data, T0)
+    with pytest.raises(BagError, match="cannot create"):  # every later call: the same error
+        w.write(MOTOR, data, T0 + 1)
+    assert w.errors == 1

@@ -265,3 +265,13 @@ def test_replay_on_damaged_bags_plays_what_is_readable_or_says_why_not(tmp_path,
     )  # fmt: skip
     assert rep.returncode == 2 and "Traceback" not in rep.stderr
     assert rep.stderr.strip().count("\n") == 0 and "junk.mcap" in rep.stderr, rep.stderr
+
+
+def test_recorder_output_that_cannot_be_created_is_one_line(tmp_path, ros_env):
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    for out in (a_file / "bag", "/proc/seca_no_such/bag"):
+        proc = subprocess.run([*RECORDER, "--ros-args", "-p", f"output:={out}"], env=ros_env,
+                              capture_output=True, text=True, timeout=60)  # fmt: skip
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+        assert proc.stderr.strip().count("\n") == 0 and "output" in proc.stderr, proc.stderr

@@ -134,13 +134,16 @@ class BagWriter:
         if split_size_bytes is not None and not split_size_bytes > 0:
             raise BagError(f"split_size_bytes {split_size_bytes} must be positive")
         self.path = Path(path)
-        if self.path.exists() and (
-            not self.path.is_dir()
-            or (self.path / "metadata.yaml").exists()
-            or any(self.path.glob("*.mcap"))
-        ):
-            raise BagError(f"bag {self.path} already exists")
-        self.path.mkdir(parents=True, exist_ok=True)
+        try:
+            if self.path.exists() and (
+                not self.path.is_dir()
+                or (self.path / "metadata.yaml").exists()
+                or any(self.path.glob("*.mcap"))
+            ):
+                raise BagError(f"bag {self.path} already exists")
+            self.path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:  # under a file, in /proc, no permission: one line
+            raise BagWriteError(f"cannot create bag {self.path}: {exc.strerror or exc}") from exc
         self.compression = compression
         self.chunk_size = int(chunk_size)
         self.flush_period_s = float(flush_period_s)
@@ -164,7 +167,12 @@ class BagWriter:
     def _open_next(self) -> _OpenFile:
         name = f"{self.path.name}_{len(self.files)}.mcap"
         file_path = self.path / name
-        stream = CountingFile(self._opener(file_path), file_path)
+        try:
+            stream = CountingFile(self._opener(file_path), file_path)
+        except OSError as exc:  # e.g. the output folder was removed under us
+            raise self._record_failure(
+                BagWriteError(f"cannot create {file_path}: {exc.strerror or exc}")
+            ) from exc
         writer = WRITER_CLASS(
             stream, chunk_size=self.chunk_size, compression=COMPRESSION[self.compression]
         )
