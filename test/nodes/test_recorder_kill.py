@@ -92,10 +92,10 @@ def test_sigkill_beside_plant_and_observer_then_reindex_loses_nothing(tmp_path, 
             env=ros_env, stdout=logs["plant"], stderr=subprocess.STDOUT,
         )  # fmt: skip
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not any(
-            p.stat().st_size > 2000 for p in bag.glob("*.mcap")
-        ):
-            time.sleep(0.05)  # the first flushed chunk: the plant is publishing
+        while time.monotonic() < deadline and sum(
+            p.stat().st_size for p in bag.glob("*.mcap")
+        ) < 30_000:
+            time.sleep(0.05)  # flushed chunks of 1 kHz data (diagnostics alone grow ~1 KB/s)
         time.sleep(3.0)
         while split and time.monotonic() < deadline and not (bag / "killed_1.mcap").exists():
             time.sleep(0.05)  # a split file open when the kill comes (data rates vary)
@@ -146,8 +146,10 @@ def test_sigkill_beside_plant_and_observer_then_reindex_loses_nothing(tmp_path, 
     missing = np.setdiff1d(before_kill, in_bag)
     assert missing.size == 0, f"{missing.size} messages sent before kill - flush lost"
     last_recv = recv_ns[sent_stamps == in_bag[-1]][0]
-    print(f"split={split}: {in_bag.size} motor states kept, newest received "
-          f"{(kill_ns - last_recv) / 1e9:.3f} s before the kill; {len(files)} files")
+    print(f"split={split}: {in_bag.size} motor states kept, newest received by the probe "
+          f"{(kill_ns - last_recv) / 1e9:.3f} s and stamped {(kill_ns - in_bag[-1]) / 1e9:.3f} s"
+          f" before the kill; {len(files)} files; {len(held)} messages held, "
+          f"{len(after)} in the repaired bag")
 
 
 LATCHED_PUB = """
