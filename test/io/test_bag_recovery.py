@@ -157,6 +157,7 @@ def test_garbage_in_an_uncompressed_chunk_skips_only_the_hit_messages(tmp_path):
     assert len(set(k.tolist())) == len(k)  # no duplicates
     warning = next(w for w in reader.warnings if "CRC" in w)
     assert "junk_0.mcap" in warning and "bytes skipped" in warning
+    assert not any("message index" in w for w in reader.warnings)  # one problem, one line
 
 
 def test_garbage_in_a_compressed_chunk_keeps_the_other_chunks(tmp_path):

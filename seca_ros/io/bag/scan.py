@@ -74,6 +74,7 @@ class Chunk:
     indexes: dict[int, bytes] = field(default_factory=dict)
     index_complete: bool = False  # the indexes list every message of the chunk
     index_ok: bool = False  # the indexes agree with the records (checked)
+    damaged: bool = False  # salvaged: its records were rebuilt, its indexes do not apply
 
 
 def read_string(buf: bytes | memoryview, pos: int) -> tuple[str, int]:
@@ -341,8 +342,9 @@ class McapFile:
         for op, body, pos in self._records(len(MCAP_MAGIC), len(self.data)):
             try:
                 if op == OP_MESSAGE_INDEX and pending is not None:
-                    (cid,) = U16.unpack_from(body, 0)
-                    pending.indexes[cid] = bytes(body[2:])
+                    if not pending.damaged:
+                        (cid,) = U16.unpack_from(body, 0)
+                        pending.indexes[cid] = bytes(body[2:])
                     continue
                 if pending is not None:
                     self._chunk_meta(pending)
@@ -403,6 +405,7 @@ class McapFile:
         chunk = Chunk(start, end, records, comp)
         if problem:
             chunk.records, kept, skipped = self._salvage(records, start, end)
+            chunk.damaged = True
             missing = max(0, usize - len(records))
             self.lost_bytes += skipped + missing
             self.warnings.append(
