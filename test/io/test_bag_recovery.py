@@ -440,3 +440,23 @@ def test_writer_errors_are_one_line_bag_errors(tmp_path):
     with pytest.raises(BagError, match="cannot create"):  # every later call: the same error
         w.write(MOTOR, data, T0 + 1)
     assert w.errors == 1
+
+
+def test_damaged_first_chunk_keeps_its_schema_and_channel(tmp_path):
+    """The first chunk holds the schema and channel records; garbage after them in
+    that chunk still leaves the channel known and the chunk's other messages read."""
+    bag = write_bag(tmp_path / "first", compression="none")
+    mcap = bag / "first_0.mcap"
+    victim = chunk_indexes(mcap)[0]
+    data = bytearray(mcap.read_bytes())
+    at = victim.chunk_start_offset + victim.chunk_length // 2
+    data[at : at + 200] = b"\xee" * 200
+    # no summary either: the channel must come from the damaged chunk itself
+    cut = chunk_indexes(mcap)[-1].chunk_start_offset
+    mcap.write_bytes(bytes(data[:cut]))
+    (bag / "metadata.yaml").unlink()
+    reader = BagReader(bag)
+    k = samples(reader)
+    first_end = int(np.rint((victim.message_end_time - T0) / MS))
+    assert 0 < np.count_nonzero(k <= first_end) < first_end + 1  # most of chunk 0, not all
+    assert np.count_nonzero(k <= first_end) > first_end // 2

@@ -431,12 +431,30 @@ class McapFile:
             if cid not in self.channels or (t0 <= t1 and not t0 <= log_t <= t1):
                 return 0
             return end
-        if op in (OP_SCHEMA, OP_CHANNEL):
-            try:
-                (self._schema if op == OP_SCHEMA else self._channel)(memoryview(buf)[pos + 9 : end])
-            except _PARSE_ERRORS:
-                return 0
-            return end
+        body = memoryview(buf)[pos + 9 : end]
+        try:
+            if op == OP_SCHEMA:
+                # a schema must be its record exactly (no trailing bytes), with a known encoding
+                (sid,) = U16.unpack_from(body, 0)
+                name, p = read_string(body, 2)
+                enc, p = read_string(body, p)
+                (size,) = U32.unpack_from(body, p)
+                ok = sid != 0 and name and p + 4 + size == len(body)
+                ok = ok and (sid not in self.schemas or self.schemas[sid][0] == name)
+                return end if ok else 0
+            if op == OP_CHANNEL:
+                # a channel must not redefine a known id differently (garbage that parses
+                # as a channel would otherwise relabel every later message of that id)
+                cid, sid = struct.unpack_from("<HH", body, 0)
+                topic, p = read_string(body, 4)
+                _enc, p = read_string(body, p)
+                _meta, p = read_map(body, p)
+                known = self.channels.get(cid)
+                ok = p == len(body) and topic.startswith("/") and (sid == 0 or sid in self.schemas)
+                ok = ok and (known is None or (known.topic, known.schema_id) == (topic, sid))
+                return end if ok else 0
+        except _PARSE_ERRORS:
+            return 0
         return 0
 
     def _salvage(self, buf: bytes, t0: int, t1: int) -> tuple[bytes, int, int]:
@@ -446,9 +464,17 @@ class McapFile:
         pos, n = 0, len(buf)
         while pos + 9 <= n:
             end = self._plausible(buf, pos, t0, t1)
-            # a record is kept only if another (or the chunk's end) follows it: garbage
-            # that starts inside a payload is then caught with that payload
-            if end and (end == n or self._plausible(buf, end, t0, t1)):
+            # a message is kept only if another record (or the chunk's end) follows it:
+            # garbage that starts inside a payload is then caught with that payload;
+            # schemas and channels are checked strictly enough on their own
+            if end and (
+                buf[pos] != OP_MESSAGE or end == n or self._plausible(buf, end, t0, t1)
+            ):
+                op = buf[pos]
+                if op in (OP_SCHEMA, OP_CHANNEL):  # register only what is kept
+                    (self._schema if op == OP_SCHEMA else self._channel)(
+                        memoryview(buf)[pos + 9 : end]
+                    )
                 out.append(buf[pos:end])
                 kept += buf[pos] == OP_MESSAGE
                 pos = end
