@@ -37,14 +37,13 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-import yaml
 from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from seca_ros.errors import ParamError
 from seca_ros.io import cdr
-from seca_ros.io.bag import BagReader
+from seca_ros.io.bag import BagReader, parse_qos
 from seca_ros.nodes import common
 from seca_ros.nodes.recorder import message_class
 from seca_ros.params import BOOL, INTEGER, NONNEGATIVE, STRING, STRINGS, rule_field
@@ -95,18 +94,17 @@ SPIN_S = 0.0005  # busy-wait this close to a target: a sleep overshoots ~0.07 ms
 SUBSCRIBER_POLL_S = 0.01  # graph polling while waiting for subscribers [s]
 
 
-def qos_from_yaml(text: str, depth: int) -> QoSProfile:
-    """Reliability and durability of the first recorded publisher profile."""
+def qos_from_yaml(text: str | list, depth: int) -> QoSProfile:
+    """Reliability and durability of the first recorded publisher profile, in any
+    form rosbag2 wrote it (:func:`seca_ros.io.bag.parse_qos`: a sequence or its
+    YAML string, policy names or the enum integers of metadata version <= 8)."""
     reliability, durability = ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE
-    try:
-        profiles = yaml.safe_load(text) if text else None
-    except yaml.YAMLError:
-        profiles = None
-    if isinstance(profiles, list) and profiles and isinstance(profiles[0], dict):
+    profiles = parse_qos(text)
+    if profiles:
         first = profiles[0]
-        if str(first.get("reliability", "")).lower() in ("best_effort", "2"):
+        if first.get("reliability") == "best_effort":
             reliability = ReliabilityPolicy.BEST_EFFORT
-        if str(first.get("durability", "")).lower() in ("transient_local", "1"):
+        if first.get("durability") == "transient_local":
             durability = DurabilityPolicy.TRANSIENT_LOCAL
     return QoSProfile(
         reliability=reliability,
@@ -135,8 +133,6 @@ class ReplayNode(common.SecaNode):
         super().__init__("replay", **node_kwargs)
         p = self.cfg
         reader = BagReader(p.bag)  # BagError (bad input): one line, exit 2
-        for warning in reader.warnings:
-            self.get_logger().warning(warning)
 
         wanted = [
             t
@@ -158,6 +154,8 @@ class ReplayNode(common.SecaNode):
         self._clock_pub = self.create_publisher(Clock, "/clock", 10) if p.publish_clock else None
         offset_ns = int(p.start_offset_s * 1e9)
         msgs = [(t, topic, data) for topic, _ty, data, t, _pub in reader.messages(list(self._pubs))]
+        for warning in reader.warnings:  # after reading: damage inside chunks shows only then
+            self.get_logger().warning(warning)
         if msgs and offset_ns:
             first = msgs[0][0]
             msgs = [m for m in msgs if m[0] - first >= offset_ns]

@@ -91,13 +91,13 @@ def test_find_bags_follows_what_one_bag_is(tmp_path):
     (tmp_path / "deep" / "er").mkdir(parents=True)
     (tmp_path / "deep" / "er" / "x.mcap").write_bytes(b"")     # a lone file: the file
     (tmp_path / "deep" / "own").mkdir()
-    (tmp_path / "deep" / "own" / "own.mcap").write_bytes(b"")  # the folder's own name
+    (tmp_path / "deep" / "own" / "own.mcap").write_bytes(b"")  # not split: the file
     (tmp_path / "deep" / "readme.txt").write_text("not a bag")
     (tmp_path / "empty").mkdir()
     root = str(tmp_path)
     found = find_bags([root, str(tmp_path / "died"), str(tmp_path / "nope")])
     assert found == [os.path.join(root, "deep", "er", "x.mcap"),
-                     os.path.join(root, "deep", "own"), os.path.join(root, "died"),
+                     os.path.join(root, "deep", "own", "own.mcap"), os.path.join(root, "died"),
                      os.path.join(root, "meta"), os.path.join(root, "mixed", "a_0.mcap"),
                      os.path.join(root, "mixed", "b_0.mcap"), str(tmp_path / "nope")]
     # a folder with no bag stays itself (its row, or the single-bag error, says why)
