@@ -24,7 +24,7 @@ demo: $(STAMP)
 	$(VENV)/bin/seca demo --out out/demo --overwrite
 
 simulate: $(STAMP)
-	$(VENV)/bin/seca simulate --out out/simulate
+	$(VENV)/bin/seca simulate --out out/simulate --overwrite
 
 test: $(STAMP)
 	$(PY) -m pytest test
@@ -50,8 +50,7 @@ test-kilted: export ROS_DISTRO := kilted
 test-kilted: export NUMBA_CACHE_DIR := $(CURDIR)/$(KVENV)/numba-cache
 test-kilted: $(KSTAMP)
 	$(KPY) -m pytest test/nodes
-	rm -rf out/demo-kilted
-	$(KVENV)/bin/seca demo --out out/demo-kilted
+	$(KVENV)/bin/seca demo --out out/demo-kilted --overwrite
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check seca_ros test bench

@@ -39,7 +39,7 @@ CLIENT = HERE / "param_client.py"
 ROSPROC = HERE / "rosproc.py"
 TYPE = {"double": 3, "integer": 2, "string": 4, "bool": 1, "string_array": 9}
 RULE_TYPE = {P.POSITIVE: 3, P.NONNEGATIVE: 3, P.FINITE: 3, P.INTEGER: 2, P.CHOICE: 4,
-             P.STRING: 4, P.BOOL: 1, P.STRINGS: 9}
+             P.STRING: 4, P.BOOL: 1, P.STRINGS: 9, P.FLOATS: 8}
 RCLPY_OWN = {"use_sim_time", "start_type_description_service"}
 
 
