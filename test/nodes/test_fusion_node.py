@@ -8,11 +8,12 @@ from __future__ import annotations
 import subprocess
 import time
 
+from test_plant_observer import log_of, node_cmd, processes, stop
+
 from seca_ros import topics as T
 from seca_ros.estimation.kiss_state import load_kiss_state
 from seca_ros.io.bag import BagReader
 from seca_ros.io.cdr import decode_point_stamped
-from test_plant_observer import log_of, node_cmd, processes, stop
 
 KISS_LATE = 1.8e-3     # the kiss_late scenario's plant kiss point [m]
 
