@@ -36,7 +36,7 @@ setup(
             "recorder = seca_ros.nodes.recorder:main",
             "replay = seca_ros.nodes.replay:main",
             "can_bridge = seca_ros.nodes.can_bridge:main",
-            "seca = seca_ros.cli:main",
+            "seca = seca_ros.cli:entry",
         ],
     },
 )

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
+import os
 import sys
 
 from seca_ros.errors import CommandError, SecaError, one_line
@@ -27,10 +29,14 @@ COMMANDS = {
 __all__ = ["COMMANDS", "CommandError", "build_parser", "main"]
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The ``seca`` parser; ``only``: import just that subcommand's module (its
+    dependencies, e.g. cantools for can-decode, cost 0.1-0.3 s each at start-up)."""
     parser = argparse.ArgumentParser(prog="seca", description="SECA clutch-torque estimation")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module_name in COMMANDS.items():
+        if only is not None and name != only:
+            continue
         try:
             module = importlib.import_module(f"seca_ros.commands.{module_name}")
         except ModuleNotFoundError as exc:   # a command of a part not installed
@@ -44,7 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    words = sys.argv[1:] if argv is None else argv
+    first = words[0] if words else None
+    parser = build_parser(first if first in COMMANDS else None)
     args = parser.parse_args(argv)
     try:
         return int(args._run(args) or 0)
@@ -56,5 +64,20 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
+def entry() -> None:
+    """The console script: :func:`main`, then exit without the interpreter's teardown.
+
+    Tearing down numba's and llvmlite's modules costs 0.3-0.5 s after a run that loaded
+    the compiled kernels (measured), longer than a short ``seca simulate`` computes.
+    Every file is closed and every worker joined by then (commands use context
+    managers); only the standard streams and logging still hold buffers. A bug still
+    raises out of :func:`main` with its traceback and exit status 1."""
+    code = main()
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()
