@@ -159,10 +159,10 @@ def test_cli_bad_input_one_line_exit_2_and_bug_propagates(monkeypatch, capsys):
     def bug(_args):
         raise KeyError("a bug of ours")
 
-    monkeypatch.setattr(cli, "build_parser", lambda: parser_running(bad_input))
+    monkeypatch.setattr(cli, "build_parser", lambda only=None: parser_running(bad_input))
     assert cli.main([]) == 2
     assert capsys.readouterr().err == "seca: error: out/: holds a report; --overwrite replaces it\n"
-    monkeypatch.setattr(cli, "build_parser", lambda: parser_running(bug))
+    monkeypatch.setattr(cli, "build_parser", lambda only=None: parser_running(bug))
     with pytest.raises(KeyError):
         cli.main([])
 
