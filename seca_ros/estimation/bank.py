@@ -84,8 +84,7 @@ def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns
             st_pi[:] = 0.0
             st_rise[:] = 0.0
             st_fr[:] = 0.0
-            st_fu_rise[:] = 0.0
-            st_fu_fr[:] = 0.0
+            st_fu_rise[:] = 0.0     # the motor's friction memory st_fu_fr is kept
             reset_dynamics(st_fu)
             status = OK_AFTER_RESET
     else:

@@ -18,7 +18,7 @@ Contact gate. The residual r = τ̂L − T̂fa/Ng − b (b: slow mean of the res
 clutch is open, i.e. what the friction model misses) is noise around 0 in free motion
 and rises linearly with travel once the disks touch: Ta = ξ(μ) kp (xp − xkiss) + Tfa.
 The gate opens when r exceeds gate_sigma times its own free-motion standard deviation
-(never less than the RISE chatter step K1 Ts J̄m) while the plate advances, and closes
+(never less than half the RISE chatter step K1 Ts J̄m) while the plate advances, and closes
 when r falls below half that for as many samples. While it is closed, T̂c = F̂n = 0.
 
 Touch-point learning. From the opening sample, the pairs (x̂p, r) over the next
@@ -52,8 +52,8 @@ FG_SIZE = 21
 (F_KISS, F_LEARNED, F_PENDING, F_HAS_PENDING, F_B, F_VAR, F_NFREE, F_GATE, F_NABOVE,
  F_NBELOW, F_WA, F_ZA, F_FIT, F_X0, F_SX, F_SY, F_SXX, F_SXY, F_N, F_ENG, F_THR,
  F_ACCEPTED, F_REJECTED, F_LAST_KISS_FIT, F_YF, F_TAU_PREV, F_TWIST, F_SLOPE,
- F_RESTARTED) = range(29)
-F_SIZE = 29
+ F_RESTARTED, F_VAR_SAVED, F_WAS_OPEN, F_SLIDE_N) = range(32)
+F_SIZE = 32
 
 # Outputs written by fusion_step.
 U_TC, U_FN, U_MU, U_KISS, U_GATE, U_EVENT = range(6)
@@ -74,7 +74,12 @@ def pack_fusion(params: SecaParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     else:
         px = np.array([0.0, 1.0e-3])
         pf = np.array([0.0, pl.kp * 1.0e-3])
-    k_first = (pf[1] - pf[0]) / (px[1] - px[0])          # initial pack stiffness [N/m]
+    # Pack stiffness over the first 2 fit_travel of the table (linear: kp): the range of
+    # slopes a touch-point fit may have. The fit itself is a straight line, so with a
+    # progressive table it lands late by a fraction of the fit travel (README: limits).
+    seg = np.diff(pf) / np.diff(px)
+    near = px[:-1] < px[0] + 2.0 * fu.fit_travel
+    k_lo, k_hi = float(seg[near].min()), float(seg[near].max())
     g = np.zeros(FG_SIZE)
     g[FG_BETA], g[FG_NG], g[FG_KA], g[FG_RC] = pl.beta, pl.Ng, pl.ka, pl.Rc
     g[FG_FCA], g[FG_FSA], g[FG_WAS] = pl.fca, pl.fsa, pl.omega_as
@@ -89,8 +94,8 @@ def pack_fusion(params: SecaParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     g[FG_MU_MIN_F] = fu.mu_min_force
     # Slope of the load rise over travel, s = ξ(μ) k / Ng, over the configured μ range,
     # with a factor 2 either way for the pack stiffness (a fit outside is not a contact).
-    g[FG_SLOPE_MIN] = 0.5 * pl.xi(pl.mu_max) * k_first / pl.Ng
-    g[FG_SLOPE_MAX] = 2.0 * pl.xi(pl.mu_min) * k_first / pl.Ng
+    g[FG_SLOPE_MIN] = 0.5 * pl.xi(pl.mu_max) * max(k_lo, 1e-9) / pl.Ng
+    g[FG_SLOPE_MAX] = 2.0 * pl.xi(pl.mu_min) * k_hi / pl.Ng
     g[FG_KISS0] = pl.x_kiss
     return g, px, pf
 
@@ -101,6 +106,9 @@ def initial_state(g: np.ndarray, kiss: float | None = None) -> np.ndarray:
     s[F_KISS] = g[FG_KISS0] if kiss is None else kiss
     s[F_LEARNED] = 0.0 if kiss is None else 1.0
     s[F_VAR] = g[FG_FLOOR] ** 2
+    s[F_VAR_SAVED] = s[F_VAR]
+    # A start is a restart: the run may begin with the clutch already engaged.
+    s[F_RESTARTED] = 1.0
     return s
 
 
@@ -113,6 +121,8 @@ def pack_force(pen: float, px: np.ndarray, pf: np.ndarray) -> float:
     if pen >= px[n - 1]:
         k = (pf[n - 1] - pf[n - 2]) / (px[n - 1] - px[n - 2])
         return pf[n - 1] + k * (pen - px[n - 1])
+    if pen < px[0]:        # a table starting past 0: no force before its first point
+        return 0.0
     i = 1
     while px[i] < pen:
         i += 1
@@ -122,19 +132,33 @@ def pack_force(pen: float, px: np.ndarray, pf: np.ndarray) -> float:
 
 @njit(cache=True)
 def reset_dynamics(s: np.ndarray) -> None:
-    """After a gap: the observer restarts, so the gate, the fit and the noise statistics
-    do too; what was learned (kiss point, engagements) is kept."""
+    """After a gap: the observer restarts, so the gate, the fit and the free level do
+    too; what was learned (kiss point, engagements, the noise level) and the plate's
+    friction memory are kept."""
+    s[F_WAS_OPEN] = s[F_GATE]
+    s[F_VAR_SAVED] = s[F_VAR]
     s[F_B] = 0.0
     s[F_NFREE] = 0.0
     s[F_GATE] = 0.0
     s[F_NABOVE] = 0.0
     s[F_NBELOW] = 0.0
-    s[F_WA] = 0.0
-    s[F_ZA] = 0.0
+    # the plate's speed estimate and bristle state are kept: a clutch held through the
+    # gap still holds the same friction (zero would be a guess of 0 N m, up to ±fsa off)
     s[F_TWIST] = 0.0
     s[F_FIT] = 0.0
     s[F_YF] = 0.0
+    s[F_SLIDE_N] = 0.0
     s[F_RESTARTED] = 1.0
+
+
+@njit(cache=True)
+def _threshold(s: np.ndarray, g: np.ndarray) -> float:
+    """gate_sigma standard deviations of the low-passed residual's noise. F_VAR is the
+    variance of the residual's fast part y − ȳ; for white noise through the first-order
+    filter ȳ += a (y − ȳ), a = 1/gate_samples: var ȳ = var(y − ȳ) · a / (2 (1 − a))."""
+    a = 1.0 / g[FG_NGATE]
+    var = s[F_VAR] * (a / (2.0 * (1.0 - a))) if a < 1.0 else s[F_VAR]
+    return g[FG_SIGMA] * max(math.sqrt(var), g[FG_FLOOR])
 
 
 @njit(cache=True)
@@ -185,6 +209,7 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
         s[F_TWIST] += a * (rate - s[F_TWIST])
     s[F_TAU_PREV] = tau
     # Plate LuGre (5) with memory: exact bristle step for frozen ω̂a (as the plant does).
+    sliding = False
     if dt > 0.0 and wa != 0.0:
         r2 = (wa / g[FG_WAS]) ** 2
         # Past the Stribeck speed the exponential is below the rounding of fca.
@@ -192,6 +217,10 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
         ga = (g[FG_FCA] + strib) / g[FG_S0A]
         zss = ga if wa > 0.0 else -ga
         s[F_ZA] = zss + (s[F_ZA] - zss) * math.exp(-abs(wa) * dt / ga)
+        # forward sliding: the bristles near their steady deflection, the model's free
+        # level known (in presliding the true friction flips faster or slower than the
+        # model, and that transient is no contact)
+        sliding = wa > 0.0 and s[F_ZA] >= 0.9 * ga
     tfa = g[FG_S0A] * s[F_ZA] + g[FG_S2A] * (wa - s[F_TWIST])
     # Plate travel from position through the link compliance (4), (8).
     xp = g[FG_BETA] * (theta / ng - ng * tau / g[FG_KA])
@@ -211,29 +240,41 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
         n_free = g[FG_FREE_TAU] / dt if dt > 0.0 else 1.0
         s[F_NFREE] += 1.0
         w = 1.0 / min(s[F_NFREE], max(n_free, 1.0))
-        thr = g[FG_SIGMA] * max(math.sqrt(s[F_VAR]), g[FG_FLOOR])
+        thr = _threshold(s, g)
         s[F_THR] = thr
         warm = dt > 0.0 and s[F_NFREE] >= n_free
-        if warm and s[F_NFREE] < n_free + 1.0 and s[F_RESTARTED] != 0.0:
-            # First warm sample after a gap reset: if the position says the disks are
-            # pressed (past the kiss point by half the fit travel), this is an engagement
-            # in progress. The level just learned is the engaged load, not the free one:
-            # fall back on the friction model's free level and open without a fit.
+        if warm and s[F_RESTARTED] != 0.0:
+            # First warm sample after a start or a gap reset (the restarted observer has
+            # converged): if the position says the disks are pressed (past the kiss point
+            # by half the fit travel), an engagement is in progress. The level learned
+            # while warming up is the engaged load, not the free one: fall back on the
+            # friction model's free level and the noise known before, open without a fit.
             s[F_RESTARTED] = 0.0
             if xp - s[F_KISS] > 0.5 * g[FG_FIT_TRAVEL]:
                 s[F_B] = 0.0
-                s[F_YF] = 0.0
+                s[F_VAR] = s[F_VAR_SAVED]
+                s[F_THR] = _threshold(s, g)
+                s[F_YF] = resid
                 s[F_GATE] = 1.0
                 s[F_NBELOW] = 0.0
-                s[F_ENG] += 1.0
                 s[F_FIT] = 0.0
-        if s[F_GATE] == 0.0 and (not warm or yf < 0.5 * thr):
+                if s[F_WAS_OPEN] == 0.0:      # not the engagement the gap interrupted
+                    s[F_ENG] += 1.0
+        # Each forward slide starts with free_tau_s of learning the level: it is not the
+        # one at rest or while releasing (the model's and the plate's friction flip at
+        # slightly different instants), and a contact cannot be told from that step.
+        s[F_SLIDE_N] = s[F_SLIDE_N] + 1.0 if sliding else 0.0
+        settled = s[F_SLIDE_N] >= n_free
+        if s[F_GATE] == 0.0 and (not warm or not settled or yf < 0.5 * thr):
             # A drop below the level is learned (a new free level after a release);
             # a rise is not. The noise sees at most the threshold, so one step of the
             # level does not blind the gate for long.
+            # the noise from the residual's fast part: a slow rise or drift of the level
+            # must not raise the threshold (it would outrun any contact)
+            hf = y - yf
             s[F_B] += w * y
-            s[F_VAR] += w * (min(yf * yf, thr * thr) - s[F_VAR])
-        if s[F_GATE] == 0.0 and warm and yf > thr and wa > g[FG_WAS]:
+            s[F_VAR] += w * (min(hf * hf, thr * thr) - s[F_VAR])
+        if s[F_GATE] == 0.0 and warm and settled and yf > thr:
             s[F_GATE] = 1.0
             s[F_NBELOW] = 0.0
             s[F_ENG] += 1.0

@@ -111,9 +111,9 @@ class ObserverNode(common.SecaNode):
             self, common.DIAG_TASKS["observer"], self.cfg.diagnostics_period_s, self.loop,
             values_hook=self.diagnostics_values, level_hook=self._diag_level)
         self.timer = self.create_timer(period, self.process, clock=common.steady_clock())
-        # the kiss point in force from the start (configured, or from the state file)
-        self.pubs["fused_kiss"].publish(common.point_raw(self.get_clock().now().nanoseconds,
-                                                         self.bank.kiss_point))
+        # the kiss point in force from the start (configured, or from the state file),
+        # stamped 0: it was learned at no sample of this run and holds for all of them
+        self.pubs["fused_kiss"].publish(common.point_raw(0, self.bank.kiss_point))
         if kiss is not None:
             self.get_logger().info(f"kiss point {kiss * 1e3:.4f} mm from {self.state_file}")
         self._started = time.monotonic()

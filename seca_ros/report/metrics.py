@@ -154,9 +154,11 @@ def compute_metrics(series: EstimateSeries, meta: ReportMeta) -> dict:
     te = meta.t_engaged
     masks = _window_masks(t, tc, te)
     runs = engagement_windows(series)
-    if len(runs.runs) > 1:
-        # Several engagements: the windows of SECA_MODEL.md §7 for every estimator.
+    if len(runs.runs) > 1 or (runs.runs and (tc is None or te is None)):
+        # Several engagements, or no times from truth or a scenario: the windows of
+        # SECA_MODEL.md §7 (runs of true Fn > 0, else of the fused estimator's gate).
         masks = runs.masks
+        tc = runs.runs[0].t_contact if tc is None else tc
         te = runs.runs[0].t_engaged
     has_truth = series.has_truth
     estimators = {}

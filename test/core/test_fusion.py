@@ -192,3 +192,48 @@ def test_pack_stiffness_error_is_the_documented_limit(runs):
     eng = run.t >= sc.t_engaged
     rel = np.mean((est.fused_clutch - run.clutch_torque)[eng]) / run.clutch_torque[-1]
     assert 0.05 < rel < 0.12
+
+
+@pytest.mark.parametrize("start_s", [0.9, 1.2])
+def test_a_run_that_starts_inside_an_engagement(runs, start_s):
+    """An observer started (or a bag cut) while the clutch slips: the gate opens on
+    position once the restarted observer has converged; T̂c is right from then on."""
+    sc, run, _, _ = runs["nominal"]
+    k = run.t >= start_s
+    bank = EstimatorBank(sc.nominal_params)
+    est = bank.run_batch(run.stamps_ns[k], run.theta_m[k], run.omega_m[k], run.u_volts[k])
+    eng = run.t[k] >= sc.t_engaged
+    err = (est.fused_clutch - run.clutch_torque[k])[eng]
+    assert np.sqrt(np.mean(err ** 2)) <= ENGAGED_PCT / 100 * run.clutch_torque[-1]
+    assert bank.engagements == 1
+
+
+@pytest.mark.parametrize("gap_at_s", [1.0, 1.8])
+def test_a_gap_in_slip_or_hold_keeps_the_engagement(runs, gap_at_s):
+    """100 ms of lost samples while slipping or holding: the observers restart, the
+    engagement goes on (one engagement, T̂c back within the target after the restart)."""
+    sc, run, _, _ = runs["nominal"]
+    keep = ~((run.t >= gap_at_s) & (run.t < gap_at_s + 0.1))
+    bank = EstimatorBank(sc.nominal_params)
+    est = bank.run_batch(run.stamps_ns[keep], run.theta_m[keep], run.omega_m[keep],
+                         run.u_volts[keep])
+    assert est.counts["resets"] == 1 and bank.engagements == 1
+    t = run.t[keep]
+    after = t >= max(sc.t_engaged, gap_at_s + 0.1 + 0.15)    # the restart's warm-up done
+    err = (est.fused_clutch - run.clutch_torque[keep])[after]
+    assert np.sqrt(np.mean(err ** 2)) <= ENGAGED_PCT / 100 * run.clutch_torque[-1]
+
+
+def test_a_slow_creeping_engagement(runs):
+    """Contact at 1 s, engaged at 6 s: the plate creeps at a third of nominal speed
+    (below the plate's Stribeck speed): the gate still opens, the kiss point is learned."""
+    params = load_params().with_group("scenario", t_contact=1.0, t_engaged=6.0, duration=7.0)
+    sc = get_scenario("nominal", params)
+    run = run_scenario(sc)
+    bank = EstimatorBank(sc.nominal_params)
+    est = bank.run_batch(run.stamps_ns, run.theta_m, run.omega_m, run.u_volts)
+    m = _metrics(sc, run, est)
+    assert m["fusion"]["engagements"] == 1
+    assert abs(m["fusion"]["kiss_point_m"] - sc.true_params.plant.x_kiss) <= KISS_TOL
+    assert m["estimators"]["fused"]["clutch_torque"]["engaged"]["rms"] <= (
+        ENGAGED_PCT / 100 * run.clutch_torque[-1])

@@ -159,6 +159,13 @@ def test_analyze_independent_bag_without_truth(simulated, tmp_path):
     assert m["samples"] == NOMINAL_SAMPLES
     assert m["estimators"]["rise"]["load_torque"]["free"] is None
     assert m["estimators"]["pi"]["settling_time_s"] is None
+    # no truth, no scenario: the fused estimator's own gate gives the engagement, its
+    # contact and engaged times, and μ̂ over its engaged window (SECA_MODEL.md §7)
+    fu = m["fusion"]
+    assert fu["engagements"] == 1 and len(fu["per_engagement"]) == 1
+    assert abs(fu["mu_hat_engaged_mean"] - 0.30) <= 0.01 and fu["mu_true"] is None
+    assert 0.70 < m["contact_time_s"] < 0.75 and m["contact_time_s"] < m["engaged_time_s"]
+    assert fu["per_engagement"][0]["tc_peak_true"] is None
 
 
 def test_analyze_counts_nan_out_of_order_and_gaps(tmp_path):
