@@ -130,6 +130,10 @@ def check_states(states: list[list], ks: list[int]) -> None:
         assert vel[0] == pytest.approx(expect_vel, rel=1e-9)
 
 
+# One run of the full suite on the 2-core CI machine timed out waiting for the samples
+# (15 s, the test takes 3.5 s alone, 3/3 passed in isolation): one rerun separates a stall
+# of the shared machine from a lost sample, which fails every run.
+@pytest.mark.flaky(reruns=1)
 def test_bridge_publishes_samples_and_survives_bus_loss(ros_env, listeners):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
