@@ -52,8 +52,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     # Checked before the run; with --overwrite a stale bag/ goes even with --no-bag, so a
     # report never sits beside the bag of another run.
-    outdir.prepare(out, args.overwrite, writes_bag=True)
     get_scenario(args.scenario, load_params(args.params))   # bad input: before any work
+    outdir.prepare(out, args.overwrite, writes_bag=True)
     from seca_ros.report.background import BackgroundFigure
 
     figure = BackgroundFigure().start()

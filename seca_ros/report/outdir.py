@@ -94,7 +94,10 @@ def prepare(out: str | Path, overwrite: bool, writes_bag: bool = False) -> Path:
         _rmdir_if_empty(out / "logs")
         if writes_bag and (out / BAG_DIR).exists():
             remove_bag(out / BAG_DIR)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:   # under a file, on a read-only or pseudo file system, ...
+        raise OutputDirError(f"--out {out}: cannot create it ({exc.strerror or exc})") from None
     return out
 
 

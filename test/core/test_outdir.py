@@ -202,3 +202,18 @@ def test_prepare_rules(tmp_path):
     # bad input of the one error tree: the CLI prints one line, exit 2
     assert issubclass(outdir.OutputExistsError, OutputDirError)
     assert issubclass(outdir.OutputExistsError, SecaError)
+
+
+@pytest.mark.parametrize("under", ["a_file", "/proc"])
+def test_an_out_that_cannot_be_created_is_one_line(tmp_path, under):
+    parent = tmp_path / under if under == "a_file" else Path(under)
+    if under == "a_file":
+        parent.write_text("not a folder\n")
+    for cmd in (("simulate", "--no-bag"), ("analyze", str(tmp_path / "missing.mcap"))):
+        r = seca(*cmd, "--out", str(parent / "out"))
+        assert r.returncode == 2, r.stderr
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("seca: error:"), r.stderr
+        assert "Traceback" not in r.stderr
+    r = seca("simulate", "--no-bag", "--out", str(parent / "out"))
+    assert "cannot create it" in r.stderr
