@@ -11,15 +11,21 @@ estimator's own RISE observer (friction with memory, so no standstill bias reach
     T̂c = β F̂n − Ng τ̂L + T̂fa                  plate balance (10) without Ja ω̇a
     μ̂  = T̂c / (Rc F̂n)                        where F̂n ≥ fusion.mu_min_force
 
-T̂fa is the nominal plate LuGre (5) driven by the low-passed plate speed ωm/Ng: it is
-what the link carries in free motion, so the free-motion load level is T̂fa/Ng.
+T̂fa is the nominal plate LuGre (5): its bristle state driven by the low-passed ωm/Ng,
+its viscous term by that less the link's twist rate Ng τ̂̇L/ka. It is what the link
+carries in free motion, so the free-motion load level is T̂fa/Ng.
 
 Contact gate. The residual r = τ̂L − T̂fa/Ng − b (b: slow mean of the residual while the
 clutch is open, i.e. what the friction model misses) is noise around 0 in free motion
 and rises linearly with travel once the disks touch: Ta = ξ(μ) kp (xp − xkiss) + Tfa.
-The gate opens when r exceeds gate_sigma times its own free-motion standard deviation
-(never less than half the RISE chatter step K1 Ts J̄m) while the plate advances, and closes
-when r falls below half that for as many samples. While it is closed, T̂c = F̂n = 0.
+The gate opens when r, low-passed over gate_samples samples, exceeds gate_sigma standard
+deviations of its noise (estimated from r's fast part, so a slow rise cannot raise the
+threshold; never below half the RISE chatter step K1 Ts J̄m), in forward sliding and after
+free_tau_s of it (the free level is learned anew at each start of motion). It closes
+when r falls below half the threshold for gate_samples samples. While it is closed,
+T̂c = F̂n = 0. After a start or a gap reset, once the restarted observer has converged
+(free_tau_s), a plate past the kiss point by half the fit travel opens the gate on
+position, without a fit: the run began, or went on, inside an engagement.
 
 Touch-point learning. From the opening sample, the pairs (x̂p, r) over the next
 fusion.fit_travel of plate travel are fitted by least squares (running sums, no
@@ -140,7 +146,6 @@ def reset_dynamics(s: np.ndarray) -> None:
     s[F_B] = 0.0
     s[F_NFREE] = 0.0
     s[F_GATE] = 0.0
-    s[F_NABOVE] = 0.0
     s[F_NBELOW] = 0.0
     # the plate's speed estimate and bristle state are kept: a clutch held through the
     # gap still holds the same friction (zero would be a guess of 0 N m, up to ±fsa off)
@@ -307,7 +312,6 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
             if s[F_FIT] != 0.0 and s[F_SX] / max(s[F_N], 1.0) >= 0.25 * g[FG_FIT_TRAVEL]:
                 event = _finish_fit(s, g)
             s[F_GATE] = 0.0
-            s[F_NABOVE] = 0.0
             s[F_FIT] = 0.0
     if s[F_GATE] != 0.0:
         fn = pack_force(xp - s[F_KISS], px, pf)
