@@ -204,13 +204,8 @@ class CanBridgeNode(common.SecaNode):
         """The ``DiagnosticStatus`` as the next ``/diagnostics`` would carry it."""
         return self.diag.status()
 
-    def destroy_node(self) -> None:
-        # rclpy 9 (Kilted) also destroys a node whose __init__ raised (a bad parameter)
-        # at shutdown: there may be no reader yet
-        reader = getattr(self, "reader", None)
-        if reader is not None:
-            reader.stop()
-        super().destroy_node()
+    def close(self) -> None:
+        self.reader.stop()
 
 
 def main(args: list[str] | None = None) -> int:

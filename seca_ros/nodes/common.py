@@ -42,6 +42,7 @@ waits for its subscribers before it starts.
 from __future__ import annotations
 
 import array
+import functools
 import gc
 import math
 import signal
@@ -455,6 +456,32 @@ class SecaNode(Node):
 
     Config: type
     RUNTIME: frozenset[str] = frozenset()
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        """Mark an instance fully constructed once the subclass's ``__init__`` returned:
+        rclpy 9 (Kilted) destroys at shutdown also a node whose ``__init__`` raised (a
+        bad parameter), and :meth:`close` must not meet a half-built node."""
+        super().__init_subclass__(**kwargs)
+        init = cls.__dict__.get("__init__")
+        if init is None:
+            return
+
+        @functools.wraps(init)
+        def constructed_init(self: SecaNode, *args: Any, **kw: Any) -> None:
+            init(self, *args, **kw)
+            if type(self).__init__ is constructed_init:   # the outermost __init__ is done
+                self._constructed = True
+
+        cls.__init__ = constructed_init
+
+    def close(self) -> None:
+        """Release what the node holds (a bag, a bus, ...); called once by
+        :meth:`destroy_node`, only on a fully constructed node. Override it."""
+
+    def destroy_node(self) -> None:
+        if self.__dict__.pop("_constructed", False):
+            self.close()
+        super().destroy_node()
 
     def __init__(self, name: str, *, core: bool = False, **node_kwargs: Any) -> None:
         node_kwargs.setdefault("namespace", DEFAULT_NAMESPACE)

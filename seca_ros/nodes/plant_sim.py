@@ -355,11 +355,10 @@ class PlantSimNode(common.SecaNode):
         else:
             diag.set_level(common.OK, f"{self.state}: {self.rig.k}/{self.rig.n_samples} samples")
 
-    def destroy_node(self) -> None:
+    def close(self) -> None:
         if self.can is not None:
             self.can.close()
             self._can_bus.shutdown()
-        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -19,7 +19,7 @@ publishers' offered QoS goes into the bag (``offered_qos_profiles``) so that
 
 Durability. The writer closes a chunk at least every ``flush_period_s``; a
 timer flushes while no message arrives. SIGINT/SIGTERM end the spin and
-``destroy_node`` closes the bag (summary, ``metadata.yaml``). SIGKILL loses at
+``destroy_node`` (its :meth:`close`) closes the bag (summary, ``metadata.yaml``). SIGKILL loses at
 most the last ``flush_period_s``; ``seca reindex`` repairs the rest.
 
 Parameters go under the ``recorder:`` section of a params file (the ``/**``
@@ -331,14 +331,13 @@ class RecorderNode(common.SecaNode):
             self.diagnostics.set_level(common.OK, "recording")
         return values
 
-    def destroy_node(self) -> None:
+    def close(self) -> None:
         """Close the bag (summary, metadata.yaml) before leaving the graph."""
         try:
             self.writer.close()
             note = f"closed {self.writer.path}: {self.writer.message_count} messages"
         except (BagError, OSError) as exc:
             if self.exit_code:  # the write failure was reported (one line); same cause
-                super().destroy_node()
                 return
             note = f"cannot close {self.writer.path}: {exc}"
             self.exit_code = 2
@@ -346,7 +345,6 @@ class RecorderNode(common.SecaNode):
             self.get_logger().info(note)
         else:  # after SIGINT/SIGTERM rclpy is shut down: /rosout is gone
             print(f"[recorder] {note}", file=sys.stderr, flush=True)
-        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -286,10 +286,9 @@ class ReplayNode(common.SecaNode):
             f"latest {self.late_max_s * 1e3:.2f} ms"
         )
 
-    def destroy_node(self) -> None:
+    def close(self) -> None:
         if self.context.ok():
             self._finish()  # stopped by a signal mid-bag: still drain and report
-        super().destroy_node()
 
     def _diag_values(self) -> list[tuple[str, Any]]:
         self.diagnostics.samples_in = self.published

@@ -99,6 +99,11 @@ def offline(stamps, values) -> dict[str, np.ndarray]:
     return {"rise": res.rise_load, "pi": res.pi_load}
 
 
+# The "controller" here is a Python process pacing CAN frames in software: under the load
+# of a full CI run it can lag by over the 50 ms re-anchoring threshold (README, platform
+# findings), which a real controller's crystal never does. One rerun separates that from
+# a decoding fault, which fails every run (one Kilted CI run re-anchored once).
+@pytest.mark.flaky(reruns=1)
 def test_nominal_over_can_equals_direct_path(ros_env, tmp_path):
     r"""The CAN path carries the direct path's samples exactly; the observer on it
     agrees with the core.
