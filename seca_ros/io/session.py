@@ -133,24 +133,25 @@ _WRENCH_FIELDS = {
 _POINT_FIELDS = {T.TRUTH_KISS: "truth_kiss", T.FUSED_KISS: "kiss_hat"}
 
 
-def _hold(stamps: np.ndarray, msg_stamps: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """The last value stamped at or before each motor stamp; NaN before the first."""
+def _at_stamps(stamps: np.ndarray, msg_stamps: np.ndarray, values: np.ndarray,
+               hold: bool = False) -> np.ndarray:
+    """Values at the motor stamps: the first message of each stamp (NaN where none), or
+    with ``hold`` the last value stamped at or before it (latched topics; NaN before the
+    first)."""
     out = np.full(len(stamps), np.nan)
     if len(msg_stamps) == 0:
         return out
     order = np.argsort(msg_stamps, kind="stable")
     ms, mv = msg_stamps[order], values[order]
-    idx = np.searchsorted(ms, stamps, side="right") - 1
-    ok = idx >= 0
+    if hold:
+        idx = np.searchsorted(ms, stamps, side="right") - 1
+        ok = idx >= 0
+    else:
+        idx = np.searchsorted(ms, stamps)
+        ok = idx < len(ms)
+        ok[ok] &= ms[idx[ok]] == stamps[ok]
     out[ok] = mv[idx[ok]]
     return out
-
-
-def _align(stamps: np.ndarray, msg_stamps: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Values at the motor stamps (first message of each stamp); NaN where none."""
-    out = np.full(len(stamps), np.nan)
-    if len(msg_stamps) == 0:
-        return out
     order = np.argsort(msg_stamps, kind="stable")
     ms, mv = msg_stamps[order], values[order]
     idx = np.searchsorted(ms, stamps)
@@ -229,7 +230,7 @@ def read_run(path: str | Path, motor_topic: str = T.MOTOR_STATE,
             st, vals = cols[topic]
             st_arr = np.array(st, dtype=np.int64)
             for key, fld in _WRENCH_FIELDS[topic]:
-                run.aligned[key] = _align(run.stamps_ns, st_arr, np.array(vals[fld], float))
+                run.aligned[key] = _at_stamps(run.stamps_ns, st_arr, np.array(vals[fld], float))
         points = [t for t in _POINT_FIELDS if t in reader.topics
                   and reader.topics[t].msgtype == T.POINT_STAMPED]
         if points:
@@ -242,7 +243,8 @@ def read_run(path: str | Path, motor_topic: str = T.MOTOR_STATE,
                 pcols[topic][0].append(pt.stamp_ns)
                 pcols[topic][1].append(pt.point[0])
             for topic, (st, vals) in pcols.items():
-                run.aligned[_POINT_FIELDS[topic]] = _hold(
-                    run.stamps_ns, np.array(st, dtype=np.int64), np.array(vals, float))
+                run.aligned[_POINT_FIELDS[topic]] = _at_stamps(
+                    run.stamps_ns, np.array(st, dtype=np.int64), np.array(vals, float),
+                    hold=True)
     run.warnings = list(reader.warnings)
     return run

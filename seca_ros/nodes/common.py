@@ -49,7 +49,7 @@ import signal
 import sys
 import time
 from collections import Counter
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import MISSING, fields
 from typing import Any
 
@@ -178,13 +178,9 @@ _ROS_FLAGS_WITH_ARG = {"-r", "--remap", "-p", "--param", "--params-file", "-e", 
                        "--log-level", "--log-config-file", "--log-file-name"}
 
 
-def param_cli_args(argv: list[str] | None = None) -> list[str] | None:
-    """``["--ros-args", "-p", "k:=v", ...]``: the ``-p`` overrides of ``argv`` (default:
-    the command line of :func:`run_node`), in order; None if there are none."""
-    argv = _CLI_ARGS if argv is None else argv
-    if not argv:
-        return None
-    out: list[str] = []
+def _ros_flags(argv: list[str]) -> Iterator[tuple[str, str | None]]:
+    """``(flag, argument)`` of every flag with an argument inside ``--ros-args`` ...
+    ``--`` sections of ``argv`` (argument None where the command line ends first)."""
     in_ros, k = False, 0
     while k < len(argv):
         tok = argv[k]
@@ -193,10 +189,19 @@ def param_cli_args(argv: list[str] | None = None) -> list[str] | None:
         elif tok == "--" and in_ros:
             in_ros = False
         elif in_ros and tok in _ROS_FLAGS_WITH_ARG:
-            if tok in ("-p", "--param") and k + 1 < len(argv):
-                out += ["-p", argv[k + 1]]
+            yield tok, argv[k + 1] if k + 1 < len(argv) else None
             k += 1
         k += 1
+
+
+def param_cli_args(argv: list[str] | None = None) -> list[str] | None:
+    """``["--ros-args", "-p", "k:=v", ...]``: the ``-p`` overrides of ``argv`` (default:
+    the command line of :func:`run_node`), in order; None if there are none."""
+    argv = _CLI_ARGS if argv is None else argv
+    out: list[str] = []
+    for flag, arg in _ros_flags(argv or []):
+        if flag in ("-p", "--param") and arg is not None:
+            out += ["-p", arg]
     return ["--ros-args", *out] if out else None
 
 
@@ -205,26 +210,18 @@ def check_ros_args(argv: list[str]) -> None:
     them: rcl refuses them with a log line of its own and a message without the key
     (``-p interface:=`` is "Couldn't parse parameter override rule"); here each is a
     :class:`ParamError` naming the key or the file."""
-    in_ros, k = False, 0
-    while k < len(argv):
-        tok = argv[k]
-        if tok == "--ros-args":
-            in_ros = True
-        elif tok == "--" and in_ros:
-            in_ros = False
-        elif in_ros and tok in _ROS_FLAGS_WITH_ARG and k + 1 < len(argv):
-            arg = argv[k + 1]
-            if tok in ("-p", "--param"):
-                name, sep, value = arg.partition(":=")
-                if not sep or not name:
-                    raise ParamError(f"-p {arg}: expected name:=value")
-                if not value.strip():
-                    raise ParamError(f"{name.rsplit(':', 1)[-1]}: empty value in -p {arg} "
-                                     f"(an empty text is -p \"{name}:=''\")")
-            elif tok == "--params-file":
-                params_mod.read_yaml_file(arg)
-            k += 1
-        k += 1
+    for flag, arg in _ros_flags(argv):
+        if arg is None:
+            continue
+        if flag in ("-p", "--param"):
+            name, sep, value = arg.partition(":=")
+            if not sep or not name:
+                raise ParamError(f"-p {arg}: expected name:=value")
+            if not value.strip():
+                raise ParamError(f"{name.rsplit(':', 1)[-1]}: empty value in -p {arg} "
+                                 f"(an empty text is -p \"{name}:=''\")")
+        elif flag == "--params-file":
+            params_mod.read_yaml_file(arg)
 
 
 def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
