@@ -123,12 +123,17 @@ def engagement_rows(bag: str, metrics: dict, t: np.ndarray,
     per = (metrics.get("fusion") or {}).get("per_engagement") or []
     rows = []
     starts = [_num(e.get("t_contact_s")) for e in per]
+    t = np.asarray(t, float)
+    ordered = bool(np.all(t[1:] >= t[:-1]))   # then a window is a slice, not an O(n) mask
     for i, e in enumerate(per):
         peak = _num(e.get("tc_peak"))
         t0 = starts[i]
         if peak is None and fused_clutch is not None and t0 is not None:
             t1 = next((s for s in starts[i + 1:] if s is not None), math.inf)
-            window = (t >= t0) & (t < t1)
+            if ordered:
+                window = slice(*np.searchsorted(t, [t0, t1], side="left").tolist())
+            else:
+                window = (t >= t0) & (t < t1)
             vals = np.asarray(fused_clutch, float)[window]
             vals = vals[np.isfinite(vals)]
             peak = float(vals.max()) if vals.size else None
@@ -248,13 +253,15 @@ def _analyze(path: Path, options: BagOptions, report_dir, title, label, progress
         t_c, t_e = params.scenario.t_contact, params.scenario.t_engaged
     meta = ReportMeta(name, t_c, t_e)
     t2 = time.perf_counter()
-    metrics = compute_metrics(series, meta)
-    if report_dir is not None:
+    if report_dir is not None:   # the metrics computed there, while the CSV is written
         from seca_ros.report.report import write_report
 
         tell("writing report")
-        write_report(report_dir, series, meta, title=title or f"seca analyze {path.name}",
-                     fmt=options.fmt, metrics=metrics, figure=figure)
+        metrics = write_report(report_dir, series, meta,
+                               title=title or f"seca analyze {path.name}", fmt=options.fmt,
+                               figure=figure)
+    else:
+        metrics = compute_metrics(series, meta)
     timings["report_s"] = time.perf_counter() - t2
     start = int(run.stamps_ns[0])
     duration = (int(run.stamps_ns[-1]) - start) * 1e-9

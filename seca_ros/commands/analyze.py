@@ -101,7 +101,7 @@ def _single_run(bag: str, out: Path, args: argparse.Namespace, options: BagOptio
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from seca_ros.campaign.task import analyze_bag
-    from seca_ros.commands.startup import load_numba
+    from seca_ros.commands.startup import load_kernels, load_numba
     from seca_ros.report.report import ESTIMATE_FILES
     from seca_ros.report.tables import print_summary
 
@@ -122,7 +122,7 @@ def _single_run(bag: str, out: Path, args: argparse.Namespace, options: BagOptio
             if not show and what.startswith("estimating") and int(what.split()[1]) >= LONG_BAG:
                 print(f"analyzing {what.split()[1]} samples ...", file=sys.stderr)
 
-        from seca_ros.estimation import bank  # noqa: F401 - numba, while the child reads
+        load_kernels(csv=args.fmt == "csv")      # numba's cache, while the child reads
 
         t_read = time.perf_counter()
         _ok, run = figure.prefetched()

@@ -3,9 +3,10 @@
 Importing matplotlib and rendering the figure cost about as much as everything else of a
 short ``seca simulate`` or ``seca analyze``, and all of it is single-threaded Python. A
 child forked at the start of the command (before numba or any thread exists, so the fork
-is cheap and safe) imports matplotlib on the second core while the parent imports numba,
-simulates and estimates; it then receives the decimated lines (a few hundred kB) over a
-pipe and renders them. Where ``fork`` is not available, or the child fails, the parent
+is cheap and safe) imports matplotlib on the second core and draws the empty figure once
+while the parent imports numba, simulates and estimates; it then receives the decimated
+lines (a few hundred kB) over a pipe and renders them into that figure (the same PNG,
+byte for byte, as a fresh one). Where ``fork`` is not available, or the child fails, the parent
 renders the figure itself, so the report never depends on it.
 
 ``start(prefetch=fn)`` has the child first run ``fn()`` (``seca analyze``: read the bag)
@@ -31,6 +32,8 @@ class BackgroundFigure:
         self._w: int | None = None
         self._back: int | None = None
         self._pending: tuple[Path, dict] | None = None
+        self._sender: threading.Thread | None = None
+        self._send_failed = False
 
     def start(self, prefetch=None) -> BackgroundFigure:
         # fork only from a single-threaded process: a lock held by another thread would
@@ -69,19 +72,26 @@ class BackgroundFigure:
             return False, None
 
     def render(self, path: Path, data: dict) -> bool:
-        """Hand the figure to the child; False if there is none (render it yourself)."""
+        """Hand the figure to the child; False if there is none (render it yourself).
+
+        The lines go down the pipe from a thread: the child may still be drawing its
+        empty figure, and this process has the CSV and the bag to write meanwhile."""
         if self._w is None:
             return False
         payload = pickle.dumps((str(path), data), protocol=pickle.HIGHEST_PROTOCOL)
-        try:
-            with os.fdopen(self._w, "wb") as fh:
-                fh.write(payload)
-        except OSError:
-            self._w = None
-            return False
-        self._w = None
+        fd, self._w = self._w, None
         self._pending = (Path(path), data)
+        self._sender = threading.Thread(target=self._send, args=(fd, payload),
+                                        name="seca-figure-pipe", daemon=True)
+        self._sender.start()
         return True
+
+    def _send(self, fd: int, payload: bytes) -> None:
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(payload)
+        except OSError:              # the child is gone: wait() renders it here
+            self._send_failed = True
 
     def wait(self) -> None:
         """Wait for the child; if it failed, render the figure here after all."""
@@ -91,12 +101,16 @@ class BackgroundFigure:
         if self._w is not None:                        # never used: let the child go
             os.close(self._w)
             self._w = None
+        if self._sender is not None:
+            self._sender.join()
+            self._sender = None
         if self.pid is None:
             return
         _pid, status = os.waitpid(self.pid, 0)
         self.pid = None
         pending, self._pending = self._pending, None
-        if pending is not None and os.waitstatus_to_exitcode(status) != 0:
+        failed = os.waitstatus_to_exitcode(status) != 0 or self._send_failed
+        if pending is not None and failed:
             from seca_ros.report.report import render_plot
 
             render_plot(*pending)
@@ -116,17 +130,18 @@ def _child(r: int, prefetch=None, back: int | None = None) -> None:
                 payload = b""
             with os.fdopen(back, "wb") as fh:
                 fh.write(payload)
-        # the child's whole point: matplotlib imported while the parent computes
-        from matplotlib import figure  # noqa: F401
-        from matplotlib.backends import backend_agg  # noqa: F401
+        # the child's whole point: matplotlib imported, and its first draw done on the
+        # empty figure (ticks, fonts, mathtext: a third of a render), while the parent
+        # computes; the data then only adds the lines
+        from seca_ros.report.report import empty_figure, render_plot
 
-        from seca_ros.report.report import render_plot
-
+        empty = empty_figure(fused=True)
+        empty[1].canvas.draw()
         with os.fdopen(r, "rb") as fh:
             payload = fh.read()
         if payload:                                    # empty: the parent needs no figure
             path, data = pickle.loads(payload)
-            render_plot(Path(path), data)
+            render_plot(Path(path), data, empty)
         code = 0
     except BaseException:  # noqa: BLE001 - the parent renders it instead
         code = 1

@@ -103,31 +103,28 @@ def fusion_block(series, runs: Engagements, masks: dict[str, np.ndarray]) -> dic
     gate = np.nan_to_num(_col(series.fused_gate, n), nan=0.0) > 0.0
     engaged = masks.get("engaged", np.zeros(n, bool))
     defined = engaged & np.isfinite(mu_hat)
+    err = tc_hat - tc_true
     per = []
-    for r in runs.runs:
+    for r in runs.runs:   # on the run's own slice: 240 runs of a 10-minute bag cost 0.2 s
         sl = slice(r.start, r.stop)
-        eng = np.zeros(n, bool)
-        eng[sl] = r.engaged
-        slip = np.zeros(n, bool)
-        slip[sl] = ~r.engaged
-        err = tc_hat - tc_true
-        m_def = eng & np.isfinite(mu_hat)
+        eng, slip = r.engaged, ~r.engaged
+        m_def = eng & np.isfinite(mu_hat[sl])
         # how late the gate opened after the true contact (within the run)
         g_run = np.flatnonzero(gate[sl])
         delay = float(t[r.start + g_run[0]] - r.t_contact) if (runs.from_truth and
                                                                 g_run.size) else None
-        e_rms = _rms(err[eng]) if runs.from_truth else None
+        e_rms = _rms(err[sl][eng]) if runs.from_truth else None
         per.append({
             "t_contact_s": r.t_contact,
             "tc_peak_true": _num(r.peak),
             "fused_clutch_engaged_rms": e_rms,
-            "mu_hat_mean": _mean(mu_hat[m_def]),
-            "mu_true_mean": _mean(mu_true[m_def]) if runs.from_truth else None,
+            "mu_hat_mean": _mean(mu_hat[sl][m_def]),
+            "mu_true_mean": _mean(mu_true[sl][m_def]) if runs.from_truth else None,
             "kiss_hat_m": _last(kiss[sl]),
             "kiss_true_m": _last(kiss_true[sl]),
             "fused_clutch_engaged_rms_pct": (100.0 * e_rms / r.peak
                                              if e_rms is not None and r.peak else None),
-            "fused_clutch_slip_rms": _rms(err[slip]) if runs.from_truth else None,
+            "fused_clutch_slip_rms": _rms(err[sl][slip]) if runs.from_truth else None,
             "gate_delay_s": delay,
         })
     free = masks.get("free", np.zeros(n, bool))

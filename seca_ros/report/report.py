@@ -130,13 +130,15 @@ def plot_data(series: EstimateSeries, meta: ReportMeta, title: str) -> dict:
                                                 (meta.t_engaged, "engaged")) if x is not None]}
 
 
-def render_plot(path: Path, data: dict) -> None:
-    """The paper's Fig. 2 side by side: load torque, its error, clutch torque."""
+def empty_figure(fused: bool):
+    """The figure of :func:`render_plot` before any data: its axes with their labels and
+    grids, as ``(fused, fig, axes, ax_kiss)`` (``ax_kiss`` None without the fused
+    panel). The figure's child builds and draws one while it waits for the data, so that
+    matplotlib's first-draw work (ticks, fonts, mathtext) is done by then."""
     # Figure + Agg canvas, not pyplot: no figure manager, no backend switch, less to import.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fused = data.get("fused", False)
     fig = Figure(figsize=(22, 4.8) if fused else (17, 4.8))
     FigureCanvasAgg(fig)
     # Fixed margins: constrained layout measured every text twice (a third of the time).
@@ -145,16 +147,35 @@ def render_plot(path: Path, data: dict) -> None:
     else:
         fig.subplots_adjust(left=0.045, right=0.99, bottom=0.11, top=0.88, wspace=0.2)
     axes = fig.subplots(1, 4 if fused else 3)
+    for ax, label in zip(axes, ("load torque $\\tau_L$ [N m]", "load-torque error [N m]",
+                                "clutch torque $T_c$ [N m]",
+                                "friction coefficient $\\mu$ [-]"), strict=False):
+        ax.set_ylabel(label)
+        ax.set_xlabel("time [s]")
+        ax.grid(True, alpha=0.3)
+    ax_kiss = None
+    if fused:
+        ax_kiss = axes[3].twinx()
+        ax_kiss.set_ylabel("kiss point [mm of plate travel]")
+    return fused, fig, axes, ax_kiss
+
+
+def render_plot(path: Path, data: dict, empty=None) -> None:
+    """The paper's Fig. 2 side by side: load torque, its error, clutch torque (and μ̂
+    with the kiss points). ``empty``: an unused :func:`empty_figure` to draw into, if
+    it has the panels ``data`` needs."""
+    fused = data.get("fused", False)
+    if empty is None or empty[0] != fused:
+        empty = empty_figure(fused)
+    _fused, fig, axes, ax_kiss = empty
     colors = {"rise": "tab:red", "pi": "tab:blue", "fused": "tab:green", "truth": "black"}
     ax_load, ax_err, ax_clutch = axes[:3]
-    for ax, key, label in ((ax_load, "load", "load torque $\\tau_L$ [N m]"),
-                           (ax_clutch, "clutch", "clutch torque $T_c$ [N m]")):
+    for ax, key in ((ax_load, "load"), (ax_clutch, "clutch")):
         for who, name, x, y in data["lines"][key]:
             if who == "truth":   # on top: the estimates that match it must not hide it
                 ax.plot(x, y, "--", color=colors["truth"], lw=1.4, label=name, zorder=5)
             else:
                 ax.plot(x, y, "-", color=colors[who], lw=1.0, label=name)
-        ax.set_ylabel(label)
     if data["truth"]:
         for who, name, x, y in data["lines"]["error"]:
             ax_err.plot(x, y, "-", color=colors[who], lw=0.9, label=name)
@@ -162,7 +183,6 @@ def render_plot(path: Path, data: dict) -> None:
     else:
         ax_err.text(0.5, 0.5, "no truth in this run", ha="center", va="center",
                     transform=ax_err.transAxes)
-    ax_err.set_ylabel("load-torque error [N m]")
     if fused:
         ax_mu = axes[3]
         for who, name, x, y in data["lines"]["mu"]:
@@ -170,17 +190,14 @@ def render_plot(path: Path, data: dict) -> None:
                 ax_mu.plot(x, y, "--", color="black", lw=1.4, label=name, zorder=5)
             else:
                 ax_mu.plot(x, y, "-", color=colors["fused"], lw=1.0, label=name)
-        ax_mu.set_ylabel("friction coefficient $\\mu$ [-]")
         if "mu" in data["limits"]:
             ax_mu.set_ylim(*data["limits"]["mu"])
         ax_mu.legend(loc="upper left", fontsize=8)
-        ax_kiss = ax_mu.twinx()
         for who, name, x, y in data["lines"]["kiss"]:
             if who == "truth":
                 ax_kiss.plot(x, y, ":", color="0.3", lw=1.4, label=name)
             else:
                 ax_kiss.plot(x, y, "-", color="tab:purple", lw=1.2, label=name)
-        ax_kiss.set_ylabel("kiss point [mm of plate travel]")
         if "kiss" in data["limits"]:
             ax_kiss.set_ylim(*data["limits"]["kiss"])
         ax_kiss.legend(loc="lower right", fontsize=8)
@@ -189,8 +206,6 @@ def render_plot(path: Path, data: dict) -> None:
             ax.axvline(x, color="0.5", lw=0.8, ls=":")
             ax.text(x, 1.0, f" {name}", transform=ax.get_xaxis_transform(), fontsize=8,
                     va="top", color="0.35")
-        ax.set_xlabel("time [s]")
-        ax.grid(True, alpha=0.3)
         if i < 3 and ax.get_legend_handles_labels()[0]:
             ax.legend(loc="best", fontsize=8)
     fig.suptitle(data["title"])
@@ -207,27 +222,25 @@ def write_report(out_dir: str | Path, series: EstimateSeries, meta: ReportMeta,
                  title: str | None = None, fmt: str = "csv", metrics: dict | None = None,
                  figure=None) -> dict:
     """Write the three report files into ``out_dir`` (estimates in ``fmt``: csv or
-    parquet); returns the metrics (``metrics`` if given, else computed here).
+    parquet); returns the metrics (``metrics`` if given, else computed here, while the
+    estimates file is written).
 
     ``figure``: a started :class:`seca_ros.report.background.BackgroundFigure`: the
     figure is rendered there, and the caller calls its ``wait()``; else here."""
     check_format(fmt)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    if metrics is None:
-        metrics = compute_metrics(series, meta)
     writer = write_csv if fmt == "csv" else write_parquet
-    data = plot_data(series, meta, title or f"SECA load- and clutch-torque estimates "
-                                             f"({meta.scenario or 'bag'})")
-    if figure is not None and figure.render(out / "estimates.png", data):
-        # the figure renders in its own process meanwhile; the caller waits for it
-        writer(out / ESTIMATE_FILES[fmt], series)
-        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        return metrics
-    # The CSV formatter (and Arrow's writer) runs without the GIL: write it beside the figure.
+    # The CSV formatter (and Arrow's writer) runs without the GIL: it is written beside
+    # the metrics, the figure's lines and (without a figure process) the figure itself.
     with ThreadPoolExecutor(max_workers=1) as pool:
-        csv_done = pool.submit(writer, out / ESTIMATE_FILES[fmt], series)
+        estimates = pool.submit(writer, out / ESTIMATE_FILES[fmt], series)
+        if metrics is None:
+            metrics = compute_metrics(series, meta)
+        data = plot_data(series, meta, title or f"SECA load- and clutch-torque estimates "
+                                                f"({meta.scenario or 'bag'})")
+        if figure is None or not figure.render(out / "estimates.png", data):
+            render_plot(out / "estimates.png", data)
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        render_plot(out / "estimates.png", data)
-        csv_done.result()
+        estimates.result()
     return metrics

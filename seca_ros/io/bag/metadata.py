@@ -22,6 +22,7 @@ with a warning (the MCAP files are the authority on what a bag holds).
 
 from __future__ import annotations
 
+import copy
 import functools
 import os
 from collections.abc import Iterable
@@ -117,12 +118,24 @@ def parse_qos(value: Any) -> list[dict[str, Any]]:
     its string, policies as names or rmw enum integers) as a list of profiles with
     policy names (``"reliable"``, ``"transient_local"``, ...). Unreadable: ``[]``."""
     if isinstance(value, str):
-        if not value.strip():
-            return []
-        try:
-            value = yaml.safe_load(value)
-        except yaml.YAMLError:
-            return []
+        return copy.deepcopy(_parse_qos_text(value))
+    return _parse_qos_list(value)
+
+
+@functools.lru_cache(maxsize=256)
+def _parse_qos_text(text: str) -> list[dict[str, Any]]:
+    # a bag repeats a few QoS strings on every channel and in two metadata copies:
+    # parsed once each (pure-Python YAML costs 3 ms a string)
+    if not text.strip():
+        return []
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return []
+    return _parse_qos_list(value)
+
+
+def _parse_qos_list(value: Any) -> list[dict[str, Any]]:
     if not isinstance(value, list):
         return []
     out = []
