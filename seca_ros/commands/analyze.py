@@ -202,8 +202,9 @@ def _absolute(path: str | None) -> str | None:
 
 def _import_matplotlib() -> None:
     """campaign.png's modules, imported while the workers analyze the bags."""
-    from matplotlib import figure  # noqa: F401
-    from matplotlib.backends import backend_agg  # noqa: F401
+    from seca_ros.commands.startup import load_matplotlib
+
+    load_matplotlib()
 
 
 class _CampaignProgress:

@@ -1,4 +1,4 @@
-"""Start-up of the ``seca`` processes that run compiled kernels.
+"""Start-up of the ``seca`` processes that run compiled kernels or draw figures.
 
 numba's array support (``numba.np.arraymath``, loaded by the first call of any compiled
 function) probes for BLAS by importing ``scipy.linalg``: about 0.2 s of a 1 s
@@ -7,7 +7,8 @@ loops; no ``np.dot``/``np.linalg`` inside ``@njit``). :func:`load_numba` imports
 module with ``scipy.linalg`` hidden for the moment of the probe, so numba records
 "no BLAS"; ``scipy.linalg`` itself stays importable afterwards, as usual. Only our own
 command processes (and the campaign's local workers) call it, never a Dask worker that
-may run other people's kernels.
+may run other people's kernels. :func:`load_matplotlib` does the same for the 3-D
+projection in the processes that draw seca's figures.
 
 The same holds for ``coverage`` (0.04-0.08 s, installed with the test tools): numba
 imports it only to report compiled lines to a coverage run already in progress, and such
@@ -16,17 +17,32 @@ a run has imported it before us (then it is in ``sys.modules`` and nothing is hi
 
 from __future__ import annotations
 
+import contextlib
 import importlib.abc
 import sys
+import warnings
 
-_HIDDEN = ("scipy.linalg", "coverage")
 
+class _Hide(importlib.abc.MetaPathFinder):
+    def __init__(self, names: tuple[str, ...], why: str) -> None:
+        self.names, self.why = names, why
 
-class _HideUnused(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path=None, target=None):  # noqa: ANN001 - importlib's signature
-        if any(name == h or name.startswith(h + ".") for h in _HIDDEN):
-            raise ImportError(f"{name} hidden while numba starts (not needed by our kernels)")
+        if any(name == h or name.startswith(h + ".") for h in self.names):
+            raise ImportError(f"{name} hidden: {self.why}")
         return None
+
+
+@contextlib.contextmanager
+def hidden(*names: str, why: str = "not needed here"):
+    """Modules (and their submodules) that cannot be imported inside the block; what is
+    already imported stays as it is, and afterwards all import as usual."""
+    finder = _Hide(names, why)
+    sys.meta_path.insert(0, finder)
+    try:
+        yield
+    finally:
+        sys.meta_path.remove(finder)
 
 
 def load_numba() -> None:
@@ -34,12 +50,19 @@ def load_numba() -> None:
     (see the module)."""
     if "numba.np.arraymath" in sys.modules or "scipy.linalg" in sys.modules:
         return                                     # too late, or nothing to save
-    finder = _HideUnused()
-    sys.meta_path.insert(0, finder)
-    try:
+    with hidden("scipy.linalg", "coverage", why="numba starts; our kernels need neither"):
         import numba.np.arraymath  # noqa: F401
-    finally:
-        sys.meta_path.remove(finder)
+
+
+def load_matplotlib() -> None:
+    """Import what the Agg figure needs, without the 3-D projection that
+    ``matplotlib.projections`` loads (0.02-0.03 s; ``mpl_toolkits.mplot3d``, which no seca
+    figure uses). Only the figure's own child process calls this."""
+    with hidden("mpl_toolkits.mplot3d", why="no 3-D axes in seca's figures"), \
+            warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Unable to import Axes3D")
+        from matplotlib import figure  # noqa: F401
+        from matplotlib.backends import backend_agg  # noqa: F401
 
 
 def load_kernels(csv: bool = True) -> None:

@@ -121,16 +121,17 @@ def bank_run(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns:
              st_fu: np.ndarray, fg: np.ndarray, px: np.ndarray, pf: np.ndarray,
              stamps_ns: np.ndarray, theta: np.ndarray, x2: np.ndarray, u: np.ndarray,
              out: np.ndarray, status: np.ndarray) -> None:
-    """bank_step over arrays; rejected rows of ``out`` are NaN."""
-    row = np.empty(out.shape[1])
+    """bank_step over arrays; ``out[i, k]`` is output i of sample k (one contiguous row
+    per output: the columns need no copy), NaN for a rejected sample."""
+    row = np.empty(out.shape[0])
     for k in range(len(stamps_ns)):
         s = bank_step(st_pi, st_rise, st_fr, last_ns, g, m, st_fu_rise, st_fu_fr, st_fu, fg,
                       px, pf, stamps_ns[k], theta[k], x2[k], u[k], row)
         status[k] = s
         if s == OK or s == OK_AFTER_RESET:
-            out[k, :] = row
+            out[:, k] = row
         else:
-            out[k, :] = np.nan
+            out[:, k] = np.nan
 
 
 class Estimates(NamedTuple):
@@ -286,7 +287,7 @@ class EstimatorBank:
                   u_volts: np.ndarray) -> BatchResult:
         """All samples in one compiled loop, continuing from the current state."""
         n = len(stamps_ns)
-        out = np.empty((n, N_OUT))
+        out = np.empty((N_OUT, n))
         status = np.empty(n, dtype=np.int8)
         # C-contiguous and writeable: one compiled signature (a read-only view of a
         # decoded buffer would make numba compile a second one).
@@ -304,7 +305,7 @@ class EstimatorBank:
         self.samples += n - sum(counts.values())
         self.resets += n_reset
         counts["resets"] = n_reset
-        col = [out[:, i].copy() for i in range(N_OUT)]
+        col = list(out)                 # views of the outputs' rows
         return BatchResult(col[0], col[1], col[2], col[3], col[4], col[5], status, counts,
                            col[O_FU_LOAD], col[O_FU + U_TC], col[O_FU + U_FN],
                            col[O_FU + U_MU], col[O_FU + U_KISS], col[O_FU + U_GATE],

@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import os
 import pickle
+import select
 import sys
+import tempfile
 import threading
 from pathlib import Path
 
@@ -34,6 +36,7 @@ class BackgroundFigure:
         self._pending: tuple[Path, dict] | None = None
         self._sender: threading.Thread | None = None
         self._send_failed = False
+        self._spool = None
 
     def start(self, prefetch=None) -> BackgroundFigure:
         # fork only from a single-threaded process: a lock held by another thread would
@@ -42,6 +45,9 @@ class BackgroundFigure:
             return self
         r, w = os.pipe()
         back_r, back_w = os.pipe() if prefetch is not None else (None, None)
+        # the prefetched arrays go through an unlinked temporary file (a page-cache copy,
+        # no pipe round trips, no unpickling copy); the pipe says where they are
+        spool = tempfile.TemporaryFile() if prefetch is not None else None
         sys.stdout.flush()
         sys.stderr.flush()
         pid = os.fork()
@@ -49,11 +55,11 @@ class BackgroundFigure:
             os.close(w)
             if back_r is not None:
                 os.close(back_r)
-            _child(r, prefetch, back_w)
+            _child(r, prefetch, back_w, spool)
         os.close(r)
         if back_w is not None:
             os.close(back_w)
-        self.pid, self._w, self._back = pid, w, back_r
+        self.pid, self._w, self._back, self._spool = pid, w, back_r, spool
         return self
 
     def prefetched(self):
@@ -62,14 +68,27 @@ class BackgroundFigure:
         if self._back is None:
             return False, None
         with os.fdopen(self._back, "rb") as fh:
-            payload = fh.read()
+            header = fh.read()
         self._back = None
-        if not payload:
-            return False, None
+        spool, self._spool = self._spool, None
         try:
-            return True, pickle.loads(payload)
+            if not header:
+                return False, None
+            sizes = pickle.loads(header)               # the pickle, then each buffer
+            data = bytearray(sum(sizes))
+            view = memoryview(data)
+            if os.preadv(spool.fileno(), [view], 0) != len(data):
+                return False, None
+            parts, at = [], 0
+            for n in sizes:
+                parts.append(view[at:at + n])
+                at += n
+            # numpy arrays come back as views of ``data``: writable, not copied again
+            return True, pickle.loads(parts[0], buffers=parts[1:])
         except Exception:  # noqa: BLE001 - a torn message: do the work here instead
             return False, None
+        finally:
+            spool.close()
 
     def render(self, path: Path, data: dict) -> bool:
         """Hand the figure to the child; False if there is none (render it yourself).
@@ -98,6 +117,9 @@ class BackgroundFigure:
         if self._back is not None:                     # prefetch never collected
             os.close(self._back)
             self._back = None
+        if self._spool is not None:
+            self._spool.close()
+            self._spool = None
         if self._w is not None:                        # never used: let the child go
             os.close(self._w)
             self._w = None
@@ -116,7 +138,22 @@ class BackgroundFigure:
             render_plot(*pending)
 
 
-def _child(r: int, prefetch=None, back: int | None = None) -> None:
+def _spool_out(value, fd: int) -> bytes:
+    """Write ``value`` to ``fd`` as a protocol-5 pickle followed by its buffers (the
+    arrays' memory, not copied into the pickle); returns the pickled list of sizes."""
+    buffers: list[pickle.PickleBuffer] = []
+    head = pickle.dumps(value, protocol=5, buffer_callback=buffers.append)
+    parts = [memoryview(head), *(b.raw() for b in buffers)]
+    at = 0
+    for part in parts:
+        done = 0
+        while done < part.nbytes:
+            done += os.pwrite(fd, part[done:], at + done)
+        at += part.nbytes
+    return pickle.dumps([p.nbytes for p in parts])
+
+
+def _child(r: int, prefetch=None, back: int | None = None, spool=None) -> None:
     code = 1
     try:
         # nothing of the child's may reach the user, nor hold their pipes open
@@ -125,18 +162,25 @@ def _child(r: int, prefetch=None, back: int | None = None) -> None:
         os.dup2(devnull, 2)
         if back is not None:
             try:
-                payload = pickle.dumps(prefetch(), protocol=pickle.HIGHEST_PROTOCOL)
+                header = _spool_out(prefetch(), spool.fileno())
             except Exception:  # noqa: BLE001 - the parent does it and meets the error
-                payload = b""
+                header = b""
+            spool.close()
             with os.fdopen(back, "wb") as fh:
-                fh.write(payload)
+                fh.write(header)
         # the child's whole point: matplotlib imported, and its first draw done on the
         # empty figure (ticks, fonts, mathtext: a third of a render), while the parent
-        # computes; the data then only adds the lines
+        # computes; the data then only adds the lines. Data already waiting: no time
+        # for that, render at once.
+        from seca_ros.commands.startup import load_matplotlib
+
+        load_matplotlib()
         from seca_ros.report.report import empty_figure, render_plot
 
-        empty = empty_figure(fused=True)
-        empty[1].canvas.draw()
+        empty = None
+        if not select.select([r], [], [], 0)[0]:
+            empty = empty_figure(fused=True)
+            empty[1].canvas.draw()
         with os.fdopen(r, "rb") as fh:
             payload = fh.read()
         if payload:                                    # empty: the parent needs no figure

@@ -18,6 +18,7 @@ from seca_ros.report.metrics import (
     contact_time,
 )
 
+PNG_DPI = 110
 PLOT_POINTS = 6000   # per line; longer runs are min/max decimated, so no spike is lost
 FORMATS = ("csv", "parquet")
 ESTIMATE_FILES = {"csv": "estimates.csv", "parquet": "estimates.parquet"}
@@ -139,7 +140,8 @@ def empty_figure(fused: bool):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(22, 4.8) if fused else (17, 4.8))
+    # at the PNG's resolution: a draw before the data then measures the texts as saved
+    fig = Figure(figsize=(22, 4.8) if fused else (17, 4.8), dpi=PNG_DPI)
     FigureCanvasAgg(fig)
     # Fixed margins: constrained layout measured every text twice (a third of the time).
     if fused:
@@ -210,7 +212,7 @@ def render_plot(path: Path, data: dict, empty=None) -> None:
             ax.legend(loc="best", fontsize=8)
     fig.suptitle(data["title"])
     # zlib level 1: the plot's flat colours compress almost as well, in a third of the time
-    fig.savefig(path, dpi=110, pil_kwargs={"compress_level": 1})
+    fig.savefig(path, dpi=PNG_DPI, pil_kwargs={"compress_level": 1})
 
 
 def write_plot(path: Path, series: EstimateSeries, meta: ReportMeta, title: str) -> None:
@@ -233,13 +235,15 @@ def write_report(out_dir: str | Path, series: EstimateSeries, meta: ReportMeta,
     writer = write_csv if fmt == "csv" else write_parquet
     # The CSV formatter (and Arrow's writer) runs without the GIL: it is written beside
     # the metrics, the figure's lines and (without a figure process) the figure itself.
+    # The figure's lines first: its process renders them while the metrics are computed.
     with ThreadPoolExecutor(max_workers=1) as pool:
         estimates = pool.submit(writer, out / ESTIMATE_FILES[fmt], series)
-        if metrics is None:
-            metrics = compute_metrics(series, meta)
         data = plot_data(series, meta, title or f"SECA load- and clutch-torque estimates "
                                                 f"({meta.scenario or 'bag'})")
-        if figure is None or not figure.render(out / "estimates.png", data):
+        here = figure is None or not figure.render(out / "estimates.png", data)
+        if metrics is None:
+            metrics = compute_metrics(series, meta)
+        if here:
             render_plot(out / "estimates.png", data)
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         estimates.result()

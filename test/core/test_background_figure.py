@@ -70,6 +70,7 @@ def test_prefetch_comes_back_from_the_child_and_a_failure_is_left_to_the_parent(
     ok, value = fig.prefetched()
     fig.wait()
     assert ok and value["pid"] != os.getpid() and np.array_equal(value["x"], np.arange(100_000))
+    assert value["x"].flags.writeable          # the estimators take it without a copy
 
     def broken():
         raise ValueError("not a bag")
@@ -77,3 +78,46 @@ def test_prefetch_comes_back_from_the_child_and_a_failure_is_left_to_the_parent(
     fig = BackgroundFigure().start(prefetch=broken)
     assert fig.prefetched() == (False, None)      # the parent reads, and meets the error
     fig.wait()
+
+
+def _fused_series(n: int) -> EstimateSeries:
+    t = np.arange(n) * 1e-3
+    s = np.sin(t)
+    on = t > 0.3 * t[-1]
+    fn = np.where(on, 100.0, 0.0)
+    mu = np.where(on, 0.3 + 0.01 * s, np.nan)
+    kiss = np.where(on, 1e-4, np.nan)
+    return EstimateSeries(t, s, s, s, s + 0.01, s - 0.01, 2 * s, 2 * s + 0.1, s, 2 * s, fn,
+                          fused_load=s + 0.005, fused_clutch=2 * s + 0.05, fused_normal_force=fn,
+                          mu_hat=mu, kiss_hat=kiss, fused_gate=on.astype(float),
+                          truth_mu=np.where(on, 0.3, np.nan), truth_kiss=np.full(n, 1.1e-4))
+
+
+def test_figure_drawn_empty_first_gives_the_same_png(tmp_path):
+    """The child's head start (the empty figure drawn before the data) changes no byte."""
+    from seca_ros.report.report import empty_figure
+
+    data = plot_data(_fused_series(20_000), ReportMeta("x", 5.0, 8.0), "warm")
+    assert data["fused"] and data["lines"]["mu"] and data["lines"]["kiss"]
+    render_plot(tmp_path / "cold.png", data)
+    empty = empty_figure(fused=True)
+    empty[1].canvas.draw()
+    render_plot(tmp_path / "warm.png", data, empty)
+    cold = (tmp_path / "cold.png").read_bytes()
+    assert len(cold) > 20_000 and cold == (tmp_path / "warm.png").read_bytes()
+    # a head start of the wrong shape is not used: a fresh figure is drawn
+    wrong = empty_figure(fused=False)
+    render_plot(tmp_path / "fresh.png", data, wrong)
+    assert (tmp_path / "fresh.png").read_bytes() == cold
+
+
+def test_child_renders_the_fused_figure_as_this_process(tmp_path):
+    import time
+
+    data = plot_data(_fused_series(20_000), ReportMeta("x", 5.0, 8.0), "child, fused")
+    fig = BackgroundFigure().start()
+    time.sleep(3.0)           # the child has imported matplotlib and drawn its empty figure
+    assert fig.render(tmp_path / "child.png", data)
+    fig.wait()
+    render_plot(tmp_path / "here.png", data)
+    assert (tmp_path / "child.png").read_bytes() == (tmp_path / "here.png").read_bytes()

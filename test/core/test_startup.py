@@ -19,7 +19,8 @@ load_numba()
 import numba.misc.coverage_support as cs
 import numba.np.arraymath as am
 out = {{"blas": am._HAVE_BLAS, "coverage_hook": cs.coverage_available,
-        "coverage_loaded": "coverage" in sys.modules, "linalg_loaded": "scipy.linalg" in sys.modules}}
+        "coverage_loaded": "coverage" in sys.modules,
+        "linalg_loaded": "scipy.linalg" in sys.modules}}
 import scipy.linalg, coverage  # both importable as usual afterwards
 out["linalg_after"] = hasattr(scipy.linalg, "solve")
 out["coverage_after"] = hasattr(coverage, "Coverage")
@@ -61,3 +62,43 @@ def test_a_coverage_run_in_progress_keeps_numbas_hook(tmp_path):
     pytest.importorskip("coverage")
     out = _probe(tmp_path, before="import coverage")
     assert out["coverage_hook"] is True
+
+
+def test_figure_process_imports_matplotlib_without_3d_and_renders(tmp_path):
+    code = """
+import sys, warnings
+warnings.simplefilter("error")            # the hidden projection must not warn
+from seca_ros.commands.startup import load_matplotlib
+load_matplotlib()
+assert not any(m.startswith("mpl_toolkits.mplot3d") for m in sys.modules)
+from matplotlib.figure import Figure
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+fig = Figure(); FigureCanvasAgg(fig); fig.subplots(1, 2)[0].plot([0, 1], [1, 0])
+fig.savefig(sys.argv[1])
+import mpl_toolkits.mplot3d              # importable as usual afterwards
+print("ok")
+"""
+    r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "f.png")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr
+    assert (tmp_path / "f.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("preset, expected", [(None, "1"), ("3", "3")])
+def test_commands_run_numpy_with_single_threaded_blas_unless_told(tmp_path, preset, expected):
+    import os
+
+    code = """
+import os, sys
+from seca_ros import cli
+code = cli.main(["reindex", sys.argv[1]])       # bad input: one line, exit status 2
+import numpy                                     # imported by the command, or now
+print(code, os.environ["OPENBLAS_NUM_THREADS"], "numpy" in sys.modules)
+"""
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if preset is not None:
+        env["OPENBLAS_NUM_THREADS"] = preset
+    r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "no_such_bag")],
+                       capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["2", expected, "True"]
