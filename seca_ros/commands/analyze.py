@@ -79,7 +79,6 @@ def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: fl
     from seca_ros.report.background import BackgroundFigure
 
     out = Path(args.out) if args.out else Path(bag.rstrip("/") + "_analysis")
-    outdir.prepare(out, args.overwrite)
 
     def read():      # in the child, while this process imports numba
         from seca_ros.io.session import read_run
@@ -89,6 +88,11 @@ def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: fl
     # A child forked before any thread (the progress bar's starts below): it reads the bag,
     # then imports matplotlib and renders the figure while this process estimates.
     figure = BackgroundFigure().start(prefetch=read)
+    try:
+        outdir.prepare(out, args.overwrite)
+    except BaseException:
+        figure.abandon()
+        raise
     try:
         return _single_run(bag, out, args, options, t_start, figure)
     finally:

@@ -50,13 +50,17 @@ def simulate(scenario_name: str, params_file: str | None = None):
 def run(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
     out = Path(args.out)
-    # Checked before the run; with --overwrite a stale bag/ goes even with --no-bag, so a
-    # report never sits beside the bag of another run.
-    get_scenario(args.scenario, load_params(args.params))   # bad input: before any work
-    outdir.prepare(out, args.overwrite, writes_bag=True)
     from seca_ros.report.background import BackgroundFigure
 
-    figure = BackgroundFigure().start()
+    figure = BackgroundFigure().start()         # first: it imports matplotlib meanwhile
+    try:
+        # Checked before the run; with --overwrite a stale bag/ goes even with --no-bag, so
+        # a report never sits beside the bag of another run.
+        get_scenario(args.scenario, load_params(args.params))   # bad input: before any work
+        outdir.prepare(out, args.overwrite, writes_bag=True)
+    except BaseException:
+        figure.abandon()
+        raise
     try:
         from seca_ros.commands.startup import load_numba
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import os
 import pickle
 import select
+import signal
 import sys
 import tempfile
 import threading
@@ -112,6 +113,18 @@ class BackgroundFigure:
         except OSError:              # the child is gone: wait() renders it here
             self._send_failed = True
 
+    def abandon(self) -> None:
+        """Stop the child at once (the command failed before it had a figure to draw)."""
+        if self.pid is not None:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            os.waitpid(self.pid, 0)
+            self.pid = None
+        self._pending = None
+        self.wait()                                    # closes what is left open
+
     def wait(self) -> None:
         """Wait for the child; if it failed, render the figure here after all."""
         if self._back is not None:                     # prefetch never collected
@@ -168,19 +181,16 @@ def _child(r: int, prefetch=None, back: int | None = None, spool=None) -> None:
             spool.close()
             with os.fdopen(back, "wb") as fh:
                 fh.write(header)
-        # the child's whole point: matplotlib imported, and its first draw done on the
-        # empty figure (ticks, fonts, mathtext: a third of a render), while the parent
-        # computes; the data then only adds the lines. Data already waiting: no time
-        # for that, render at once.
+        # the child's whole point: matplotlib imported, and the empty figure's axes drawn
+        # (ticks, fonts, mathtext: a third of a render), while the parent computes; the
+        # data then only adds the lines. The head start stops when the data is there.
         from seca_ros.commands.startup import load_matplotlib
 
         load_matplotlib()
-        from seca_ros.report.report import empty_figure, render_plot
+        from seca_ros.report.report import empty_figure, render_plot, warm_up
 
-        empty = None
-        if not select.select([r], [], [], 0)[0]:
-            empty = empty_figure(fused=True)
-            empty[1].canvas.draw()
+        empty = empty_figure(fused=True)
+        warm_up(empty, stop=lambda: bool(select.select([r], [], [], 0)[0]))
         with os.fdopen(r, "rb") as fh:
             payload = fh.read()
         if payload:                                    # empty: the parent needs no figure

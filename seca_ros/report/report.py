@@ -162,6 +162,18 @@ def empty_figure(fused: bool):
     return fused, fig, axes, ax_kiss
 
 
+def warm_up(empty, stop=lambda: False) -> None:
+    """Draw the axes of an :func:`empty_figure` one by one (matplotlib's first-draw work:
+    ticks, fonts, mathtext, about 0.02 s each) until ``stop()`` says the data is there.
+    The PNG drawn afterwards is the same, byte for byte."""
+    fig = empty[1]
+    renderer = fig.canvas.get_renderer()
+    for ax in fig.axes:
+        if stop():
+            return
+        ax.draw(renderer)
+
+
 def render_plot(path: Path, data: dict, empty=None) -> None:
     """The paper's Fig. 2 side by side: load torque, its error, clutch torque (and μ̂
     with the kiss points). ``empty``: an unused :func:`empty_figure` to draw into, if

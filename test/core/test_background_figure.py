@@ -95,16 +95,25 @@ def _fused_series(n: int) -> EstimateSeries:
 
 def test_figure_drawn_empty_first_gives_the_same_png(tmp_path):
     """The child's head start (the empty figure drawn before the data) changes no byte."""
-    from seca_ros.report.report import empty_figure
+    from seca_ros.report.report import empty_figure, warm_up
 
     data = plot_data(_fused_series(20_000), ReportMeta("x", 5.0, 8.0), "warm")
     assert data["fused"] and data["lines"]["mu"] and data["lines"]["kiss"]
     render_plot(tmp_path / "cold.png", data)
-    empty = empty_figure(fused=True)
-    empty[1].canvas.draw()
-    render_plot(tmp_path / "warm.png", data, empty)
     cold = (tmp_path / "cold.png").read_bytes()
-    assert len(cold) > 20_000 and cold == (tmp_path / "warm.png").read_bytes()
+    assert len(cold) > 20_000
+    for stop_after in (0, 2, 99):           # no head start, an interrupted one, all axes
+        empty = empty_figure(fused=True)
+        calls: list[int] = []
+
+        def stop(calls=calls, stop_after=stop_after) -> bool:
+            calls.append(1)
+            return len(calls) > stop_after
+
+        warm_up(empty, stop=stop)
+        assert len(calls) == min(stop_after + 1, len(empty[1].axes))
+        render_plot(tmp_path / "warm.png", data, empty)
+        assert cold == (tmp_path / "warm.png").read_bytes(), stop_after
     # a head start of the wrong shape is not used: a fresh figure is drawn
     wrong = empty_figure(fused=False)
     render_plot(tmp_path / "fresh.png", data, wrong)
@@ -121,3 +130,18 @@ def test_child_renders_the_fused_figure_as_this_process(tmp_path):
     fig.wait()
     render_plot(tmp_path / "here.png", data)
     assert (tmp_path / "child.png").read_bytes() == (tmp_path / "here.png").read_bytes()
+
+
+def test_abandoned_child_is_stopped_at_once():
+    """A command that fails on bad input after the fork does not wait for matplotlib."""
+    import os
+    import time
+
+    fig = BackgroundFigure().start(prefetch=lambda: time.sleep(30))
+    pid = fig.pid
+    t0 = time.perf_counter()
+    fig.abandon()
+    assert time.perf_counter() - t0 < 5.0 and fig.pid is None
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)                     # reaped, not a zombie
+    assert fig.prefetched() == (False, None)
