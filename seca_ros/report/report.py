@@ -19,7 +19,10 @@ from seca_ros.report.metrics import (
 )
 
 PNG_DPI = 110
-PLOT_POINTS = 6000   # per line; longer runs are min/max decimated, so no spike is lost
+# Points per line; longer runs are min/max decimated, so no spike is lost: a panel is
+# about 475 px wide at PNG_DPI, so this is two min/max buckets per pixel column. More
+# points draw the same picture, slower (a dense 10-minute run: 3x the rasterizing).
+PLOT_POINTS = 2000
 FORMATS = ("csv", "parquet")
 ESTIMATE_FILES = {"csv": "estimates.csv", "parquet": "estimates.parquet"}
 PYARROW_HINT = ("--format parquet needs pyarrow, which is not installed "
@@ -245,14 +248,14 @@ def write_report(out_dir: str | Path, series: EstimateSeries, meta: ReportMeta,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     writer = write_csv if fmt == "csv" else write_parquet
-    # The CSV formatter (and Arrow's writer) runs without the GIL: it is written beside
-    # the metrics, the figure's lines and (without a figure process) the figure itself.
-    # The figure's lines first: its process renders them while the metrics are computed.
+    # The figure's lines first, before the CSV's threads take the cores: the figure's
+    # process renders them meanwhile. The CSV formatter (and Arrow's writer) runs without
+    # the GIL, beside the metrics and (without a figure process) the figure itself.
+    data = plot_data(series, meta, title or f"SECA load- and clutch-torque estimates "
+                                            f"({meta.scenario or 'bag'})")
+    here = figure is None or not figure.render(out / "estimates.png", data)
     with ThreadPoolExecutor(max_workers=1) as pool:
         estimates = pool.submit(writer, out / ESTIMATE_FILES[fmt], series)
-        data = plot_data(series, meta, title or f"SECA load- and clutch-torque estimates "
-                                                f"({meta.scenario or 'bag'})")
-        here = figure is None or not figure.render(out / "estimates.png", data)
         if metrics is None:
             metrics = compute_metrics(series, meta)
         if here:
