@@ -46,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from seca_ros.io.bag import BagError, BagWriter
-    from seca_ros.io.cdr import encode_joint_state
+    from seca_ros.io.cdr import encode_diagnostic_array, encode_joint_state
     from seca_ros.params import load_params
 
     log: Path = args.log
@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
                 (s.velocity_rad_s,), (s.voltage_v,)), s.stamp_ns)
         counts = decoder.counts
         if counts["samples"]:
-            writer.write(DIAGNOSTICS, can_diag.encode_diagnostic_array(
+            writer.write(DIAGNOSTICS, encode_diagnostic_array(
                 last_ns, [_summary_status(counts, report)]), last_ns)
         writer.close()
     except BaseException as exc:

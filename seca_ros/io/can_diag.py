@@ -1,6 +1,7 @@
 """Diagnostics of the CAN decoding: the decoder's counts as ``diagnostic_msgs``
-key/value pairs, a health level, and a CDR encoder for ``DiagnosticArray`` so
-``seca can-decode`` can store its summary in a bag without rclpy.
+key/value pairs and a health level, as a :class:`DiagStatus` that
+:func:`seca_ros.io.cdr.encode_diagnostic_array` serializes, so ``seca can-decode``
+can store its summary in a bag without rclpy.
 
 The same :func:`decoder_values` feeds the bridge's live ``/diagnostics`` and the
 summary that ``seca can-decode`` prints and stores: one vocabulary for both.
@@ -8,8 +9,7 @@ summary that ``seca can-decode`` prints and stores: one vocabulary for both.
 
 from __future__ import annotations
 
-import struct
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from seca_ros.io.can_codec import FAULT_REASONS, FRAME_BUCKETS, SAMPLE_COUNTS
@@ -63,54 +63,3 @@ def summary_line(counts: Mapping[str, int], bad_lines: int = 0, bad_blocks: int 
     reasons += [f"{r}={counts[r]}" for r in FAULT_REASONS if counts[r]]
     return ", ".join(parts) + ("; rejected: " + " ".join(reasons) if reasons else
                                "; nothing rejected")
-
-
-# ------------------------------------------------------------------ CDR (XCDR1 LE)
-
-_ENCAPSULATION = b"\x00\x01\x00\x00"
-_U32 = struct.Struct("<I")
-_TIME = struct.Struct("<iI")
-
-
-class _Cdr:
-    """Minimal XCDR1 little-endian writer; alignment counted after the 4-byte header."""
-
-    def __init__(self) -> None:
-        self.buf = bytearray(_ENCAPSULATION)
-
-    def _align(self, n: int) -> None:
-        pad = -(len(self.buf) - 4) % n
-        self.buf += bytes(pad)
-
-    def u32(self, v: int) -> None:
-        self._align(4)
-        self.buf += _U32.pack(v)
-
-    def u8(self, v: int) -> None:
-        self.buf.append(v & 0xFF)
-
-    def string(self, s: str) -> None:
-        raw = s.encode("utf-8")
-        self.u32(len(raw) + 1)
-        self.buf += raw + b"\x00"
-
-
-def encode_diagnostic_array(stamp_ns: int, statuses: Sequence[DiagStatus],
-                            frame_id: str = "") -> bytes:
-    """Serialize a ``diagnostic_msgs/msg/DiagnosticArray`` (stamp in ns)."""
-    w = _Cdr()
-    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-    w._align(4)
-    w.buf += _TIME.pack(sec, nsec)
-    w.string(frame_id)
-    w.u32(len(statuses))
-    for st in statuses:
-        w.u8(st.level)
-        w.string(st.name)
-        w.string(st.message)
-        w.string(st.hardware_id)
-        w.u32(len(st.values))
-        for key, value in st.values:
-            w.string(key)
-            w.string(value)
-    return bytes(w.buf)

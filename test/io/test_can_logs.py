@@ -20,7 +20,7 @@ from seca_ros.io import can_diag
 from seca_ros.io.bag import BagReader
 from seca_ros.io.can_codec import MotorFrameDecoder
 from seca_ros.io.can_source import read_log
-from seca_ros.io.cdr import decode_joint_state
+from seca_ros.io.cdr import decode_joint_state, encode_diagnostic_array
 
 T = 1e-3
 CPR = 4096
@@ -190,7 +190,7 @@ def test_diagnostic_array_cdr_equals_rclpy():
     from rclpy.serialization import deserialize_message, serialize_message
 
     st = can_diag.DiagStatus(2, "näme", "msg", "hw:0", (("a", "1"), ("bc", ""), ("", "x")))
-    ours = can_diag.encode_diagnostic_array(1_700_000_000_123_456_789, [st, st], "f")
+    ours = encode_diagnostic_array(1_700_000_000_123_456_789, [st, st], "f")
     ref = DiagnosticArray()
     ref.header.stamp.sec, ref.header.stamp.nanosec = 1_700_000_000, 123_456_789
     ref.header.frame_id = "f"
