@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>seca_ros</name>
-  <version>0.2.0</version>
+  <version>0.2.1</version>
   <description>HIL clutch-torque estimation for a self-energizing clutch actuator (SECA): plant simulator, PI and RISE disturbance observers, MCAP recorder and replay, CAN bridge.</description>
   <maintainer email="seca-ros@example.com">seca_ros maintainers</maintainer>
   <license>Apache-2.0</license>

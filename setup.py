@@ -12,7 +12,7 @@ PACKAGE = "seca_ros"
 
 setup(
     name=PACKAGE,
-    version="0.2.0",
+    version="0.2.1",
     packages=find_packages(exclude=["test", "test.*", "bench"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),

@@ -90,13 +90,12 @@ def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: fl
     figure = BackgroundFigure().start(prefetch=read)
     try:
         outdir.prepare(out, args.overwrite)
+        code = _single_run(bag, out, args, options, t_start, figure)
     except BaseException:
-        figure.abandon()
+        figure.abandon()          # bad input is told now, not after matplotlib's import
         raise
-    try:
-        return _single_run(bag, out, args, options, t_start, figure)
-    finally:
-        figure.wait()
+    figure.wait()
+    return code
 
 
 def _single_run(bag: str, out: Path, args: argparse.Namespace, options: BagOptions,
@@ -206,9 +205,8 @@ def _absolute(path: str | None) -> str | None:
 
 def _import_matplotlib() -> None:
     """campaign.png's modules, imported while the workers analyze the bags."""
-    from seca_ros.commands.startup import load_matplotlib
-
-    load_matplotlib()
+    from matplotlib import figure  # noqa: F401
+    from matplotlib.backends import backend_agg  # noqa: F401
 
 
 class _CampaignProgress:

@@ -58,10 +58,6 @@ def run(args: argparse.Namespace) -> int:
         # a report never sits beside the bag of another run.
         get_scenario(args.scenario, load_params(args.params))   # bad input: before any work
         outdir.prepare(out, args.overwrite, writes_bag=True)
-    except BaseException:
-        figure.abandon()
-        raise
-    try:
         from seca_ros.commands.startup import load_numba
 
         load_numba()
@@ -79,8 +75,10 @@ def run(args: argparse.Namespace) -> int:
             # Stamps t0 + k Ts on the wall clock, as plant_sim stamps them live.
             t0_ns = (time.time_ns() // 1_000_000) * 1_000_000
             write_run_bag(out / "bag", sim.stamps_ns + t0_ns, sim, est)
-    finally:
-        figure.wait()
+    except BaseException:
+        figure.abandon()          # bad input is told now, not after matplotlib's import
+        raise
+    figure.wait()                 # estimates.png is complete before the summary says so
     th1 = theorem1_check(sim.t, sim.tau_load, scenario.nominal_params.plant,
                          scenario.nominal_params.observer.rise_k1,
                          scenario.nominal_params.observer.rise_alpha)

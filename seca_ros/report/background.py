@@ -44,11 +44,21 @@ class BackgroundFigure:
         # stay locked in the child forever
         if not hasattr(os, "fork") or threading.active_count() > 1:
             return self
+        # with SIGCHLD ignored (inherited) the child is reaped by the kernel and its exit
+        # status is lost: no child then, this process does everything itself
+        if getattr(signal, "SIGCHLD", None) and signal.getsignal(signal.SIGCHLD) == signal.SIG_IGN:
+            return self
+        # the prefetched arrays go through an unlinked temporary file (a page-cache copy,
+        # no pipe round trips, no unpickling copy); the pipe says where they are. No
+        # usable temporary folder: the child only draws, this process reads.
+        spool = None
+        if prefetch is not None:
+            try:
+                spool = tempfile.TemporaryFile()
+            except OSError:
+                prefetch = None
         r, w = os.pipe()
         back_r, back_w = os.pipe() if prefetch is not None else (None, None)
-        # the prefetched arrays go through an unlinked temporary file (a page-cache copy,
-        # no pipe round trips, no unpickling copy); the pipe says where they are
-        spool = tempfile.TemporaryFile() if prefetch is not None else None
         sys.stdout.flush()
         sys.stderr.flush()
         pid = os.fork()
@@ -68,23 +78,24 @@ class BackgroundFigure:
         failed or there is no child: do the work yourself."""
         if self._back is None:
             return False, None
-        with os.fdopen(self._back, "rb") as fh:
-            header = fh.read()
-        self._back = None
+        back, self._back = self._back, None           # closed below, whatever happens
         spool, self._spool = self._spool, None
         try:
+            with os.fdopen(back, "rb") as fh:
+                header = fh.read()
             if not header:
                 return False, None
-            sizes = pickle.loads(header)               # the pickle, then each buffer
-            data = bytearray(sum(sizes))
+            places = pickle.loads(header)              # (offset, size): pickle, buffers
+            data = bytearray(places[-1][0] + places[-1][1])
             view = memoryview(data)
-            if os.preadv(spool.fileno(), [view], 0) != len(data):
-                return False, None
-            parts, at = [], 0
-            for n in sizes:
-                parts.append(view[at:at + n])
-                at += n
-            # numpy arrays come back as views of ``data``: writable, not copied again
+            done = 0
+            while done < len(data):                    # one read returns at most 2 GiB
+                n = os.preadv(spool.fileno(), [view[done:]], done)
+                if n <= 0:
+                    return False, None
+                done += n
+            parts = [view[at:at + n] for at, n in places]
+            # numpy arrays come back as views of ``data``: writable, aligned, not copied
             return True, pickle.loads(parts[0], buffers=parts[1:])
         except Exception:  # noqa: BLE001 - a torn message: do the work here instead
             return False, None
@@ -114,13 +125,14 @@ class BackgroundFigure:
             self._send_failed = True
 
     def abandon(self) -> None:
-        """Stop the child at once (the command failed before it had a figure to draw)."""
-        if self.pid is not None:
+        """The command failed: stop the child at once, unless it is drawing a figure it
+        was given (a half-written PNG is worse than the wait); nothing is drawn here."""
+        if self.pid is not None and self._pending is None:
             try:
                 os.kill(self.pid, signal.SIGKILL)
-            except ProcessLookupError:
+                os.waitpid(self.pid, 0)
+            except (ProcessLookupError, ChildProcessError):
                 pass
-            os.waitpid(self.pid, 0)
             self.pid = None
         self._pending = None
         self.wait()                                    # closes what is left open
@@ -141,29 +153,38 @@ class BackgroundFigure:
             self._sender = None
         if self.pid is None:
             return
-        _pid, status = os.waitpid(self.pid, 0)
+        try:
+            _pid, status = os.waitpid(self.pid, 0)
+            failed = os.waitstatus_to_exitcode(status) != 0 or self._send_failed
+        except ChildProcessError:                      # reaped elsewhere: status unknown
+            failed = True
         self.pid = None
         pending, self._pending = self._pending, None
-        failed = os.waitstatus_to_exitcode(status) != 0 or self._send_failed
         if pending is not None and failed:
             from seca_ros.report.report import render_plot
 
             render_plot(*pending)
 
 
+_ALIGN = 64          # each buffer at a multiple of this from the start: aligned arrays
+
+
 def _spool_out(value, fd: int) -> bytes:
     """Write ``value`` to ``fd`` as a protocol-5 pickle followed by its buffers (the
-    arrays' memory, not copied into the pickle); returns the pickled list of sizes."""
+    arrays' memory, not copied into the pickle), each at an aligned offset; returns the
+    pickled list of (offset, size)."""
     buffers: list[pickle.PickleBuffer] = []
     head = pickle.dumps(value, protocol=5, buffer_callback=buffers.append)
-    parts = [memoryview(head), *(b.raw() for b in buffers)]
+    places = []
     at = 0
-    for part in parts:
+    for part in [memoryview(head), *(b.raw() for b in buffers)]:
+        at = -(-at // _ALIGN) * _ALIGN
         done = 0
         while done < part.nbytes:
             done += os.pwrite(fd, part[done:], at + done)
+        places.append((at, part.nbytes))
         at += part.nbytes
-    return pickle.dumps([p.nbytes for p in parts])
+    return pickle.dumps(places)
 
 
 def _child(r: int, prefetch=None, back: int | None = None, spool=None) -> None:

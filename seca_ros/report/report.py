@@ -72,10 +72,17 @@ def _decimate(t: np.ndarray, y: np.ndarray, points: int = PLOT_POINTS):
     n = len(t)
     if n <= points:
         return t, y
-    b = n // (points // 2)
+    b = -(-n // (points // 2))         # bucket length: at most points // 2 buckets
     m = (n // b) * b
-    yy = y[:m].reshape(-1, b)
-    tt = t[:m].reshape(-1, b)
+    ti, yi = _envelope(t[:m].reshape(-1, b), y[:m].reshape(-1, b))
+    if m < n:                          # the last, shorter bucket: the run's end is drawn
+        tl, yl = _envelope(t[m:].reshape(1, -1), y[m:].reshape(1, -1))
+        ti, yi = np.concatenate([ti, tl]), np.concatenate([yi, yl])
+    return ti, yi
+
+
+def _envelope(tt: np.ndarray, yy: np.ndarray):
+    """Each row's minimum and maximum (NaN ignored), in time order."""
     lo = np.nanargmin(np.where(np.isnan(yy), np.inf, yy), axis=1)
     hi = np.nanargmax(np.where(np.isnan(yy), -np.inf, yy), axis=1)
     rows = np.arange(yy.shape[0])

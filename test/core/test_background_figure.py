@@ -71,6 +71,7 @@ def test_prefetch_comes_back_from_the_child_and_a_failure_is_left_to_the_parent(
     fig.wait()
     assert ok and value["pid"] != os.getpid() and np.array_equal(value["x"], np.arange(100_000))
     assert value["x"].flags.writeable          # the estimators take it without a copy
+    assert value["x"].flags.aligned and value["x"].ctypes.data % 8 == 0
 
     def broken():
         raise ValueError("not a bag")
@@ -145,3 +146,31 @@ def test_abandoned_child_is_stopped_at_once():
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)                     # reaped, not a zombie
     assert fig.prefetched() == (False, None)
+
+
+def test_decimation_keeps_the_end_of_the_run():
+    """A run whose length is no multiple of the bucket: the last samples are drawn too."""
+    from seca_ros.report.report import _decimate
+
+    for n in (2001, 600_599, 1_000_001):
+        t = np.arange(n) * 1e-3
+        y = np.zeros(n)
+        y[-3], y[n // 3] = 5.0, -3.0           # a spike in the run's last bucket, one inside
+        ti, yi = _decimate(t, y)
+        assert len(ti) <= PLOT_POINTS and np.all(np.diff(ti) >= 0)
+        assert yi.max() == 5.0 and yi.min() == -3.0 and ti[-1] >= t[-3]
+
+
+def test_no_child_when_sigchld_is_ignored():
+    """Inherited SIG_IGN for SIGCHLD loses the child's exit status: everything is done here."""
+    import signal
+
+    old = signal.signal(signal.SIGCHLD, signal.SIG_IGN)
+    try:
+        fig = BackgroundFigure().start(prefetch=lambda: 1)
+        assert fig.pid is None
+        assert fig.prefetched() == (False, None)
+        assert not fig.render("unused.png", {})
+        fig.wait()
+    finally:
+        signal.signal(signal.SIGCHLD, old)
