@@ -3,16 +3,18 @@
 Importing matplotlib and rendering the figure cost about as much as everything else of a
 short ``seca simulate`` or ``seca analyze``, and all of it is single-threaded Python. A
 child forked at the start of the command (before numba or any thread exists, so the fork
-is cheap and safe) imports matplotlib on the second core and draws the empty figure once
-while the parent imports numba, simulates and estimates; it then receives the decimated
-lines (a few hundred kB) over a pipe and renders them into that figure (the same PNG,
-byte for byte, as a fresh one). Where ``fork`` is not available, or the child fails, the parent
-renders the figure itself, so the report never depends on it.
+is cheap and safe) imports matplotlib on the second core and draws the empty figure's
+axes while the parent imports numba, simulates and estimates, until the data is there; it
+then receives the decimated lines (a few hundred kB) over a pipe and renders them into
+that figure (the same PNG, byte for byte, as a fresh one). Where ``fork`` is not
+available, or the child fails, the parent renders the figure itself, so the report never
+depends on it.
 
 ``start(prefetch=fn)`` has the child first run ``fn()`` (``seca analyze``: read the bag)
-and send its result back, so that reading overlaps with the parent's numba start-up; a
-prefetch that fails sends nothing, and the parent simply does the work itself (and meets
-the error there, as it would have).
+and send its result back (its arrays through an unlinked temporary file), so that reading
+overlaps with the parent's numba start-up; a prefetch that fails sends nothing, and the
+parent simply does the work itself (and meets the error there, as it would have).
+``abandon()`` stops the child when the command fails first.
 """
 
 from __future__ import annotations
