@@ -42,6 +42,7 @@ waits for its subscribers before it starts.
 from __future__ import annotations
 
 import array
+import contextlib
 import functools
 import gc
 import math
@@ -457,7 +458,11 @@ class SecaNode(Node):
     def __init_subclass__(cls, **kwargs: Any) -> None:
         """Mark an instance fully constructed once the subclass's ``__init__`` returned:
         rclpy 9 (Kilted) destroys at shutdown also a node whose ``__init__`` raised (a
-        bad parameter), and :meth:`close` must not meet a half-built node."""
+        bad parameter), and :meth:`close` must not meet a half-built node. A node whose
+        ``__init__`` raised is destroyed at once, while rclpy runs: left to the garbage
+        collector, its publishers and services would go after rclpy's shutdown, during
+        the interpreter's exit (the order rclpy's own ``destroy_node`` avoids, because it
+        can hang)."""
         super().__init_subclass__(**kwargs)
         init = cls.__dict__.get("__init__")
         if init is None:
@@ -465,8 +470,15 @@ class SecaNode(Node):
 
         @functools.wraps(init)
         def constructed_init(self: SecaNode, *args: Any, **kw: Any) -> None:
-            init(self, *args, **kw)
-            if type(self).__init__ is constructed_init:   # the outermost __init__ is done
+            outermost = type(self).__init__ is constructed_init
+            try:
+                init(self, *args, **kw)
+            except BaseException:
+                if outermost:
+                    with contextlib.suppress(Exception):   # rclpy's own init may have failed
+                        self.destroy_node()
+                raise
+            if outermost:                                  # the outermost __init__ is done
                 self._constructed = True
 
         cls.__init__ = constructed_init
@@ -476,6 +488,9 @@ class SecaNode(Node):
         :meth:`destroy_node`, only on a fully constructed node. Override it."""
 
     def destroy_node(self) -> None:
+        if self.__dict__.get("_destroyed"):
+            return          # a half-built node, destroyed at once; rclpy 9 asks again
+        self._destroyed = True
         if self.__dict__.pop("_constructed", False):
             self.close()
         super().destroy_node()

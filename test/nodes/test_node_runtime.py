@@ -360,3 +360,35 @@ def test_replay_stops_on_sigterm_mid_bag_within_a_slice(ros_env, tmp_path):
     assert len(published) == 1, err
     n = int(published[0].split("published ")[1].split(" ")[0])
     assert 500 < n < 20_000, published[0]
+
+
+HALF_BUILT = """
+import rclpy, rclpy.node
+from seca_ros.nodes.observer import ObserverNode
+calls = []
+destroy = rclpy.node.Node.destroy_node
+def spy(self):
+    calls.append(type(self).__name__)
+    destroy(self)
+rclpy.node.Node.destroy_node = spy
+rclpy.init(args=["x", "--ros-args", "-p", "observer.gamma0:=1e300"])
+try:
+    ObserverNode()
+except Exception as exc:
+    print("raised", type(exc).__name__)
+print("before shutdown", calls)
+rclpy.try_shutdown()
+print("after shutdown", calls)
+"""
+
+
+def test_node_whose_init_raises_is_destroyed_at_once_and_once(ros_env):
+    """A bad parameter at start: the half-built node is destroyed while rclpy runs (left to
+    the garbage collector it went during the interpreter's exit, after rclpy's shutdown),
+    and not again by a shutdown that destroys every node it knows (rclpy 9)."""
+    r = subprocess.run([sys.executable, "-c", HALF_BUILT], env=ros_env, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split("\n")[:3] == ["raised ParamError",
+                                        "before shutdown ['ObserverNode']",
+                                        "after shutdown ['ObserverNode']"], r.stdout
