@@ -76,8 +76,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: float) -> int:
+    from seca_ros.io.bag.errors import BagError
     from seca_ros.report.background import BackgroundFigure
 
+    if not Path(bag).exists():    # a mistyped path: told before numba starts (as read_run says)
+        raise BagError(f"no such bag: {bag}")
     out = Path(args.out) if args.out else Path(bag.rstrip("/") + "_analysis")
 
     def read():      # in the child, while this process imports numba
