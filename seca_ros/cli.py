@@ -49,16 +49,12 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
-# numpy's OpenBLAS starts a thread per core when imported, and they spin for about 0.1 s
-# of CPU with nothing to do: seca's commands use no BLAS (the compiled kernels are scalar
-# loops), and on a 2-core rig PC that CPU is taken from the figure's process. Set before
-# the command's modules import numpy; a value the user set is kept.
-_SINGLE_THREADED_BLAS = {"OPENBLAS_NUM_THREADS": "1"}
-
-
 def main(argv: list[str] | None = None) -> int:
-    for key, value in _SINGLE_THREADED_BLAS.items():
-        os.environ.setdefault(key, value)
+    # numpy's OpenBLAS starts a thread per core when imported, and they spin for about
+    # 0.1 s of CPU with nothing to do: seca's commands use no BLAS (the compiled kernels
+    # are scalar loops), and on a 2-core rig PC that CPU is taken from the figure's
+    # process. Set before the command's modules import numpy; a value the user set stays.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     words = sys.argv[1:] if argv is None else argv
     first = words[0] if words else None
     parser = build_parser(first if first in COMMANDS else None)
