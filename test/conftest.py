@@ -24,6 +24,12 @@ def next_domain_id() -> int:
 
 
 @pytest.fixture
+def new_domain_id():
+    """A new ROS_DOMAIN_ID on each call, for processes of one test that must not meet."""
+    return next_domain_id
+
+
+@pytest.fixture
 def ros_env(monkeypatch) -> dict[str, str]:
     """Environment for rclpy subprocesses (and this process) of one test."""
     domain = str(next_domain_id())

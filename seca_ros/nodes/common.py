@@ -46,8 +46,10 @@ import contextlib
 import functools
 import gc
 import math
+import os
 import signal
 import sys
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Mapping
@@ -157,18 +159,62 @@ def make_executor(context: Any = None) -> Executor:
     return EventsExecutor(context=context)
 
 
-def teardown(executor: Any, *nodes: Node | None) -> None:
-    """Shut the executor down, destroy the nodes, shut rclpy down; each step tolerant
-    of a context that is already gone."""
+# The DDS part of a teardown (executor, endpoints, participant) takes 7-11 ms here (an
+# observer, the machine loaded); one that has not finished after 500 times that is
+# stuck in Fast DDS: a deadlock of its event thread against a discovery thread while
+# other participants remove their endpoints (eProsima/Fast-DDS#6502, #6193; gdb saw it
+# with 16 nodes failing at once in one domain). As long as ros2 launch waits after its
+# SIGINT before it escalates (5 s), which a stuck process could not honour anyway: its
+# Python handlers never run.
+TEARDOWN_TIMEOUT_S = 5.0
+
+
+@contextlib.contextmanager
+def exit_if_stuck(what: str, code: int, prog: str = "node",
+                  timeout_s: float = TEARDOWN_TIMEOUT_S) -> Iterator[None]:
+    """Bound a step of the DDS teardown: if it has not returned within ``timeout_s``,
+    say so on stderr and end the process with ``code`` (``os._exit``: the stuck
+    native call never returns, and nothing of ours is left to flush, the nodes'
+    own resources are released before)."""
+
+    def give_up() -> None:
+        print(f"{prog}: warning: {what} did not finish in {timeout_s:g} s (stuck in the "
+              f"DDS layer); exiting with status {code} without it", file=sys.stderr)
+        with contextlib.suppress(Exception):
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(code)
+
+    timer = threading.Timer(timeout_s, give_up)
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+
+
+def teardown(executor: Any, *nodes: Node | None, code: int = 0, prog: str = "node") -> None:
+    """Shut the executor down, release the nodes' own resources (a bag, a bus), destroy
+    the nodes, shut rclpy down; each step tolerant of a context that is already gone.
+    The DDS steps are bounded (:func:`exit_if_stuck`, exit status ``code``, or a
+    node's own ``exit_code``); releasing is not (a bag's summary must be written)."""
     if executor is not None:
-        try:
-            executor.shutdown()
-        except RuntimeError:  # context already gone
-            pass
-    for node in nodes:
-        if node is not None:
+        with exit_if_stuck("stopping the executor", code, prog):
+            try:
+                executor.shutdown()
+            except RuntimeError:  # context already gone
+                pass
+    live = [node for node in nodes if node is not None]
+    for node in live:
+        release = getattr(node, "release", None)
+        if release is not None:
+            release()
+        code = code or int(getattr(node, "exit_code", 0) or 0)
+    with exit_if_stuck("destroying the node and shutting rclpy down", code, prog):
+        for node in live:
             node.destroy_node()
-    rclpy.try_shutdown()
+        rclpy.try_shutdown()
 
 
 # The command line given to rclpy.init by run_node; its -p overrides are handed to
@@ -246,9 +292,9 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     from rclpy.task import Future
 
     prog = prog or (sys.argv[0].rsplit("/", 1)[-1] if sys.argv else "node")
-    _CLI_ARGS = list(sys.argv if args is None else args)
+    cli_args = list(sys.argv if args is None else args)
     try:
-        check_ros_args(_CLI_ARGS)
+        check_ros_args(cli_args)
     except ParamError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
@@ -257,6 +303,7 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     except RCLError as exc:  # e.g. an unparsable --params-file or -p
         print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
         return 2
+    _CLI_ARGS = cli_args
     stop = {"signal": None}
 
     def on_signal(signum: int, _frame: Any) -> None:
@@ -265,9 +312,13 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     node: Node | None = None
     executor: Executor | None = None
-    code = 0
+    code = 1  # a bug (a traceback) unless one of the ends below sets it
     try:
-        node = node_factory()
+        try:
+            node = node_factory()
+        except BaseException as exc:  # destroyed in teardown, after the error is told
+            node = getattr(exc, "half_built_node", None)
+            raise
         executor = make_executor()
         executor.add_node(node)
         # Setup garbage is now permanent: no full collection of it at run time
@@ -291,7 +342,7 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     except ExternalShutdownException:
         code = 0
     finally:
-        teardown(executor, node)
+        teardown(executor, node, code=code, prog=prog)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         _CLI_ARGS = None
@@ -459,10 +510,13 @@ class SecaNode(Node):
         """Mark an instance fully constructed once the subclass's ``__init__`` returned:
         rclpy 9 (Kilted) destroys at shutdown also a node whose ``__init__`` raised (a
         bad parameter), and :meth:`close` must not meet a half-built node. A node whose
-        ``__init__`` raised is destroyed at once, while rclpy runs: left to the garbage
+        ``__init__`` raised must be destroyed while rclpy runs: left to the garbage
         collector, its publishers and services would go after rclpy's shutdown, during
         the interpreter's exit (the order rclpy's own ``destroy_node`` avoids, because it
-        can hang)."""
+        can hang). Under :func:`run_node` it travels on the exception
+        (``half_built_node``): run_node tells the error first, then destroys it in its
+        bounded teardown, so the one line is out even if Fast DDS hangs or crashes
+        there. Built elsewhere (a test), it is destroyed at once."""
         super().__init_subclass__(**kwargs)
         init = cls.__dict__.get("__init__")
         if init is None:
@@ -473,8 +527,10 @@ class SecaNode(Node):
             outermost = type(self).__init__ is constructed_init
             try:
                 init(self, *args, **kw)
-            except BaseException:
-                if outermost:
+            except BaseException as exc:
+                if outermost and _CLI_ARGS is not None:    # run_node destroys it
+                    exc.half_built_node = self
+                elif outermost:
                     with contextlib.suppress(Exception):   # rclpy's own init may have failed
                         self.destroy_node()
                 raise
@@ -487,12 +543,18 @@ class SecaNode(Node):
         """Release what the node holds (a bag, a bus, ...); called once by
         :meth:`destroy_node`, only on a fully constructed node. Override it."""
 
-    def destroy_node(self) -> None:
-        if self.__dict__.get("_destroyed"):
-            return          # a half-built node, destroyed at once; rclpy 9 asks again
-        self._destroyed = True
+    def release(self) -> None:
+        """Release what the node holds, once: :meth:`close` on a fully constructed
+        node, nothing on a half-built one. :func:`teardown` calls it before the
+        bounded DDS part; :meth:`destroy_node` calls it too."""
         if self.__dict__.pop("_constructed", False):
             self.close()
+
+    def destroy_node(self) -> None:
+        if self.__dict__.get("_destroyed"):
+            return          # destroyed already (a half-built node); rclpy 9 asks again
+        self._destroyed = True
+        self.release()
         super().destroy_node()
 
     def __init__(self, name: str, *, core: bool = False, **node_kwargs: Any) -> None:

@@ -68,9 +68,12 @@ def _one_line_error(proc: subprocess.CompletedProcess | tuple, key: str) -> str:
 
 
 def _run_all(env: dict[str, str], cmds: dict[str, list[str]], timeout: float = 90,
-             cwd: Path | None = None) -> dict[str, tuple[int, str]]:
-    """Start every command at once (the machine has 2 cores, the nodes mostly import)."""
-    procs = {k: subprocess.Popen(c, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+             cwd: Path | None = None, domains=None) -> dict[str, tuple[int, str]]:
+    """Start every command at once (the machine has 2 cores, the nodes mostly import),
+    each in a domain of its own when ``domains`` gives them."""
+    procs = {k: subprocess.Popen(c, env=env if domains is None else
+                                 dict(env, ROS_DOMAIN_ID=str(domains())),
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                  text=True, cwd=cwd) for k, c in cmds.items()}
     out = {}
     try:
@@ -83,7 +86,16 @@ def _run_all(env: dict[str, str], cmds: dict[str, list[str]], timeout: float = 9
     return out
 
 
-def test_bad_input_at_start_is_one_line_naming_the_key(ros_env, tmp_path, config_dir):
+def test_bad_input_at_start_is_one_line_naming_the_key(ros_env, tmp_path, config_dir,
+                                                       new_domain_id):
+    """Every node, bad input at start: one line naming the key, exit 2.
+
+    The 17 processes start at once, each in a domain of its own: in one domain,
+    17 participants that appear and remove their endpoints within a second make
+    Fast DDS 3.2 (Kilted) deadlock or crash in about one run in twenty (its event
+    thread against a discovery thread, eProsima/Fast-DDS#6502, #6193; gdb showed
+    it). That is discovery churn, not what this test is about; the bounded
+    teardown that ends such a hang is tested below."""
     params = str(config_dir / "seca_params.yaml")
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
@@ -119,7 +131,8 @@ def test_bad_input_at_start_is_one_line_naming_the_key(ros_env, tmp_path, config
         "rep_bag": (node_cmd("replay", "-p", f"bag:={tmp_path / 'nope'}"), "nope"),
         "params_binary": (node_cmd("observer", "--params-file", sys.executable), sys.executable),
     }
-    results = _run_all(ros_env, {k: c for k, (c, _) in cases.items()}, cwd=tmp_path)
+    results = _run_all(ros_env, {k: c for k, (c, _) in cases.items()}, cwd=tmp_path,
+                       domains=new_domain_id)
     lines = {k: _one_line_error(results[k], key) for k, (_, key) in cases.items()}
     assert "expected a number, got 'abc'" in lines["obs_collide"]
     assert "1e+300" in lines["obs_huge"]
@@ -392,3 +405,66 @@ def test_node_whose_init_raises_is_destroyed_at_once_and_once(ros_env):
     assert r.stdout.split("\n")[:3] == ["raised ParamError",
                                         "before shutdown ['ObserverNode']",
                                         "after shutdown ['ObserverNode']"], r.stdout
+
+
+HALF_BUILT_RUN = """
+import sys, rclpy, rclpy.node
+from seca_ros.nodes import common
+from seca_ros.nodes.observer import ObserverNode
+events = []
+destroy = rclpy.node.Node.destroy_node
+def spy(self):
+    events.append(f"destroy {type(self).__name__} ok={rclpy.ok()}")
+    destroy(self)
+rclpy.node.Node.destroy_node = spy
+write = sys.stderr.write
+def told(text):
+    if ": error: " in text:
+        events.append("error told")
+    return write(text)
+sys.stderr.write = told
+code = common.run_node(ObserverNode, ["observer", "--ros-args", "-p", "observer.gamma0:=1e300"],
+                       prog="observer")
+print(code, events, rclpy.ok())
+"""
+
+
+def test_run_node_tells_the_error_before_it_destroys_the_half_built_node(ros_env):
+    """Under run_node the half-built node is destroyed after the one line is out (a
+    teardown that Fast DDS hangs or crashes must not swallow the reason), once, while
+    rclpy still runs, and the status is 2."""
+    r = subprocess.run([sys.executable, "-c", HALF_BUILT_RUN], env=ros_env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "2 ['error told', 'destroy ObserverNode ok=True'] False", r.stdout
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "observer.gamma0" in lines[0], r.stderr
+
+
+STUCK = """
+import sys, time
+from seca_ros.nodes.common import exit_if_stuck
+with exit_if_stuck("quick step", 5, prog="t", timeout_s=0.2):
+    pass
+time.sleep(0.4)   # a cancelled bound never fires
+print("past the quick step", flush=True)
+with exit_if_stuck("stuck step", int(sys.argv[1]), prog="t", timeout_s=0.3):
+    time.sleep(30)   # a native call that never returns, as in Fast DDS
+print("never here")
+"""
+
+
+@pytest.mark.parametrize("code", [0, 2])
+def test_a_stuck_teardown_step_ends_the_process_with_its_status(code):
+    """exit_if_stuck: a step that returns cancels its bound; one that hangs ends the
+    process after the bound with the status it would have had and one warning line."""
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-c", STUCK, str(code)], capture_output=True,
+                       text=True, timeout=60)
+    took = time.monotonic() - t0
+    assert r.returncode == code, (r.returncode, r.stderr)
+    assert r.stdout.splitlines() == ["past the quick step"], r.stdout
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("t: warning: stuck step did not finish in "
+                                                   "0.3 s"), r.stderr
+    assert took < 20, took  # well before the 30 s sleep
