@@ -10,11 +10,12 @@ timers; ``main()`` is ``return run_node(MyNode, args, prog="name")``.
 
 Runtime (:func:`run_node`, the shape of ros2/demos' ``listener_serialized.py``):
 init, construct, spin in :data:`SPIN_SLICE_S` slices, then ``destroy_node`` and
-``try_shutdown`` in ``finally``. One executor choice (:func:`make_executor`), one
-signal path (SIGINT/SIGTERM set a flag that the loop sees within a slice). Bad
-input (a :class:`~seca_ros.errors.SecaError`: a parameter, a file, a bag) is one
-line ``<prog>: error: ...`` and exit status 2, at start or while running; any
-other exception is a bug: its traceback, exit status 1.
+``try_shutdown`` in ``finally``, :func:`bounded` against a Fast DDS hang. One
+executor choice (:func:`make_executor`), one signal path (SIGINT/SIGTERM set a
+flag that the loop sees within a slice). Bad input (a
+:class:`~seca_ros.errors.SecaError`: a parameter, a file, a bag) is one line
+``<prog>: error: ...`` and exit status 2, at start or while running; any other
+exception is a bug: its traceback, exit status 1.
 
 Parameters. Every declared parameter has its own ``ParameterDescriptor``: type,
 description with unit, ranges from the field's limits, ``read_only`` unless the
@@ -43,13 +44,12 @@ from __future__ import annotations
 
 import array
 import contextlib
+import faulthandler
 import functools
 import gc
 import math
-import os
 import signal
 import sys
-import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Mapping
@@ -164,43 +164,38 @@ def make_executor(context: Any = None) -> Executor:
 # stuck in Fast DDS: a deadlock of its event thread against a discovery thread while
 # other participants remove their endpoints (eProsima/Fast-DDS#6502, #6193; gdb saw it
 # with 16 nodes failing at once in one domain). As long as ros2 launch waits after its
-# SIGINT before it escalates (5 s), which a stuck process could not honour anyway: its
-# Python handlers never run.
+# SIGINT before it escalates (5 s), which a stuck process could not honour anyway.
 TEARDOWN_TIMEOUT_S = 5.0
 
 
 @contextlib.contextmanager
-def exit_if_stuck(what: str, code: int, prog: str = "node",
-                  timeout_s: float = TEARDOWN_TIMEOUT_S) -> Iterator[None]:
+def bounded(timeout_s: float = TEARDOWN_TIMEOUT_S) -> Iterator[None]:
     """Bound a step of the DDS teardown: if it has not returned within ``timeout_s``,
-    say so on stderr and end the process with ``code`` (``os._exit``: the stuck
-    native call never returns, and nothing of ours is left to flush, the nodes'
-    own resources are released before)."""
-
-    def give_up() -> None:
-        print(f"{prog}: warning: {what} did not finish in {timeout_s:g} s (stuck in the "
-              f"DDS layer); exiting with status {code} without it", file=sys.stderr)
-        with contextlib.suppress(Exception):
-            sys.stdout.flush()
-            sys.stderr.flush()
-        os._exit(code)
-
-    timer = threading.Timer(timeout_s, give_up)
-    timer.daemon = True
-    timer.start()
+    the tracebacks of every thread go to stderr (where it hung, after the line
+    ``Timeout (0:00:05)!``) and the process ends with status 1. faulthandler's
+    watchdog is a C thread, so it fires while the stuck call holds the GIL, as
+    rclpy's destroy calls do: a Python timer thread would wait for the GIL for ever,
+    and so would this process's signal handlers."""
+    stderr = sys.__stderr__
+    armed = False
+    if stderr is not None:
+        with contextlib.suppress(AttributeError, ValueError, OSError):
+            faulthandler.dump_traceback_later(timeout_s, exit=True, file=stderr)
+            armed = True
     try:
         yield
     finally:
-        timer.cancel()
+        if armed:
+            faulthandler.cancel_dump_traceback_later()
 
 
-def teardown(executor: Any, *nodes: Node | None, code: int = 0, prog: str = "node") -> None:
+def teardown(executor: Any, *nodes: Node | None) -> None:
     """Shut the executor down, release the nodes' own resources (a bag, a bus), destroy
     the nodes, shut rclpy down; each step tolerant of a context that is already gone.
-    The DDS steps are bounded (:func:`exit_if_stuck`, exit status ``code``, or a
-    node's own ``exit_code``); releasing is not (a bag's summary must be written)."""
+    The DDS steps are :func:`bounded`; releasing is not (a bag's summary must be
+    written, however long it takes)."""
     if executor is not None:
-        with exit_if_stuck("stopping the executor", code, prog):
+        with bounded():
             try:
                 executor.shutdown()
             except RuntimeError:  # context already gone
@@ -210,8 +205,7 @@ def teardown(executor: Any, *nodes: Node | None, code: int = 0, prog: str = "nod
         release = getattr(node, "release", None)
         if release is not None:
             release()
-        code = code or int(getattr(node, "exit_code", 0) or 0)
-    with exit_if_stuck("destroying the node and shutting rclpy down", code, prog):
+    with bounded():
         for node in live:
             node.destroy_node()
         rclpy.try_shutdown()
@@ -312,7 +306,7 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     node: Node | None = None
     executor: Executor | None = None
-    code = 1  # a bug (a traceback) unless one of the ends below sets it
+    code = 0
     try:
         try:
             node = node_factory()
@@ -342,7 +336,7 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     except ExternalShutdownException:
         code = 0
     finally:
-        teardown(executor, node, code=code, prog=prog)
+        teardown(executor, node)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         _CLI_ARGS = None

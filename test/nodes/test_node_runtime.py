@@ -442,29 +442,30 @@ def test_run_node_tells_the_error_before_it_destroys_the_half_built_node(ros_env
 
 
 STUCK = """
-import sys, time
-from seca_ros.nodes.common import exit_if_stuck
-with exit_if_stuck("quick step", 5, prog="t", timeout_s=0.2):
+import ctypes, threading, time
+from seca_ros.nodes.common import bounded
+with bounded(0.2):
     pass
 time.sleep(0.4)   # a cancelled bound never fires
 print("past the quick step", flush=True)
-with exit_if_stuck("stuck step", int(sys.argv[1]), prog="t", timeout_s=0.3):
-    time.sleep(30)   # a native call that never returns, as in Fast DDS
+threading.Timer(0.1, print, ("a Python thread ran",)).start()
+libc = ctypes.PyDLL(None)   # its calls keep the GIL, as rclpy's destroy calls do
+with bounded(0.3):
+    libc.sleep(30)          # a native call that never returns, as in Fast DDS
 print("never here")
 """
 
 
-@pytest.mark.parametrize("code", [0, 2])
-def test_a_stuck_teardown_step_ends_the_process_with_its_status(code):
-    """exit_if_stuck: a step that returns cancels its bound; one that hangs ends the
-    process after the bound with the status it would have had and one warning line."""
+def test_a_stuck_teardown_step_ends_the_process_and_says_where():
+    """bounded(): a step that returns cancels its bound; a native call that hangs
+    holding the GIL (no Python thread runs: the timer's line never comes) ends the
+    process after the bound, status 1, with the tracebacks of where it hung."""
     t0 = time.monotonic()
-    r = subprocess.run([sys.executable, "-c", STUCK, str(code)], capture_output=True,
-                       text=True, timeout=60)
+    r = subprocess.run([sys.executable, "-c", STUCK], capture_output=True, text=True,
+                       timeout=60)
     took = time.monotonic() - t0
-    assert r.returncode == code, (r.returncode, r.stderr)
+    assert r.returncode == 1, (r.returncode, r.stderr)
     assert r.stdout.splitlines() == ["past the quick step"], r.stdout
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("t: warning: stuck step did not finish in "
-                                                   "0.3 s"), r.stderr
+    assert r.stderr.startswith("Timeout (0:00:00.300000)!"), r.stderr
+    assert 'File "<string>", line 11' in r.stderr, r.stderr   # the libc.sleep line
     assert took < 20, took  # well before the 30 s sleep
