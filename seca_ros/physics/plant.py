@@ -181,6 +181,9 @@ class SecaPlant:
         self.x = np.zeros(N_STATES)
         self._out = np.zeros(4)
         observe(self.x, self._P, self._out)
+        # Load (or compile: seconds, on a cold numba cache) the stepping kernel now, on a
+        # scratch state, not on the first sample of a live run paced by the wall clock.
+        advance_observe(self.x.copy(), 0.0, self.h, 1, self._P, np.zeros(4))
 
     @property
     def packed(self) -> np.ndarray:

@@ -69,3 +69,29 @@ def test_clutch_torque_follows_mu():
 def test_kiss_late_delays_contact():
     r = run_scenario(get_scenario("kiss_late", load_params()))
     assert r.t[np.argmax(r.normal_force > 0.0)] > 0.72
+
+
+WARM = """
+from seca_ros.params import load_params
+from seca_ros.physics import plant
+p = plant.SecaPlant(load_params().plant, 20_000.0)
+before = plant.advance_observe.signatures
+x = p.x.copy()
+p.advance(1.0, 1e-3)
+print(len(before), len(plant.advance_observe.signatures), bool((p.x != x).any()))
+"""
+
+
+def test_the_stepping_kernel_is_ready_when_the_plant_is_built():
+    """A plant paced by the wall clock (plant_sim) must not compile on its first sample:
+    on a cold numba cache that took seconds, and the CAN bridge downstream took the stall
+    for a controller clock jump. Building the plant loads its stepping kernel (one
+    signature, the one the first step uses), on a scratch state: the state moves only
+    with the first real step."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", WARM], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["1", "1", "True"], r.stdout

@@ -100,9 +100,12 @@ def offline(stamps, values) -> dict[str, np.ndarray]:
 
 
 # The "controller" here is a Python process pacing CAN frames in software: under the load
-# of a full CI run it can lag by over the 50 ms re-anchoring threshold (README, platform
-# findings), which a real controller's crystal never does. One rerun separates that from
-# a decoding fault, which fails every run (one Kilted CI run re-anchored once).
+# of a full CI run it can lag (README, platform findings), which a real controller's
+# crystal never does. One rerun separates that from a decoding fault, which fails every
+# run. (The Kilted CI runs that re-anchored once on the first try were something else:
+# the plant compiled its stepping kernel on its first sample, seconds on the fresh
+# venv's cold numba cache; it is loaded when the plant is built now, and this test
+# passes on the first try on a cold cache.)
 @pytest.mark.flaky(reruns=1)
 def test_nominal_over_can_equals_direct_path(ros_env, tmp_path):
     r"""The CAN path carries the direct path's samples exactly; the observer on it
