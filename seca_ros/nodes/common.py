@@ -163,8 +163,8 @@ def make_executor(context: Any = None) -> Executor:
 # observer, the machine loaded); one that has not finished after 500 times that is
 # stuck in Fast DDS: a deadlock of its event thread against a discovery thread while
 # other participants remove their endpoints (eProsima/Fast-DDS#6502, #6193; gdb saw it
-# with 16 nodes failing at once in one domain). As long as ros2 launch waits after its
-# SIGINT before it escalates (5 s), which a stuck process could not honour anyway.
+# with 16 nodes failing at once in one domain). 5 s is as long as ros2 launch waits after
+# its SIGINT before it sends SIGTERM, which a stuck process could not honour anyway.
 TEARDOWN_TIMEOUT_S = 5.0
 
 
