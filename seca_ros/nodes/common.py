@@ -522,10 +522,11 @@ class SecaNode(Node):
             try:
                 init(self, *args, **kw)
             except BaseException as exc:
-                if outermost and _CLI_ARGS is not None:    # run_node destroys it
-                    exc.half_built_node = self
-                elif outermost:
-                    with contextlib.suppress(Exception):   # rclpy's own init may have failed
+                if outermost:
+                    self._half_built = True
+                    if _CLI_ARGS is not None:              # run_node destroys it
+                        exc.half_built_node = self
+                    else:
                         self.destroy_node()
                 raise
             if outermost:                                  # the outermost __init__ is done
@@ -549,6 +550,10 @@ class SecaNode(Node):
             return          # destroyed already (a half-built node); rclpy 9 asks again
         self._destroyed = True
         self.release()
+        if self.__dict__.get("_half_built"):
+            with contextlib.suppress(Exception):   # rclpy's own __init__ may have failed
+                super().destroy_node()
+            return
         super().destroy_node()
 
     def __init__(self, name: str, *, core: bool = False, **node_kwargs: Any) -> None:

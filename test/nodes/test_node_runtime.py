@@ -441,6 +441,25 @@ def test_run_node_tells_the_error_before_it_destroys_the_half_built_node(ros_env
     assert len(lines) == 1 and "observer.gamma0" in lines[0], r.stderr
 
 
+RCLPY_INIT_FAILS = """
+from seca_ros.nodes import common
+from seca_ros.nodes.observer import ObserverNode
+common.run_node(lambda: ObserverNode(namespace="1bad"), ["observer"], prog="observer")
+"""
+
+
+def test_a_node_whose_rclpy_init_failed_is_a_traceback_of_that_failure(ros_env):
+    """rclpy's own Node.__init__ raising (a bad namespace given in code: a bug, not bad
+    input) is a traceback, status 1, that ends with rclpy's exception: destroying the
+    half-built node, which has no handles, must not add one of its own."""
+    r = subprocess.run([sys.executable, "-c", RCLPY_INIT_FAILS], env=ros_env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1, r.stderr
+    last = [ln for ln in r.stderr.splitlines() if ln and not ln.startswith(" ")][-1]
+    assert last.startswith("rclpy.exceptions.InvalidNamespaceException"), r.stderr
+    assert "AttributeError" not in r.stderr, r.stderr
+
+
 STUCK = """
 import ctypes, threading, time
 from seca_ros.nodes.common import bounded
