@@ -201,19 +201,24 @@ def teardown(executor: Any, *nodes: Node | None) -> None:
             except RuntimeError:  # context already gone
                 pass
     live = [node for node in nodes if node is not None]
-    for node in live:
-        release = getattr(node, "release", None)
-        if release is not None:
-            release()
-    with bounded():
+    try:
         for node in live:
-            node.destroy_node()
-        rclpy.try_shutdown()
+            release = getattr(node, "release", None)
+            if release is not None:
+                release()
+    finally:  # a release that raised (a bug) still leaves the graph while rclpy runs
+        with bounded():
+            for node in live:
+                node.destroy_node()
+            rclpy.try_shutdown()
 
 
 # The command line given to rclpy.init by run_node; its -p overrides are handed to
 # the node again (param_cli_args). None outside run_node (a node built in a test).
 _CLI_ARGS: list[str] | None = None
+# True while run_node builds its node: a SecaNode whose __init__ raises then travels on
+# the exception (half_built_node) to run_node's teardown instead of being destroyed at once.
+_BUILDING = False
 # flags of --ros-args that take one argument (rcl's arguments.c)
 _ROS_FLAGS_WITH_ARG = {"-r", "--remap", "-p", "--param", "--params-file", "-e", "--enclave",
                        "--log-level", "--log-config-file", "--log-file-name"}
@@ -281,7 +286,7 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     ``step()`` method, called between executor slices: it returns the seconds
     until it needs the CPU again, or None when it has finished.
     """
-    global _CLI_ARGS
+    global _CLI_ARGS, _BUILDING
     from rclpy.signals import SignalHandlerOptions
     from rclpy.task import Future
 
@@ -297,22 +302,25 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     except RCLError as exc:  # e.g. an unparsable --params-file or -p
         print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
         return 2
-    _CLI_ARGS = cli_args
     stop = {"signal": None}
 
     def on_signal(signum: int, _frame: Any) -> None:
         stop["signal"] = signum
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    _CLI_ARGS = cli_args
     node: Node | None = None
     executor: Executor | None = None
     code = 0
     try:
+        _BUILDING = True
         try:
             node = node_factory()
         except BaseException as exc:  # destroyed in teardown, after the error is told
             node = getattr(exc, "half_built_node", None)
             raise
+        finally:
+            _BUILDING = False
         executor = make_executor()
         executor.add_node(node)
         # Setup garbage is now permanent: no full collection of it at run time
@@ -524,7 +532,7 @@ class SecaNode(Node):
             except BaseException as exc:
                 if outermost:
                     self._half_built = True
-                    if _CLI_ARGS is not None:              # run_node destroys it
+                    if _BUILDING:                          # run_node destroys it
                         exc.half_built_node = self
                     else:
                         self.destroy_node()

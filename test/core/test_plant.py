@@ -86,8 +86,7 @@ def test_the_stepping_kernel_is_ready_when_the_plant_is_built():
     """A plant paced by the wall clock (plant_sim) must not compile on its first sample:
     on a cold numba cache that took seconds, and the CAN bridge downstream took the stall
     for a controller clock jump. Building the plant loads its stepping kernel (one
-    signature, the one the first step uses), on a scratch state: the state moves only
-    with the first real step."""
+    signature, the one the first step uses), and the first step is a real one."""
     import subprocess
     import sys
 

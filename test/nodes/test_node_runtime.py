@@ -461,13 +461,13 @@ def test_a_node_whose_rclpy_init_failed_is_a_traceback_of_that_failure(ros_env):
 
 
 STUCK = """
-import ctypes, threading, time
+import ctypes, os, threading, time
 from seca_ros.nodes.common import bounded
 with bounded(0.2):
     pass
 time.sleep(0.4)   # a cancelled bound never fires
 print("past the quick step", flush=True)
-threading.Timer(0.1, print, ("a Python thread ran",)).start()
+threading.Timer(0.1, os.write, (1, b"a Python thread ran\\n")).start()   # unbuffered
 libc = ctypes.PyDLL(None)   # its calls keep the GIL, as rclpy's destroy calls do
 with bounded(0.3):
     libc.sleep(30)          # a native call that never returns, as in Fast DDS
