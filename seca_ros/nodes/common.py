@@ -543,8 +543,8 @@ class SecaNode(Node):
         cls.__init__ = constructed_init
 
     def close(self) -> None:
-        """Release what the node holds (a bag, a bus, ...); called once by
-        :meth:`destroy_node`, only on a fully constructed node. Override it."""
+        """Release what the node holds (a bag, a bus, ...); called once, by
+        :meth:`release`, only on a fully constructed node. Override it."""
 
     def release(self) -> None:
         """Release what the node holds, once: :meth:`close` on a fully constructed

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -87,9 +90,6 @@ def test_the_stepping_kernel_is_ready_when_the_plant_is_built():
     on a cold numba cache that took seconds, and the CAN bridge downstream took the stall
     for a controller clock jump. Building the plant loads its stepping kernel (one
     signature, the one the first step uses), and the first step is a real one."""
-    import subprocess
-    import sys
-
     r = subprocess.run([sys.executable, "-c", WARM], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0, r.stderr
