@@ -25,6 +25,7 @@ from __future__ import annotations
 import copy
 import functools
 import os
+import sys
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -55,6 +56,19 @@ def ros_distro() -> str:
     env = os.environ.get("ROS_DISTRO", "").strip()
     if env:
         return env
+    # The wheel's dist-info folder by its name first (``ros_jazzy_rclpy-7.1.6.dist-info``,
+    # names normalized as the wheel spec says): a listing of each path entry, where
+    # reading every installed distribution's metadata cost 0.05-0.09 s of each bag.
+    for entry in sys.path:
+        try:
+            names = os.listdir(entry or ".")
+        except OSError:
+            continue
+        for folder in names:
+            parts = folder.split("-", 1)[0].split("_")
+            if (folder.endswith(".dist-info") and len(parts) == 3 and parts[0] == "ros"
+                    and parts[2] == "rclpy"):
+                return parts[1]
     from importlib import metadata
 
     for dist in metadata.distributions():
