@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from seca_ros.params import load_params
 from seca_ros.report import outdir
 from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
 
-# numba (plant, estimators, CSV) and matplotlib are imported inside run(): after the
-# figure's process has forked, so it imports matplotlib while this one imports numba.
+# The parameters (yaml), numba (plant, estimators, CSV) and matplotlib are imported
+# inside run(), after the figure's process has forked: it starts on matplotlib sooner,
+# and imports it while this one imports numba. numpy before the fork: both need it.
 
 HELP = "run a scenario on the embedded simulator without ROS and write the report files"
 
@@ -30,6 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def simulate(scenario_name: str, params_file: str | None = None):
     """Run a scenario and the three estimators; returns (scenario, run, batch, series)."""
     from seca_ros.estimation.bank import EstimatorBank
+    from seca_ros.params import load_params
     from seca_ros.report.fusion_metrics import fused_fields
     from seca_ros.report.metrics import EstimateSeries
     from seca_ros.scenario.rig import run_scenario
@@ -54,6 +55,8 @@ def run(args: argparse.Namespace) -> int:
 
     figure = BackgroundFigure().start()         # first: it imports matplotlib meanwhile
     try:
+        from seca_ros.params import load_params
+
         # Checked before the run; with --overwrite a stale bag/ goes even with --no-bag, so
         # a report never sits beside the bag of another run.
         get_scenario(args.scenario, load_params(args.params))   # bad input: before any work

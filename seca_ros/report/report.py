@@ -83,8 +83,9 @@ def _decimate(t: np.ndarray, y: np.ndarray, points: int = PLOT_POINTS):
 
 def _envelope(tt: np.ndarray, yy: np.ndarray):
     """Each row's minimum and maximum (NaN ignored), in time order."""
-    lo = np.nanargmin(np.where(np.isnan(yy), np.inf, yy), axis=1)
-    hi = np.nanargmax(np.where(np.isnan(yy), -np.inf, yy), axis=1)
+    # NaN replaced first, so plain argmin/argmax (nanargmin would scan for NaN again)
+    lo = np.argmin(np.where(np.isnan(yy), np.inf, yy), axis=1)
+    hi = np.argmax(np.where(np.isnan(yy), -np.inf, yy), axis=1)
     rows = np.arange(yy.shape[0])
     first = np.minimum(lo, hi)
     second = np.maximum(lo, hi)

@@ -7,10 +7,15 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from seca_ros.errors import ScenarioError
-from seca_ros.params import SecaParams
-from seca_ros.scenario.profile import CycleProfile, CycleTiming, ReferenceProfile
+
+# The names are what a command's --help lists before anything else runs: this module
+# imports neither the parameters (yaml) nor the profiles (numpy) until a scenario is built.
+if TYPE_CHECKING:
+    from seca_ros.params import SecaParams
+    from seca_ros.scenario.profile import CycleProfile, ReferenceProfile
 
 # A plant condition over time: t [s] -> (μ, x_kiss [m]). None: constant.
 Condition = Callable[[float], tuple[float, float]]
@@ -41,6 +46,8 @@ class Scenario:
 
     def profile(self) -> ReferenceProfile | CycleProfile:
         """The reference of the run, designed from the nominal parameters."""
+        from seca_ros.scenario.profile import CycleProfile, CycleTiming, ReferenceProfile
+
         nom = self.nominal_params
         if self.cycles > 1:
             return CycleProfile.design(nom.plant, nom.scenario, self.cycles, CycleTiming())
@@ -89,6 +96,8 @@ CYCLES_WEAR = 6.0e-5                # kiss point +0.06 mm over the run, a step p
 
 
 def _cycles(p: SecaParams) -> Scenario:
+    from seca_ros.scenario.profile import CycleTiming
+
     timing = CycleTiming()
     first = p.scenario.t_contact + timing.period - timing.approach
     duration = first + (CYCLES - 1) * timing.period

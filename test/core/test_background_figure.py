@@ -161,6 +161,22 @@ def test_decimation_keeps_the_end_of_the_run():
         assert yi.max() == 5.0 and yi.min() == -3.0 and ti[-1] >= t[-3]
 
 
+def test_decimation_ignores_nan_and_keeps_a_gap():
+    """NaN (no estimate yet, no truth) never hides a bucket's extremes; a bucket that is
+    all NaN stays NaN, so the line shows a gap there."""
+    from seca_ros.report.report import _decimate
+
+    n = 600_000
+    t = np.arange(n) * 1e-3
+    y = np.sin(t)
+    y[::7] = np.nan                                 # NaN inside every bucket
+    y[:1000] = np.nan                               # whole buckets of NaN at the start
+    y[n // 2] = 9.0
+    ti, yi = _decimate(t, y)
+    assert np.nanmax(yi) == 9.0 and np.nanmin(yi) == np.nanmin(y)
+    assert np.isnan(yi[0]) and np.isfinite(yi[len(yi) // 4:]).all()
+
+
 def test_no_child_when_sigchld_is_ignored():
     """Inherited SIG_IGN for SIGCHLD loses the child's exit status: everything is done here."""
     import signal
