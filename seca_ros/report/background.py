@@ -19,6 +19,7 @@ parent simply does the work itself (and meets the error there, as it would have)
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pickle
 import select
@@ -27,6 +28,9 @@ import sys
 import tempfile
 import threading
 from pathlib import Path
+
+
+_PIPE_BYTES = 1 << 20   # Linux's default limit for an unprivileged process (pipe-max-size)
 
 
 class BackgroundFigure:
@@ -60,6 +64,13 @@ class BackgroundFigure:
             except OSError:
                 prefetch = None
         r, w = os.pipe()
+        # The figure's lines (0.3-0.5 MB) then fit the pipe at once: with the default
+        # 64 kB the sender thread blocked on every 64 kB and waited for the GIL each time
+        # while this process wrote the CSV and the bag (0.05 s before the child had them).
+        with contextlib.suppress(ImportError, AttributeError, OSError):   # Linux only
+            import fcntl
+
+            fcntl.fcntl(w, fcntl.F_SETPIPE_SZ, _PIPE_BYTES)
         back_r, back_w = os.pipe() if prefetch is not None else (None, None)
         sys.stdout.flush()
         sys.stderr.flush()

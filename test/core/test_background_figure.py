@@ -44,6 +44,29 @@ def test_child_renders_the_same_png_as_this_process(tmp_path):
     assert child == (tmp_path / "here.png").read_bytes()
 
 
+def test_the_lines_are_handed_over_while_the_child_is_still_busy(tmp_path):
+    """The figure's lines go down the pipe at once, without the child reading them: the
+    sender thread is done long before the child (here still in its prefetch) reads, so
+    it never waits for the GIL again and again while the command writes the CSV."""
+    import pickle
+    import time
+
+    assert threading.active_count() == 1, "the child is only forked from one thread"
+    data = plot_data(_series(600_000), ReportMeta("x", 1.0, 2.0), "handed over")
+    size = len(pickle.dumps((str(tmp_path / "e.png"), data), protocol=pickle.HIGHEST_PROTOCOL))
+    assert 256_000 < size < 1 << 20                       # more than a default pipe holds
+    fig = BackgroundFigure().start(prefetch=lambda: time.sleep(3.0) or "read")
+    t0 = time.perf_counter()
+    assert fig.render(tmp_path / "e.png", data)
+    fig._sender.join(timeout=10.0)
+    handed = time.perf_counter() - t0
+    assert fig.prefetched() == (True, "read")             # the child's prefetch ends later
+    waited = time.perf_counter() - t0
+    fig.wait()
+    assert (tmp_path / "e.png").stat().st_size > 20_000
+    assert handed < 0.25 * waited, (handed, waited)
+
+
 def test_failed_child_leaves_the_figure_to_the_parent(tmp_path):
     data = plot_data(_series(500), ReportMeta("x", 0.1, 0.2), "fallback")
     missing = tmp_path / "no_such_dir" / "e.png"
