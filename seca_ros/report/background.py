@@ -29,7 +29,6 @@ import tempfile
 import threading
 from pathlib import Path
 
-
 _PIPE_BYTES = 1 << 20   # Linux's default limit for an unprivileged process (pipe-max-size)
 
 
