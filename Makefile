@@ -71,6 +71,7 @@ bench: $(STAMP)
 	for b in bench/bench_*.py; do $(PY) $$b || exit 1; done
 
 results: $(STAMP)
+	$(BYTECODE)
 	$(PY) bench/results_table.py
 
 clean:

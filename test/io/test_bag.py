@@ -374,3 +374,40 @@ def test_fast_writer_writes_the_same_bytes_as_mcap(compression):
         return out.getvalue()
 
     assert write(fast_writer.FastWriter) == write(Writer)
+
+
+@pytest.mark.parametrize(("folders", "expected"), [
+    (["ros_kilted_rclpy-9.1.2.dist-info"], "kilted"),
+    (["ROS_Kilted_rclpy-9.1.2.dist-info"], "kilted"),            # case-blind, as the names
+    (["ros_kilted_rclpy-9.1.2-py3.11.egg-info"], "kilted"),
+    (["ros_rclpy-7.1.6.dist-info", "rclpy-7.1.5-py3.11.egg-info"], None),   # not a distro's
+])
+def test_ros_distro_by_the_first_rclpy_wheel_on_the_path(tmp_path, monkeypatch, folders,
+                                                          expected):
+    """ROS_DISTRO unset: the ros_<distro>_rclpy folder found first on sys.path names the
+    distribution (a folder earlier on the path wins over the venv's own wheel); without
+    one, the installed distributions' metadata is read instead, as before."""
+    import sys
+
+    from seca_ros.io.bag import metadata
+
+    for name in folders:
+        (tmp_path / name).mkdir()
+    monkeypatch.delenv("ROS_DISTRO", raising=False)
+    monkeypatch.setattr(sys, "path", [str(tmp_path), *sys.path])
+    metadata.ros_distro.cache_clear()
+    try:
+        found = metadata.ros_distro()
+        if expected is not None:
+            assert found == expected
+        else:     # the venv's own wheel, by the metadata route or by its own folder
+            from importlib import metadata as importlib_metadata
+
+            names = {(d.metadata["Name"] or "").lower() for d in importlib_metadata.distributions()}
+            assert f"ros-{found}-rclpy" in names
+        monkeypatch.setattr(sys, "path", [str(tmp_path)])          # nothing but the folders
+        metadata.ros_distro.cache_clear()
+        if expected is None:      # no rclpy wheel at all: what rosbag2 stores then
+            assert metadata.ros_distro() == ""
+    finally:
+        metadata.ros_distro.cache_clear()

@@ -16,6 +16,7 @@ reindexed one. Type hashes are compared with rosbags' own RIHS01 computation.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -41,15 +42,18 @@ MS = 1_000_000
 
 
 def _expected_distro() -> str:
-    """The distribution of this venv, found independently of the writer: the
-    environment, else the name of the installed rclpy wheel (ros-<distro>-rclpy)."""
+    """The distribution of this venv, found independently of the writer (which goes by
+    the wheel's folder name): the environment, else the ``Name`` in the metadata of the
+    installed ros-<distro>-rclpy distribution, as importlib reads it."""
     if os.environ.get("ROS_DISTRO"):
         return os.environ["ROS_DISTRO"]
-    import rclpy
+    from importlib import metadata
 
-    names = [p.name for p in Path(rclpy.__file__).parent.parent.glob("ros_*_rclpy-*.dist-info")]
-    assert names, "no ros_<distro>_rclpy wheel installed"
-    return names[0].split("_")[1]
+    names = {(d.metadata["Name"] or "").lower().replace("_", "-") for d in metadata.distributions()}
+    distros = sorted(n.split("-")[1] for n in names
+                     if re.fullmatch(r"ros-[a-z]+-rclpy", n))
+    assert len(distros) == 1, f"not one ros-<distro>-rclpy installed: {distros}"
+    return distros[0]
 
 
 def check_bag(bag: Path, mcap_files: int | None = None) -> jazzy.BagMetadata:

@@ -56,18 +56,21 @@ def ros_distro() -> str:
     env = os.environ.get("ROS_DISTRO", "").strip()
     if env:
         return env
-    # The wheel's dist-info folder by its name first (``ros_jazzy_rclpy-7.1.6.dist-info``,
-    # names normalized as the wheel spec says): a listing of each path entry, where
-    # reading every installed distribution's metadata cost 0.05-0.09 s of each bag.
+    # The wheel's folder by its name first (``ros_jazzy_rclpy-7.1.6.dist-info``, in the
+    # same order and case-blind as the metadata's names below): a listing of each path
+    # entry, where reading every installed distribution's metadata cost 0.05-0.09 s of
+    # the first bag a process writes.
     for entry in sys.path:
+        if not isinstance(entry, (str, os.PathLike)):
+            continue                          # what the import system ignores too
         try:
             names = os.listdir(entry or ".")
         except OSError:
             continue
         for folder in names:
-            parts = folder.split("-", 1)[0].split("_")
-            if (folder.endswith(".dist-info") and len(parts) == 3 and parts[0] == "ros"
-                    and parts[2] == "rclpy"):
+            parts = folder.split("-", 1)[0].lower().split("_")
+            if (folder.endswith((".dist-info", ".egg-info")) and len(parts) == 3
+                    and parts[0] == "ros" and parts[2] == "rclpy"):
                 return parts[1]
     from importlib import metadata
 
