@@ -387,12 +387,23 @@ def test_ros_distro_by_the_first_rclpy_wheel_on_the_path(tmp_path, monkeypatch, 
     """ROS_DISTRO unset: the ros_<distro>_rclpy folder found first on sys.path names the
     distribution (a folder earlier on the path wins over the venv's own wheel); without
     one, the installed distributions' metadata is read instead, as before."""
+    import contextlib
     import sys
 
     from seca_ros.io.bag import metadata
 
-    for name in folders:
+    # The importlib_metadata backport (colcon imports it) adds its finder to sys.meta_path,
+    # and its distributions raise on a folder without metadata, where the standard
+    # library's give an empty one: with it loaded, as in the whole suite, both are met.
+    with contextlib.suppress(ImportError):
+        import importlib_metadata  # noqa: F401
+
+    for name in folders:        # each with its metadata, as pip leaves it
         (tmp_path / name).mkdir()
+        project = name.split("-", 1)[0].replace("_", "-")
+        meta = "METADATA" if name.endswith(".dist-info") else "PKG-INFO"
+        (tmp_path / name / meta).write_text(f"Metadata-Version: 2.1\nName: {project}\n")
+    (tmp_path / "broken-1.0.dist-info").mkdir()          # one without: skipped, not fatal
     monkeypatch.delenv("ROS_DISTRO", raising=False)
     monkeypatch.setattr(sys, "path", [str(tmp_path), *sys.path])
     metadata.ros_distro.cache_clear()
@@ -403,7 +414,12 @@ def test_ros_distro_by_the_first_rclpy_wheel_on_the_path(tmp_path, monkeypatch, 
         else:     # the venv's own wheel, by the metadata route or by its own folder
             from importlib import metadata as importlib_metadata
 
-            names = {(d.metadata["Name"] or "").lower() for d in importlib_metadata.distributions()}
+            names = set()
+            for d in importlib_metadata.distributions():
+                try:
+                    names.add((d.metadata["Name"] or "").lower())
+                except Exception:  # noqa: BLE001, S112 - the folder without metadata
+                    continue
             assert f"ros-{found}-rclpy" in names
         monkeypatch.setattr(sys, "path", [str(tmp_path)])          # nothing but the folders
         metadata.ros_distro.cache_clear()

@@ -75,7 +75,10 @@ def ros_distro() -> str:
     from importlib import metadata
 
     for dist in metadata.distributions():
-        name = (dist.metadata.get("Name") or "").lower().replace("_", "-")
+        try:
+            name = (dist.metadata.get("Name") or "").lower().replace("_", "-")
+        except OSError:     # a folder without metadata: importlib_metadata's finder raises
+            continue
         if name.startswith("ros-") and name.endswith("-rclpy") and name.count("-") == 2:
             return name.split("-")[1]
     return ""
