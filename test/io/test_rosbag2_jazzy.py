@@ -15,6 +15,7 @@ reindexed one. Type hashes are compared with rosbags' own RIHS01 computation.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
@@ -49,7 +50,10 @@ def _expected_distro() -> str:
         return os.environ["ROS_DISTRO"]
     from importlib import metadata
 
-    names = {(d.metadata["Name"] or "").lower().replace("_", "-") for d in metadata.distributions()}
+    names = set()
+    for d in metadata.distributions():
+        with contextlib.suppress(OSError):        # a folder without metadata
+            names.add((d.metadata["Name"] or "").lower().replace("_", "-"))
     distros = sorted(n.split("-")[1] for n in names
                      if re.fullmatch(r"ros-[a-z]+-rclpy", n))
     assert len(distros) == 1, f"not one ros-<distro>-rclpy installed: {distros}"
