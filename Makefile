@@ -25,18 +25,18 @@ $(STAMP): requirements.txt requirements-dev.txt constraints.txt setup.py package
 # each `seca` process then compiled the sources it imports again: 0.08 s of CPU for the
 # 34 modules of a `seca simulate` (median of 12 paired imports). compileall skips what
 # is current, and Python ignores a .pyc older than its source: an edit never runs stale.
-BYTECODE = $(PY) -m compileall -q seca_ros
+BYTECODE = -m compileall -q seca_ros
 
 demo: $(STAMP)
-	$(BYTECODE)
+	$(PY) $(BYTECODE)
 	$(VENV)/bin/seca demo --out out/demo --overwrite
 
 simulate: $(STAMP)
-	$(BYTECODE)
+	$(PY) $(BYTECODE)
 	$(VENV)/bin/seca simulate --out out/simulate --overwrite
 
 test: $(STAMP)
-	$(BYTECODE)
+	$(PY) $(BYTECODE)
 	$(PY) -m pytest test
 
 # ROS 2 Kilted as well as Jazzy: its own venv from the pinned Kilted wheels
@@ -59,7 +59,7 @@ $(KSTAMP): requirements-kilted.txt constraints-kilted.txt requirements.txt requi
 test-kilted: export ROS_DISTRO := kilted
 test-kilted: export NUMBA_CACHE_DIR := $(CURDIR)/$(KVENV)/numba-cache
 test-kilted: $(KSTAMP)
-	$(KPY) -m compileall -q seca_ros
+	$(KPY) $(BYTECODE)
 	$(KPY) -m pytest test/nodes
 	$(KVENV)/bin/seca demo --out out/demo-kilted --overwrite
 
@@ -67,11 +67,11 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check seca_ros test bench
 
 bench: $(STAMP)
-	$(BYTECODE)
+	$(PY) $(BYTECODE)
 	for b in bench/bench_*.py; do $(PY) $$b || exit 1; done
 
 results: $(STAMP)
-	$(BYTECODE)
+	$(PY) $(BYTECODE)
 	$(PY) bench/results_table.py
 
 clean:

@@ -416,10 +416,8 @@ def test_ros_distro_by_the_first_rclpy_wheel_on_the_path(tmp_path, monkeypatch, 
 
             names = set()
             for d in importlib_metadata.distributions():
-                try:
+                with contextlib.suppress(OSError):     # the folder without metadata
                     names.add((d.metadata["Name"] or "").lower())
-                except Exception:  # noqa: BLE001, S112 - the folder without metadata
-                    continue
             assert f"ros-{found}-rclpy" in names
         monkeypatch.setattr(sys, "path", [str(tmp_path)])          # nothing but the folders
         metadata.ros_distro.cache_clear()
