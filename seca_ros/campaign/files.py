@@ -5,12 +5,53 @@ and ``campaign.png`` (the trends across the campaign in time order)."""
 from __future__ import annotations
 
 import csv
+import errno
 import math
+import os
+import shutil
+import stat
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from seca_ros.campaign.task import CAMPAIGN_COLUMNS, ENGAGEMENT_COLUMNS, OK, BagResult
+from seca_ros.errors import OutputDirError
+
+_PARTIAL = ".partial-"
+
+
+def partial_name(name: str) -> str:
+    """The hidden name a per-bag folder ``name`` is written under until it is whole: this
+    campaign's own (its process id), so a rerun never takes another's for its own."""
+    return f".{name}{_PARTIAL}{os.getpid()}"
+
+
+def publish_folder(partial: Path, final: Path) -> None:
+    """Give a whole per-bag folder its name: one rename; where ``final`` still holds a
+    user's file (``--overwrite`` removed only seca's files), the files move in one by
+    one, each a rename."""
+    try:
+        os.rename(partial, final)
+        return
+    except OSError as exc:
+        if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST) or final.is_symlink():
+            raise OutputDirError(f"{final}: cannot write the per-bag report there "
+                                 f"({exc.strerror or exc})") from None
+    for f in partial.iterdir():
+        os.replace(f, final / f.name)
+    partial.rmdir()
+
+
+def remove_partial(partial: Path) -> None:
+    """Remove a per-bag folder left half-written (its worker stopped or failed); a link
+    there is not ours and is left alone."""
+    try:
+        st = partial.lstat()
+    except FileNotFoundError:
+        return
+    if stat.S_ISDIR(st.st_mode):
+        shutil.rmtree(partial)
 
 
 def ordered(results: list[BagResult]) -> list[BagResult]:
@@ -33,11 +74,19 @@ def _field(v) -> str:
 
 
 def _write(path: Path, columns: tuple[str, ...], rows: list[dict]) -> None:
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(columns)
-        for row in rows:
-            w.writerow([_field(row.get(c)) for c in columns])
+    """The file appears whole or not at all (a second Ctrl-C while it is written):
+    written under a unique temporary name in its folder, then renamed."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            w = csv.writer(fh, lineterminator="\n")
+            w.writerow(columns)
+            for row in rows:
+                w.writerow([_field(row.get(c)) for c in columns])
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
 
 
 def write_campaign_csv(path: Path, results: list[BagResult]) -> None:
@@ -120,10 +169,14 @@ def write_campaign_plot(path: Path, results: list[BagResult], title: str) -> Non
     fig.savefig(path, dpi=100)
 
 
-def write_campaign_files(out: Path, results: list[BagResult], title: str) -> list[Path]:
-    """All three files into ``out``; returns their paths."""
-    paths = [out / "campaign.csv", out / "engagements.csv", out / "campaign.png"]
+def write_campaign_files(out: Path, results: list[BagResult], title: str,
+                         plot: bool = True) -> list[Path]:
+    """The three files into ``out`` (``plot`` false: the two CSVs, as after Ctrl-C);
+    returns their paths."""
+    paths = [out / "campaign.csv", out / "engagements.csv"]
     write_campaign_csv(paths[0], results)
     write_engagements_csv(paths[1], results)
-    write_campaign_plot(paths[2], results, title)
+    if plot:
+        paths.append(out / "campaign.png")
+        write_campaign_plot(paths[2], results, title)
     return paths

@@ -21,7 +21,7 @@ import numpy as np
 
 from seca_ros import topics as T
 
-OK, FAILED = "ok", "failed"
+OK, FAILED, INTERRUPTED = "ok", "failed", "interrupted"
 ESTIMATORS = ("rise", "pi", "fused")
 QUANTITIES = (("load", "load_torque"), ("clutch", "clutch_torque"))
 WINDOWS = ("free", "slip", "engaged")
@@ -115,6 +115,13 @@ def failed_row(bag: str, error: str) -> dict:
     return row
 
 
+def interrupted_row(bag: str) -> dict:
+    """The row of a bag that Ctrl-C stopped before it finished (or started)."""
+    row = dict.fromkeys(CAMPAIGN_COLUMNS)
+    row.update(bag=bag, status=INTERRUPTED, error="")
+    return row
+
+
 def engagement_rows(bag: str, metrics: dict, t: np.ndarray,
                     fused_clutch: np.ndarray | None) -> list[dict]:
     """One row per entry of ``fusion.per_engagement``. ``tc_peak`` is the peak of the
@@ -164,7 +171,7 @@ def _summary_lines(run, est, topic: str) -> list[str]:
     lines = [
         f"{len(run.stamps_ns)} samples from {topic}: {counts['nonfinite']} non-finite and "
         f"{counts['out_of_order']} out-of-order/duplicate rejected, {counts['resets']} gap "
-        f"resets, {run.invalid} messages without joint '{T.MOTOR_JOINT}'",
+        f"resets, {run.invalid} messages without a usable joint '{T.MOTOR_JOINT}'",
     ]
     for key in ("rise_load", "pi_load"):
         rec = run.get(key)
@@ -221,7 +228,7 @@ def one_line(exc: BaseException) -> str:
 def _analyze(path: Path, options: BagOptions, report_dir, title, label, progress,
              figure, run) -> BagResult:
     from seca_ros.estimation.bank import EstimatorBank
-    from seca_ros.io.session import read_run
+    from seca_ros.io.session import check_usable, read_run
     from seca_ros.params import load_params
     from seca_ros.report.metrics import ReportMeta, compute_metrics
 
@@ -241,6 +248,7 @@ def _analyze(path: Path, options: BagOptions, report_dir, title, label, progress
     est = EstimatorBank(params, kiss=kiss).run_batch(run.stamps_ns, run.theta_m, run.omega_m,
                                                      run.u_volts)
     timings["estimate_s"] = time.perf_counter() - t1
+    skipped = check_usable(run, est.counts, options.topic, label)   # nothing usable: raises
     series = series_of(run, est, params)
     t_c = t_e = name = None
     if options.scenario:
@@ -269,7 +277,7 @@ def _analyze(path: Path, options: BagOptions, report_dir, title, label, progress
         bag=label, status=OK, row=campaign_row(label, metrics, start, duration),
         engagements=engagement_rows(label, metrics, series.t, series.fused_clutch),
         metrics=metrics, lines=_summary_lines(run, est, options.topic),
-        warnings=list(run.warnings), timings=timings,
+        warnings=[*run.warnings, *([skipped] if skipped else [])], timings=timings,
         report_dir=None if report_dir is None else str(report_dir))
 
 
@@ -293,12 +301,21 @@ def find_bags(paths: list[str | Path]) -> list[str]:
         found.extend(inside if inside else [str(given)])
     seen: set[str] = set()
     unique = []
-    for b in found:                      # the same bag named twice is analyzed once
-        key = os.path.realpath(b)
+    for b in found:       # the same bag reached twice is analyzed once, as first named
+        key = _bag_key(b)
         if key not in seen:
             seen.add(key)
             unique.append(b)
     return unique
+
+
+def _bag_key(bag: str) -> str:
+    """What makes two spellings one bag: the resolved path (``./x`` and ``x``, a link),
+    and a bag directory's own ``.mcap`` files are that directory."""
+    real = Path(os.path.realpath(bag))
+    if real.suffix == ".mcap" and real.is_file() and _is_one_bag(real.parent):
+        return str(real.parent)
+    return str(real)
 
 
 def _is_one_bag(d: Path) -> bool:

@@ -19,7 +19,14 @@ import time
 from pathlib import Path
 
 from seca_ros import topics as T
-from seca_ros.campaign.task import OK, BagOptions, BagResult, find_bags, load_kiss_state
+from seca_ros.campaign.task import (
+    INTERRUPTED,
+    OK,
+    BagOptions,
+    BagResult,
+    find_bags,
+    load_kiss_state,
+)
 from seca_ros.errors import CommandError
 from seca_ros.report import outdir
 from seca_ros.report.report import FORMATS, check_format
@@ -57,6 +64,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                        help="campaign: local worker processes (default: all cores)")
     where.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                        help="campaign: run the bags on this Dask distributed scheduler")
+    p.add_argument("--scheduler-timeout", type=float, default=None, metavar="S",
+                   help="with --scheduler: seconds the scheduler has to answer as a Dask "
+                        "scheduler (default 20)")
     outdir.add_overwrite_argument(p)
 
 
@@ -67,6 +77,14 @@ def run(args: argparse.Namespace) -> int:
         load_kiss_state(args.kiss_state)          # one line now, not once per bag
     if args.workers is not None and args.workers < 1:
         raise CampaignArgumentError(f"--workers {args.workers}: must be at least 1")
+    if args.scheduler is None and args.scheduler_timeout is not None:
+        raise CampaignArgumentError("--scheduler-timeout needs --scheduler")
+    if args.scheduler is not None:           # a bad address: refused before anything else
+        from seca_ros.campaign.runner import DASK_CONNECT_TIMEOUT_S, check_scheduler
+
+        if args.scheduler_timeout is None:
+            args.scheduler_timeout = DASK_CONNECT_TIMEOUT_S
+        check_scheduler(args.scheduler, args.scheduler_timeout)
     options = BagOptions(params_file=args.params, topic=args.topic, scenario=args.scenario,
                          kiss_state=args.kiss_state, fmt=args.fmt)
     bags = find_bags(args.bag)
@@ -163,7 +181,15 @@ def _campaign(bags: list[str], args: argparse.Namespace, options: BagOptions,
     from seca_ros.report.tables import print_campaign
 
     out = Path(args.out) if args.out else Path(args.bag[0].rstrip("/") + "_campaign")
-    outdir.prepare(out, args.overwrite)
+    # a scheduler that does not answer is told before --out is touched
+    client = (runner.connect_dask(args.scheduler, args.scheduler_timeout) if args.scheduler
+              else None)
+    try:
+        outdir.prepare(out, args.overwrite)
+    except BaseException:
+        if client is not None:
+            client.close()
+        raise
     # workers (Dask ones on other machines) open these files: absolute paths
     options = replace(options, keep_going=True,
                       params_file=_absolute(options.params_file),
@@ -175,16 +201,23 @@ def _campaign(bags: list[str], args: argparse.Namespace, options: BagOptions,
              else f"{min(workers, len(jobs))} local worker process"
                   f"{'es' if min(workers, len(jobs)) > 1 else ''}")
     with _CampaignProgress(err, len(jobs), where) as progress:
-        if args.scheduler:
-            results = runner.run_dask(jobs, options, args.scheduler, progress.done,
+        if client is not None:
+            results = runner.run_dask(jobs, options, client, progress.done,
                                       idle=_import_matplotlib)
         else:
             results = runner.run_local(jobs, options, workers, progress.done,
                                        idle=_import_matplotlib)
-        progress.status("writing campaign.csv, engagements.csv, campaign.png")
+        stopped = [r for r in results if r.status == INTERRUPTED]
+        progress.status("writing campaign.csv, engagements.csv"
+                        + ("" if stopped else ", campaign.png"))
         from seca_ros.campaign.files import write_campaign_files
 
-        write_campaign_files(out, results, f"seca analyze: campaign of {len(results)} bags")
+        write_campaign_files(out, results, f"seca analyze: campaign of {len(results)} bags",
+                             plot=not stopped)
+    if stopped:      # Ctrl-C: the finished bags' rows are kept, nothing more is said
+        print(f"seca: interrupted: {len(results) - len(stopped)} of {len(results)} bags "
+              f"finished; wrote {out}/campaign.csv, engagements.csv", file=sys.stderr)
+        return 130
     failed = [r for r in results if r.status != OK]
     for r in results:
         for w in r.warnings:

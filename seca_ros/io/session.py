@@ -22,6 +22,10 @@ class RunDataError(BagError):
     """The bag is readable but not a seca run (no motor state, wrong type, no joint)."""
 
 
+class NothingUsableError(RunDataError):
+    """No motor-state sample the estimator accepts (INTERFACES.md "Nothing usable")."""
+
+
 def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
                   compression: str = "zstd") -> int:
     """Write motor state, truth (if ``run`` has it) and estimates (if given) per sample.
@@ -103,19 +107,28 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
     return n
 
 
+# Why a motor-state message gave no sample (RunData.skipped), as the warning words them.
+SKIP_NO_JOINT, SKIP_SHORT, SKIP_UNDECODABLE = "no_joint", "short_arrays", "undecodable"
+SKIP_WORDS = {SKIP_NO_JOINT: f"without joint '{T.MOTOR_JOINT}'",
+              SKIP_SHORT: "with position, velocity or effort shorter than the names",
+              SKIP_UNDECODABLE: "not decodable as JointState"}
+
+
 @dataclass
 class RunData:
-    """Motor-state samples of a bag in log-time order, with every other seca topic
-    aligned to them by header stamp (NaN where a sample has no such message)."""
+    """Motor-state samples of a bag in header-stamp order (the stamp is the sample time,
+    INTERFACES.md; log times only break ties), with every other seca topic aligned to
+    them by header stamp (NaN where a sample has no such message)."""
 
     stamps_ns: np.ndarray
     theta_m: np.ndarray
     omega_m: np.ndarray
     u_volts: np.ndarray
     log_time_ns: np.ndarray
-    invalid: int                               # messages without the joint / undecodable
+    invalid: int                               # messages that gave no sample (sum of skipped)
     aligned: dict[str, np.ndarray] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    skipped: dict[str, int] = field(default_factory=dict)   # SKIP_* -> messages
 
     def get(self, key: str) -> np.ndarray | None:
         return self.aligned.get(key)
@@ -155,28 +168,29 @@ def _at_stamps(stamps: np.ndarray, msg_stamps: np.ndarray, values: np.ndarray,
         ok[ok] &= ms[idx[ok]] == stamps[ok]
     out[ok] = mv[idx[ok]]
     return out
-    order = np.argsort(msg_stamps, kind="stable")
-    ms, mv = msg_stamps[order], values[order]
-    idx = np.searchsorted(ms, stamps)
-    ok = idx < len(ms)
-    ok[ok] &= ms[idx[ok]] == stamps[ok]
-    out[ok] = mv[idx[ok]]
-    return out
 
 
-def _exact_rows(reader: BagReader, topic: str):
-    """Slow path: decode every message exactly; valid = has the joint with all three values."""
+def _exact_rows(reader: BagReader, topic: str, skipped: dict[str, int]):
+    """Slow path: decode every message exactly; valid = has the joint with all three
+    values; ``skipped`` counts the others by reason (SKIP_*)."""
     stamps, pos, vel, eff, logs, valid = [], [], [], [], [], []
     for _topic, _type, data, log_t, _pub in reader.messages([topic]):
+        ok, row, js = False, (np.nan, np.nan, np.nan), None
         try:
             js = cdr.decode_joint_state(data)
-            i = list(js.names).index(T.MOTOR_JOINT)
-            row = (js.position[i], js.velocity[i], js.effort[i])
-            ok = True
-        except (cdr.CdrError, ValueError, IndexError):
-            row, ok = (np.nan, np.nan, np.nan), False
-            js = None
-        stamps.append(js.stamp_ns if js is not None else 0)
+        except cdr.CdrError:
+            skipped[SKIP_UNDECODABLE] += 1
+        else:
+            names = list(js.names)
+            if T.MOTOR_JOINT not in names:
+                skipped[SKIP_NO_JOINT] += 1
+            else:
+                i = names.index(T.MOTOR_JOINT)
+                if min(len(js.position), len(js.velocity), len(js.effort)) <= i:
+                    skipped[SKIP_SHORT] += 1
+                else:
+                    row, ok = (js.position[i], js.velocity[i], js.effort[i]), True
+        stamps.append(js.stamp_ns if ok else 0)
         pos.append(row[0])
         vel.append(row[1])
         eff.append(row[2])
@@ -205,15 +219,24 @@ def read_run(path: str | Path, motor_topic: str = T.MOTOR_STATE,
     valid = batch.valid
     stamps, pos, vel, eff, logs = (batch.stamp_ns, batch.position, batch.velocity,
                                    batch.effort, log_ns)
+    skipped = dict.fromkeys(SKIP_WORDS, 0)
     if not valid.all():
         # The fast decoder marks both "no such joint" and "NaN value" invalid; a NaN
         # sample must reach the estimator (rejected and counted there, as live).
-        stamps, pos, vel, eff, logs, valid = _exact_rows(reader, motor_topic)
+        stamps, pos, vel, eff, logs, valid = _exact_rows(reader, motor_topic, skipped)
     if not valid.any():
         raise RunDataError(f"{motor_topic} in {p}: no message has joint '{T.MOTOR_JOINT}' "
                            f"with position, velocity and effort")
-    run = RunData(stamps[valid], pos[valid], vel[valid], eff[valid], logs[valid],
-                  int(np.count_nonzero(~valid)))
+    stamps, pos, vel, eff, logs = (a[valid] for a in (stamps, pos, vel, eff, logs))
+    if np.any(stamps[1:] < stamps[:-1]):
+        # The header stamp is the sample time: samples are taken in stamp order, the
+        # log (receive) time only orders equal stamps, so a bag whose log times run
+        # backwards or jump is estimated as its samples were taken; a repeated stamp
+        # is still rejected by the estimator, as live.
+        order = np.argsort(stamps, kind="stable")
+        stamps, pos, vel, eff, logs = (a[order] for a in (stamps, pos, vel, eff, logs))
+    run = RunData(stamps, pos, vel, eff, logs, int(np.count_nonzero(~valid)),
+                  skipped=skipped)
     if with_topics:
         present = [t for t in _WRENCH_FIELDS if t in reader.topics
                    and reader.topics[t].msgtype == T.WRENCH_STAMPED]
@@ -251,3 +274,34 @@ def read_run(path: str | Path, motor_topic: str = T.MOTOR_STATE,
                     hold=True)
     run.warnings = list(reader.warnings)
     return run
+
+
+def _plural(n: int, one: str) -> str:
+    return f"{n:,} {one}" + ("" if n == 1 else "s")
+
+
+def check_usable(run: RunData, counts: dict[str, int], topic: str, bag: str) -> str | None:
+    """INTERFACES.md "Nothing usable" and "Some samples skipped" for the estimator's
+    ``counts`` (``nonfinite``, ``out_of_order``) over ``run``.
+
+    Fewer than two accepted samples is nothing usable (no interval to integrate over:
+    all non-finite, or header stamps that never increase): :class:`NothingUsableError`,
+    one line. Otherwise the ``warning`` text with the counts by reason if any message or
+    sample was skipped, else None.
+    """
+    total = len(run.stamps_ns) + run.invalid
+    reasons = [f"{c:,} {SKIP_WORDS[k]}" for k, c in run.skipped.items() if c]
+    if counts.get("nonfinite"):
+        reasons.append(f"{counts['nonfinite']:,} non-finite")
+    if counts.get("out_of_order"):
+        reasons.append(f"{counts['out_of_order']:,} with a header stamp not after the "
+                       f"previous sample's")
+    accepted = len(run.stamps_ns) - counts.get("nonfinite", 0) - counts.get("out_of_order", 0)
+    if accepted < 2:
+        raise NothingUsableError(
+            f"{bag}: nothing usable on {topic}: {_plural(accepted, 'sample')} accepted of "
+            f"{_plural(total, 'message')} ({'; '.join(reasons) or 'too few'})")
+    if not reasons:
+        return None
+    return (f"{total - accepted:,} of {_plural(total, 'motor-state message')} skipped: "
+            + "; ".join(reasons))
