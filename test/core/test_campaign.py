@@ -212,7 +212,8 @@ def test_dask_gives_the_rows_of_the_local_run(campaign_root, local_run, dask_clu
                                               tmp_path):
     local_out, _r = local_run
     out = tmp_path / "dask_out"
-    r = seca("analyze", str(campaign_root), "--out", str(out), "--scheduler", dask_cluster)
+    r = seca("analyze", str(campaign_root), "--out", str(out), "--scheduler", dask_cluster,
+             "--scheduler-timeout", "60")
     assert r.returncode == 2, r.stderr                       # the broken bag, again
     assert "Dask scheduler" in r.stdout
     for name in ("campaign.csv", "engagements.csv"):
@@ -283,14 +284,14 @@ def test_equal_or_duplicated_stamps_give_numbers_not_a_crash(t):
 
 
 def test_analyze_bag_with_all_equal_stamps(tmp_path):
+    """Header stamps that never increase: nothing usable (INTERFACES.md), one line."""
     _sc, sim, est, _series = simulate("nominal")
     stamps = np.full(len(sim.stamps_ns), 1_700_000_000 * 10**9, dtype=np.int64)
     write_run_bag(tmp_path / "same", stamps, sim, est)
     r = seca("analyze", str(tmp_path / "same"), "--out", str(tmp_path / "o"))
-    assert r.returncode == 0, r.stderr
-    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
-    assert m["rate_hz"] is None and m["samples"] == 2500
-    assert "2499 out-of-order/duplicate rejected" in r.stdout
+    assert r.returncode == 2, r.stderr
+    assert "nothing usable" in r.stderr and "2,499 with a header stamp not after" in r.stderr
+    assert not (tmp_path / "o" / "metrics.json").exists()
 
 
 def test_parquet_holds_the_csv_values(campaign_root, singles, tmp_path):
