@@ -57,9 +57,9 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     words = sys.argv[1:] if argv is None else argv
     first = words[0] if words else None
-    parser = build_parser(first if first in COMMANDS else None)
-    args = parser.parse_args(argv)
-    try:
+    try:   # Ctrl-C while the command's modules import is 130 too, without a traceback
+        parser = build_parser(first if first in COMMANDS else None)
+        args = parser.parse_args(argv)
         return int(args._run(args) or 0)
     except KeyboardInterrupt:
         print("seca: interrupted", file=sys.stderr)

@@ -147,9 +147,12 @@ class _Collect:
     def __call__(self, job: Job, res: BagResult) -> None:
         if self.results[job.index] is not None:
             return
-        if res.status == OK and job.partial_dir is not None:
-            publish_folder(Path(job.partial_dir), Path(job.report_dir))
-            res.report_dir = job.report_dir
+        if job.partial_dir is not None:
+            if res.status == OK:
+                publish_folder(Path(job.partial_dir), Path(job.report_dir))
+                res.report_dir = job.report_dir
+            else:                          # its worker died while writing it
+                remove_partial(Path(job.partial_dir))
         self.results[job.index] = res
         self.done(res)
 

@@ -3,8 +3,9 @@ one bag (report files in ``--out``) or of many (a campaign: ``campaign.csv``,
 ``engagements.csv``, ``campaign.png``; per-bag reports with ``--per-bag``).
 
 The same :class:`~seca_ros.estimation.bank.EstimatorBank` as the live observer
-node, fed in the bag's (log-time) order: non-finite samples and stamps not after
-the previous one are rejected and counted, a gap longer than
+node, fed in header-stamp order (the stamp is the sample time; log times order only
+equal stamps): non-finite samples and stamps not after the previous one are rejected
+and counted (a warning; nothing usable is exit 2), a gap longer than
 ``observer.gap_reset`` restarts the observers, exactly as live. Every bag goes
 through :func:`seca_ros.campaign.task.analyze_bag`, whether alone, on a local
 worker process or on a Dask worker.
