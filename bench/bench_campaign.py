@@ -95,7 +95,8 @@ class DaskCluster:
         sched_file = base / "scheduler.json"
         self.procs = [subprocess.Popen(
             [dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-             "--scheduler-file", str(sched_file)], env=env(), cwd=base,
+             "--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(sched_file)],
+            env=env(), cwd=base,
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
         deadline = time.monotonic() + 60
         while not sched_file.exists() or not sched_file.read_text().strip():
@@ -107,7 +108,8 @@ class DaskCluster:
         for i in range(workers):
             self.procs.append(subprocess.Popen(
                 [dask, "worker", self.address, "--host", "127.0.0.1", "--no-dashboard",
-                 "--nthreads", "1", "--nworkers", "1", "--local-directory", str(base / f"w{i}"),
+                 "--dashboard-address", "127.0.0.1:0", "--nthreads", "1", "--nworkers", "1",
+                 "--local-directory", str(base / f"w{i}"),
                  "--death-timeout", "60"], env=env(), cwd=base, stdout=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL))
         from distributed import Client

@@ -62,7 +62,9 @@ def check_scheduler(address: str, timeout_s: float) -> None:
 async def _identity(address: str, timeout_s: float) -> dict:
     from distributed.comm import connect
 
-    comm = await connect(address, timeout=timeout_s)
+    # connect's own timeout (its TCP retries, not its handshake) inside the whole one, so
+    # a refused or unroutable address says so rather than "did not answer"
+    comm = await connect(address, timeout=max(round(0.8 * timeout_s, 1), 0.1))
     try:
         await comm.write({"op": "identity"})
         return await comm.read()
@@ -82,8 +84,14 @@ def probe_scheduler(address: str, timeout_s: float) -> None:
         raise SchedulerError(f"the Dask scheduler at {address} did not answer within "
                              f"{timeout_s:g} s (--scheduler-timeout)") from None
     except Exception as exc:  # noqa: BLE001 - whatever a peer's bytes make the decoder raise
+        why = one_line(exc)
+        root = exc
+        while root.__cause__ is not None:    # connect's timeout: the refusal it retried
+            root = root.__cause__
+        why += f" ({type(root).__name__}: {one_line(root)})" if root is not exc else ""
+        why = f"{type(exc).__name__}: {why}"
         raise SchedulerError(f"cannot reach the Dask scheduler at {address}: "
-                             f"{type(exc).__name__}: {one_line(exc)[:160]}") from None
+                             f"{why[:200]}") from None
     if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
         raise SchedulerError(f"{address} answered, but not as a Dask scheduler")
 

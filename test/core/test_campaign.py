@@ -167,14 +167,16 @@ def test_engagements_csv_has_every_engagement(singles, local_run):
 
 @pytest.fixture(scope="module")
 def dask_cluster(tmp_path_factory):
-    """A real `dask scheduler` and two `dask worker` processes on 127.0.0.1, no dashboard."""
+    """A real `dask scheduler` and two `dask worker` processes on 127.0.0.1, no dashboard
+    (`--no-dashboard` alone leaves their HTTP servers on all interfaces: the address too)."""
     base = tmp_path_factory.mktemp("dask")
     sched_file = base / "scheduler.json"
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")])
     bin_dir = Path(sys.executable).parent
     procs = [subprocess.Popen([str(bin_dir / "dask"), "scheduler", "--host", "127.0.0.1",
-                               "--port", "0", "--no-dashboard", "--scheduler-file",
+                               "--port", "0", "--no-dashboard", "--dashboard-address",
+                               "127.0.0.1:0", "--scheduler-file",
                                str(sched_file)], env=env, cwd=base, stdout=subprocess.DEVNULL,
                               stderr=open(base / "scheduler.log", "w"))]  # noqa: SIM115
     try:
@@ -188,7 +190,8 @@ def dask_cluster(tmp_path_factory):
         for i in range(2):
             procs.append(subprocess.Popen(
                 [str(bin_dir / "dask"), "worker", address, "--host", "127.0.0.1",
-                 "--no-dashboard", "--nthreads", "1", "--nworkers", "1", "--name", f"w{i}",
+                 "--no-dashboard", "--dashboard-address", "127.0.0.1:0", "--nthreads", "1",
+                 "--nworkers", "1", "--name", f"w{i}",
                  "--local-directory", str(base / f"w{i}"), "--death-timeout", "60"],
                 env=env, cwd=base, stdout=subprocess.DEVNULL,
                 stderr=open(base / f"worker{i}.log", "w")))  # noqa: SIM115
@@ -196,6 +199,13 @@ def dask_cluster(tmp_path_factory):
 
         with Client(address, timeout=30) as client:
             client.wait_for_workers(2, timeout=90)
+        # every socket they listen on (scheduler, nannies, workers, HTTP servers) is loopback
+        import psutil
+
+        listening = [c.laddr for p in procs
+                     for q in (psutil.Process(p.pid), *psutil.Process(p.pid).children(True))
+                     for c in q.net_connections(kind="inet") if c.status == psutil.CONN_LISTEN]
+        assert len(listening) >= 6 and {a.ip for a in listening} == {"127.0.0.1"}, listening
         yield address
     finally:
         for p in reversed(procs):
