@@ -321,3 +321,45 @@ def test_parquet_holds_the_csv_values(campaign_root, singles, tmp_path):
     both = np.isfinite(csv_vals)
     assert np.array_equal(both, np.isfinite(pq_vals))
     assert np.allclose(pq_vals[both], csv_vals[both], rtol=1e-14, atol=1e-300)
+
+
+def test_sigint_on_dask_keeps_the_finished_rows(campaign_root, dask_cluster, tmp_path):
+    """Ctrl-C to a campaign on Dask: the bags not started are cancelled, the finished rows
+    kept, exit 130 at once; a per-bag folder under its final name is always whole."""
+    import shutil
+    import signal
+
+    root = tmp_path / "runs"
+    for i in range(12):
+        shutil.copytree(campaign_root / "zz_nominal", root / f"r{i:02d}")
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "seca_ros.cli", "analyze", str(root), "--out",
+                          str(out), "--per-bag", "--scheduler", dask_cluster],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t_sig = None
+    try:
+        for line in p.stderr:
+            if line.startswith("[1/"):
+                t_sig = time.monotonic()
+                p.send_signal(signal.SIGINT)
+                break
+        rest = p.stderr.read()
+        rc = p.wait(timeout=60)
+        t_exit = time.monotonic()
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert t_sig is not None and rc == 130, rest
+    assert t_exit - t_sig < 5.0, t_exit - t_sig
+    assert "Traceback" not in rest, rest
+    rows = _rows(out / "campaign.csv")
+    status = [r["status"] for r in rows]
+    assert len(rows) == 12 and set(status) <= {"ok", "interrupted"}, status
+    assert status.count("ok") >= 1 and status.count("interrupted") >= 1, status
+    ok = {Path(r["bag"]).name for r in rows if r["status"] == "ok"}
+    named = [d for d in (out / "bags").iterdir() if not d.name.startswith(".")]
+    assert {d.name.split("_", 1)[1] for d in named} == ok
+    for d in named:
+        assert sorted(f.name for f in d.iterdir()) == [
+            "estimates.csv", "estimates.png", "metrics.json"]

@@ -84,12 +84,23 @@ def two_bags(tmp_path_factory) -> list[str]:
     return [str(root / "a"), str(root / "b")]
 
 
+def _start_up_s() -> float:
+    """What a `seca analyze --scheduler` process spends before it connects (Python, seca,
+    distributed imported), measured now: the machine is shared and its load varies."""
+    t0 = time.monotonic()
+    subprocess.run([sys.executable, "-c", "import seca_ros.cli, seca_ros.commands.analyze, "
+                    "seca_ros.campaign.runner, distributed, distributed.comm"], check=True,
+                   timeout=120)
+    return time.monotonic() - t0
+
+
 @pytest.mark.parametrize("reply", [None, b"HTTP/1.1 400 Bad Request\r\n\r\n" * 8,
                                    b"\x00" * 7 + b"\x08" + b"garbage!" * 4],
                          ids=["silent", "http", "short-frame"])
 def test_a_server_that_is_not_a_scheduler_is_one_line_in_time(two_bags, tmp_path, reply):
     timeout_s = 4.0
     out = tmp_path / "o"
+    start_up = _start_up_s()
     with FakeServer(reply) as server:
         t0 = time.monotonic()
         r = subprocess.run(seca_cmd("analyze", *two_bags, "--out", str(out), "--scheduler",
@@ -101,7 +112,10 @@ def test_a_server_that_is_not_a_scheduler_is_one_line_in_time(two_bags, tmp_path
     if reply is None:
         assert "did not answer within 4 s" in line, line
     assert server.accepted >= 1                     # it did reach the server
-    assert elapsed < timeout_s + 5, elapsed          # start-up included
+    # INTERFACES.md: within S + 5 s (beyond the start-up, which the machine's load sets)
+    assert elapsed < start_up + timeout_s + 5, (elapsed, start_up)
+    if reply is None:
+        assert elapsed > timeout_s                   # it did wait for an answer
     assert not out.exists()                          # refused before --out was touched
 
 

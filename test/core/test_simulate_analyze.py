@@ -171,13 +171,18 @@ def test_analyze_independent_bag_without_truth(simulated, tmp_path):
 def test_analyze_counts_nan_out_of_order_and_gaps(tmp_path):
     msgs = [_js(k, 0.001 * k, 1.0, 0.1) for k in range(300)]
     msgs[10]["velocity"] = [float("nan")]
-    msgs[20], msgs[21] = msgs[21], msgs[20]                 # swapped: 20 arrives late
+    # swapped: 20 arrives late, and is still taken in its place (its header stamp is the
+    # sample time); 30 repeats 29's stamp, and is rejected as live
+    msgs[20], msgs[21] = msgs[21], msgs[20]
+    msgs[30] = _js(29, 0.001 * 29, 1.0, 0.1)
     msgs = msgs[:150] + [_js(k, 0.001 * k, 1.0, 0.1) for k in range(250, 300)]  # 100 ms gap
     bag = tmp_path / "messy.mcap"
     _independent_bag(bag, msgs)
     r = seca("analyze", str(bag), "--out", str(tmp_path / "rep"))
     assert r.returncode == 0, r.stderr
     assert "1 non-finite and 1 out-of-order/duplicate rejected, 1 gap resets" in r.stdout
+    assert ("seca: warning: 2 of 200 motor-state messages skipped: 1 non-finite; 1 with a "
+            "header stamp not after the previous sample's") in r.stderr, r.stderr
 
 
 @pytest.mark.parametrize("case, fragment", [
