@@ -36,6 +36,7 @@ setup(
             "recorder = seca_ros.nodes.recorder:main",
             "replay = seca_ros.nodes.replay:main",
             "can_bridge = seca_ros.nodes.can_bridge:main",
+            "live_view = seca_ros.nodes.live_view:main",
             "seca = seca_ros.cli:entry",
         ],
     },

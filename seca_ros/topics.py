@@ -13,6 +13,8 @@ FUSED_LOAD = "/seca/fused/load_torque"
 FUSED_CLUTCH = "/seca/fused/clutch"
 FUSED_KISS = "/seca/fused/kiss_point"
 TRUTH_KISS = "/seca/truth/kiss_point"
+FUSED_CLUTCH_SIGMA = "/seca/fused/clutch_sigma"
+REFERENCE_CLUTCH = "/seca/reference/clutch"
 VOLTAGE_CMD = "/seca/motor/voltage_cmd"
 DIAGNOSTICS = "/diagnostics"
 CLOCK = "/clock"
@@ -33,3 +35,24 @@ FUSED_TOPICS = (FUSED_LOAD, FUSED_CLUTCH)
 TRUTH_TOPICS = (TRUTH_LOAD, TRUTH_CLUTCH)
 # Transient-local (latched) topics: published at start and whenever the value changes.
 KISS_TOPICS = (FUSED_KISS, TRUTH_KISS)
+
+# Every topic of the INTERFACES.md table and its type, in the table's order: the one
+# list that the live view's default topics come from (a new contract topic joins here).
+CONTRACT_TYPES: dict[str, str] = {
+    MOTOR_STATE: JOINT_STATE,
+    TRUTH_LOAD: WRENCH_STAMPED,
+    TRUTH_CLUTCH: WRENCH_STAMPED,
+    RISE_LOAD: WRENCH_STAMPED,
+    PI_LOAD: WRENCH_STAMPED,
+    RISE_CLUTCH: WRENCH_STAMPED,
+    PI_CLUTCH: WRENCH_STAMPED,
+    FUSED_LOAD: WRENCH_STAMPED,
+    FUSED_CLUTCH: WRENCH_STAMPED,
+    FUSED_KISS: POINT_STAMPED,
+    TRUTH_KISS: POINT_STAMPED,
+    FUSED_CLUTCH_SIGMA: WRENCH_STAMPED,
+    REFERENCE_CLUTCH: WRENCH_STAMPED,
+    VOLTAGE_CMD: FLOAT64,
+    DIAGNOSTICS: DIAGNOSTIC_ARRAY,
+    CLOCK: CLOCK_TYPE,
+}

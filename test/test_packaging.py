@@ -18,7 +18,7 @@ from seca_ros.nodes.common import status_name
 
 REPO = Path(__file__).resolve().parent.parent
 PROBE = REPO / "test" / "nodes" / "seca_probe.py"
-EXECUTABLES = ("plant_sim", "observer", "recorder", "replay", "can_bridge")
+EXECUTABLES = ("plant_sim", "observer", "recorder", "replay", "can_bridge", "live_view")
 IGNORE = shutil.ignore_patterns(".git", ".venv", "build", "install", "log", "out", "test",
                                 "bench", "*.egg-info", "__pycache__", ".pytest_cache",
                                 ".ruff_cache", "*.nbi", "*.nbc")

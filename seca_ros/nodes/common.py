@@ -751,6 +751,7 @@ DIAG_TASKS = {
     "recorder": "recording",
     "replay": "playback",
     "can_bridge": "CAN motor frames",
+    "live_view": "live view",
 }
 
 
