@@ -10,6 +10,7 @@ simulated time (it publishes /clock; the other nodes follow it).
 
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, RegisterEventHandler, Shutdown, TimerAction
+from launch.conditions import IfCondition
 from launch.event_handlers import OnProcessExit
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution, PythonExpression
 from launch_ros.actions import Node
@@ -52,6 +53,15 @@ def generate_launch_description() -> LaunchDescription:
             "use_sim_time": use_sim_time,
         }],
     )
+    # the Foxglove live view (live_view:=true): relays only what a client watches
+    live_view = Node(
+        package="seca_ros", executable="live_view", name="live_view", namespace=namespace,
+        output="screen", condition=IfCondition(LaunchConfiguration("live_view")),
+        parameters=[params_file, {
+            "port": ParameterValue(LaunchConfiguration("live_port"), value_type=int),
+            "use_sim_time": use_sim_time,
+        }],
+    )
     return LaunchDescription([
         DeclareLaunchArgument("scenario", default_value="nominal",
                               description="named scenario of seca_ros.scenario.scenarios"),
@@ -66,6 +76,12 @@ def generate_launch_description() -> LaunchDescription:
                               default_value=PathJoinSubstitution([
                                   FindPackageShare("seca_ros"), "config", "seca_params.yaml"]),
                               description="parameter file of all nodes"),
+        DeclareLaunchArgument("live_view", default_value="false",
+                              description="true: a live_view node (Foxglove WebSocket server) "
+                                          "runs beside the others"),
+        DeclareLaunchArgument("live_port", default_value="8765",
+                              description="TCP port of the live view (ws://localhost:PORT)"),
+        live_view,
         observer,
         recorder,
         plant,

@@ -12,6 +12,7 @@ replay publishes /clock from the bag's log time.
 
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, RegisterEventHandler, Shutdown, TimerAction
+from launch.conditions import IfCondition
 from launch.event_handlers import OnProcessExit
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
@@ -53,6 +54,15 @@ def generate_launch_description() -> LaunchDescription:
             "use_sim_time": use_sim_time,
         }],
     )
+    # the Foxglove live view (live_view:=true): relays only what a client watches
+    live_view = Node(
+        package="seca_ros", executable="live_view", name="live_view", namespace=namespace,
+        output="screen", condition=IfCondition(LaunchConfiguration("live_view")),
+        parameters=[params_file, {
+            "port": ParameterValue(LaunchConfiguration("live_port"), value_type=int),
+            "use_sim_time": use_sim_time,
+        }],
+    )
     return LaunchDescription([
         DeclareLaunchArgument("bag", description="rosbag2 directory or .mcap file to replay"),
         DeclareLaunchArgument("output", default_value="",
@@ -66,6 +76,12 @@ def generate_launch_description() -> LaunchDescription:
                               default_value=PathJoinSubstitution([
                                   FindPackageShare("seca_ros"), "config", "seca_params.yaml"]),
                               description="parameter file of observer and recorder"),
+        DeclareLaunchArgument("live_view", default_value="false",
+                              description="true: a live_view node (Foxglove WebSocket server) "
+                                          "runs beside the others"),
+        DeclareLaunchArgument("live_port", default_value="8765",
+                              description="TCP port of the live view (ws://localhost:PORT)"),
+        live_view,
         observer,
         recorder,
         # the replay waits for one subscriber per topic; starting it after the other

@@ -7,6 +7,7 @@ Runs until Ctrl-C (SIGINT to every node; the recorder closes its bag).
 
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.descriptions import ParameterValue
@@ -38,6 +39,15 @@ def generate_launch_description() -> LaunchDescription:
             "use_sim_time": use_sim_time,
         }],
     )
+    # the Foxglove live view (live_view:=true): relays only what a client watches
+    live_view = Node(
+        package="seca_ros", executable="live_view", name="live_view", namespace=namespace,
+        output="screen", condition=IfCondition(LaunchConfiguration("live_view")),
+        parameters=[params_file, {
+            "port": ParameterValue(LaunchConfiguration("live_port"), value_type=int),
+            "use_sim_time": use_sim_time,
+        }],
+    )
     return LaunchDescription([
         DeclareLaunchArgument("interface", default_value="socketcan",
                               description="python-can interface (socketcan, pcan, kvaser, "
@@ -55,6 +65,12 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("params_file",
                               default_value=PathJoinSubstitution([config, "seca_params.yaml"]),
                               description="parameter file of all nodes"),
+        DeclareLaunchArgument("live_view", default_value="false",
+                              description="true: a live_view node (Foxglove WebSocket server) "
+                                          "runs beside the others"),
+        DeclareLaunchArgument("live_port", default_value="8765",
+                              description="TCP port of the live view (ws://localhost:PORT)"),
+        live_view,
         observer,
         recorder,
         bridge,

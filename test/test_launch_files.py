@@ -22,13 +22,14 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 LAUNCH = REPO / "launch"
-COMMON_ARGS = {"output", "namespace", "use_sim_time", "params_file"}
+COMMON_ARGS = {"output", "namespace", "use_sim_time", "params_file", "live_view", "live_port"}
 EXPECTED = {
-    "seca_hil.launch.py": (COMMON_ARGS | {"scenario"}, {"plant_sim", "observer", "recorder"},
-                           "plant_sim"),
+    "seca_hil.launch.py": (COMMON_ARGS | {"scenario"},
+                           {"plant_sim", "observer", "recorder", "live_view"}, "plant_sim"),
     "seca_rig.launch.py": (COMMON_ARGS | {"interface", "channel"},
-                           {"can_bridge", "observer", "recorder"}, None),
-    "seca_replay.launch.py": (COMMON_ARGS | {"bag"}, {"replay", "observer", "recorder"}, "replay"),
+                           {"can_bridge", "observer", "recorder", "live_view"}, None),
+    "seca_replay.launch.py": (COMMON_ARGS | {"bag"},
+                              {"replay", "observer", "recorder", "live_view"}, "replay"),
 }
 
 
@@ -150,6 +151,23 @@ def test_launch_file_structure(name):
         for file in [s for s in strings(ast.List(elts=items)) if s.endswith(".yaml")]:
             assert (REPO / "config" / file).is_file(), file
     assert executables == executables_expected
+    # the live view runs only with live_view:=true, on live_port, following use_sim_time
+    assert ast.literal_eval(declared["live_view"]) == "false"
+    assert ast.literal_eval(declared["live_port"]) == "8765"
+    for call in nodes.values():
+        kw = kwargs(call)
+        condition = kw.get("condition")
+        if ast.literal_eval(kw["executable"]) != "live_view":
+            assert condition is None
+            continue
+        assert call_name(condition) == "IfCondition"
+        (arg,) = condition.args
+        assert call_name(arg) == "LaunchConfiguration" and arg.args[0].value == "live_view"
+        _, keys = node_param_keys(call)
+        assert keys == {"port", "use_sim_time"}
+        port = next(v for item in node_param_keys(call)[0] if isinstance(item, ast.Dict)
+                    for k, v in zip(item.keys, item.values, strict=True) if k.value == "port")
+        assert "live_port" in strings(port) and "int" in ast.unparse(port)
 
     handlers = calls(tree, "OnProcessExit")
     if ends_with is None:
