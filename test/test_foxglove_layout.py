@@ -135,3 +135,20 @@ def test_layout_tree_shows_every_panel_once():
         for path in config["paths"]:
             assert path["timestampMethod"] in ("receiveTime", "headerStamp")
             assert path["enabled"] is True
+
+
+def test_live_view_offers_every_layout_topic_with_the_contract_type():
+    """Live as on a bag: the live view's default channels hold every topic the layout
+    plots, typed as the contract types them (its schemas are the bag's: the same
+    ``msgdefs.full_definition``, checked in test/nodes/test_live_view.py); a panel that
+    plots the receive time gets the live view's log time, which is the receive time."""
+    from seca_ros import topics as T
+    from seca_ros.nodes.live_view import DEFAULT_TOPICS
+
+    offered = {t if t.startswith("/") else f"/seca/{t}" for t in DEFAULT_TOPICS}
+    used = {value.partition(".")[0] for _, value in layout_paths()}
+    assert used <= offered, used - offered
+    assert "/clock" not in offered
+    assert offered == set(T.CONTRACT_TYPES) - {"/clock"}
+    for topic, msgtype in CONTRACT.items():
+        assert T.CONTRACT_TYPES[topic] == msgtype, topic

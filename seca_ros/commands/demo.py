@@ -34,6 +34,7 @@ STREAMS = (T.MOTOR_STATE, *T.TRUTH_TOPICS, *T.ESTIMATE_TOPICS)
 DISCOVERY_TIMEOUT_S = 30.0   # process start (imports, numba cache) plus DDS discovery
 DRAIN_TIMEOUT_S = 15.0       # plant done -> recorder has every message
 STOP_TIMEOUT_S = 10.0        # SIGINT -> exit, before SIGTERM and SIGKILL
+LIVE_PORT = 8765             # the live view's default port (INTERFACES.md)
 
 
 class DemoError(Exception):
@@ -45,7 +46,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="nominal",
                    help=f"scenario name: {', '.join(SCENARIO_NAMES)} (default %(default)s)")
     p.add_argument("--params", default=None, help="parameter file (default: the shipped one)")
+    p.add_argument("--live", nargs="?", type=port_number, const=LIVE_PORT, default=None, metavar="PORT",
+                   help=f"also run a live_view: watch in Foxglove at ws://localhost:PORT "
+                        f"(default {LIVE_PORT})")
     outdir.add_overwrite_argument(p)
+
+
+def port_number(text: str) -> int:
+    """``--live PORT``: a TCP port, 0 (any free one) to 65535."""
+    try:
+        port = int(text)
+    except ValueError:
+        port = -1
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"not a TCP port (0-65535): {text!r}")
+    return port
 
 
 def ros_env() -> dict[str, str]:
@@ -158,8 +173,9 @@ def _wait(watch: DiagnosticsWatch, procs: Processes, cond, timeout: float, what:
 
 
 def run_processes(out: Path, scenario_name: str, n_samples: int, params_file: Path,
-                  ns: str = "/seca") -> dict[str, int | None]:
-    """Start, run and stop the three nodes; the bag ends up in ``out/bag``."""
+                  ns: str = "/seca", live_port: int | None = None) -> dict[str, int | None]:
+    """Start, run and stop the three nodes (and a ``live_view`` on ``live_port``);
+    the bag ends up in ``out/bag``."""
     from rich import progress as rp
     from rich.console import Console
 
@@ -183,6 +199,12 @@ def run_processes(out: Path, scenario_name: str, n_samples: int, params_file: Pa
     try:
         with progress:
             task = progress.add_task("starting recorder and observer", total=n_samples)
+            if live_port is not None:
+                procs.start("live_view", "seca_ros.nodes.live_view",
+                            [*common, "-p", f"port:={live_port}"])
+                progress.console.print(
+                    f"live view: connect Foxglove to ws://localhost:{live_port} and open "
+                    f"config/seca_foxglove_layout.json")
             procs.start("recorder", "seca_ros.nodes.recorder",
                         [*common, "-p", f"output:={bag}"])
             procs.start("observer", "seca_ros.nodes.observer", common)
@@ -215,7 +237,7 @@ def run_processes(out: Path, scenario_name: str, n_samples: int, params_file: Pa
     finally:
         codes = procs.stop_all()
         watch.close()
-    for name in ("observer", "recorder"):
+    for name in ("observer", "recorder", "live_view"):
         if codes.get(name) not in (0, None):
             raise DemoError(f"{name} exited with status {codes[name]} on SIGINT: "
                             f"{procs.last_line(name)}")
@@ -237,7 +259,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     outdir.prepare(out, args.overwrite, writes_bag=True)
     try:
-        run_processes(out, scenario.name, scenario.n_samples, params_file.resolve())
+        run_processes(out, scenario.name, scenario.n_samples, params_file.resolve(),
+                      live_port=args.live)
     except DemoError as exc:
         print(f"seca: error: {exc}", file=sys.stderr)
         return 1

@@ -203,10 +203,13 @@ class LiveViewNode(common.SecaNode):
         if self._use_sim_time:
             capabilities.append(Capability.Time)
         self.context_fg = foxglove.Context()
-        self.server = foxglove.start_server(
-            name=f"seca live_view {self.get_namespace()}", host=p.host, port=p.port,
-            capabilities=capabilities, server_listener=Listener(self),
-            context=self.context_fg, message_backlog_size=p.client_backlog)
+        try:
+            self.server = foxglove.start_server(
+                name=f"seca live_view {self.get_namespace()}", host=p.host, port=p.port,
+                capabilities=capabilities, server_listener=Listener(self),
+                context=self.context_fg, message_backlog_size=p.client_backlog)
+        except RuntimeError as exc:  # foxglove-sdk's FoxgloveError: address in use, bad host
+            raise ParamError(f"port: cannot listen on {p.host}:{p.port}: {exc}") from None
         self.diagnostics = common.NodeDiagnostics(
             self, common.DIAG_TASKS["live_view"], p.diagnostics_period_s,
             values_hook=self._diag_values)
