@@ -46,7 +46,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="nominal",
                    help=f"scenario name: {', '.join(SCENARIO_NAMES)} (default %(default)s)")
     p.add_argument("--params", default=None, help="parameter file (default: the shipped one)")
-    p.add_argument("--live", nargs="?", type=port_number, const=LIVE_PORT, default=None, metavar="PORT",
+    p.add_argument("--live", nargs="?", type=port_number, const=LIVE_PORT, default=None,
+                   metavar="PORT",
                    help=f"also run a live_view: watch in Foxglove at ws://localhost:PORT "
                         f"(default {LIVE_PORT})")
     outdir.add_overwrite_argument(p)
