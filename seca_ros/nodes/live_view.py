@@ -88,7 +88,7 @@ class LiveViewConfig:
     parameter_node: str = rule_field(STRING, default="observer",
                                      doc="node whose run-time parameters clients may set "
                                          "(relative names follow __ns); empty: none")
-    queue_depth: int = rule_field(INTEGER, unit="messages", lo=1, hi=1_000_000, default=1000,
+    queue_depth: int = rule_field(INTEGER, unit="messages", lo=1, hi=1_000_000, default=10000,
                                   doc="keep-last depth of each ROS subscription")
     client_backlog: int = rule_field(INTEGER, unit="messages", lo=16, hi=10_000_000,
                                      default=50_000,

@@ -49,28 +49,16 @@ from rclpy.qos import (
 )
 from rclpy.task import Future
 
+from seca_ros import topics as T
 from seca_ros.errors import OutputDirError, SecaError
 from seca_ros.io.bag import BagError, BagWriteError, BagWriter, qos_list_yaml
 from seca_ros.nodes import common
 from seca_ros.params import BOOL, CHOICE, INTEGER, NONNEGATIVE, STRING, STRINGS, rule_field
 
-# The contract's topics (INTERFACES.md) and their types; relative names follow __ns.
-CONTRACT_TOPICS: dict[str, str] = {
-    "motor/state": "sensor_msgs/msg/JointState",
-    "truth/load_torque": "geometry_msgs/msg/WrenchStamped",
-    "truth/clutch": "geometry_msgs/msg/WrenchStamped",
-    "rise/load_torque": "geometry_msgs/msg/WrenchStamped",
-    "pi/load_torque": "geometry_msgs/msg/WrenchStamped",
-    "rise/clutch": "geometry_msgs/msg/WrenchStamped",
-    "pi/clutch": "geometry_msgs/msg/WrenchStamped",
-    "fused/load_torque": "geometry_msgs/msg/WrenchStamped",
-    "fused/clutch": "geometry_msgs/msg/WrenchStamped",
-    "fused/kiss_point": "geometry_msgs/msg/PointStamped",
-    "truth/kiss_point": "geometry_msgs/msg/PointStamped",
-    "motor/voltage_cmd": "std_msgs/msg/Float64",
-    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-    "/clock": "rosgraph_msgs/msg/Clock",
-}
+# The contract's topics (INTERFACES.md, seca_ros/topics.py) and their types; relative
+# names follow __ns.
+CONTRACT_TOPICS: dict[str, str] = {common.relative(t): msgtype
+                                   for t, msgtype in T.CONTRACT_TYPES.items()}
 
 # Latched topics of the contract: subscribed transient-local from the start, so that
 # the value published before the recorder joined is recorded too.

@@ -1,0 +1,372 @@
+"""The cost of the live view: a Foxglove client watching every topic of a 1 kHz rig.
+
+Processes on localhost DDS: ``plant_sim`` (the ``cycles`` scenario, 26.6 s at
+1 kHz, wall clock) and ``observer``: 9 per-sample topics (motor state, 2 truth,
+6 estimates) = 9,000 messages/s; a feeder (this script, ``--feed``) adds
+``--extra-rate`` WrenchStamped/s on ``/seca/reference/clutch`` stamped with their
+publish time (default 3,000: 12,000 messages/s in total, the contract's bound);
+an independent probe (``test/nodes/seca_probe.py``) on ``rise/load_torque`` for
+the observer's own latency (stamp -> estimate) and loss. Each repetition runs the
+rig twice, without and with ``live_view`` plus one WebSocket client (this script,
+``--client``, a separate process) subscribed to every channel it advertises.
+
+Figures, over a 10 s window of the run (``--window``, by receive time):
+- relayed / published: per stream topic, messages received by the client against
+  the sequence it spans (1 ms stamps; the feeder's running index): missing %;
+- latency publish -> client (the feeder's topic: stamp = publish time) p50/p99,
+  and live view -> client (log time -> receive) over every message;
+- CPU of the relay (live_view's user+system time over the window, /proc);
+- the observer's p99 (probe) and loss (whole run), without and with, and the ratio;
+- seconds from SIGINT to the live view's exit with the client still streaming.
+Targets: <= 0.5 % missing, p99 <= 5 ms, observer p99 ratio <= 1.10 and no extra
+loss, exit <= 2 s.
+
+    .venv/bin/python bench/bench_live_view.py [--reps 2] [--extra-rate 3000]
+
+Medians over the repetitions; every process is bounded in time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import signal
+import statistics
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from seca_ros import topics as T
+from seca_ros.procs import cpu_seconds
+from seca_ros.procs import stop_process as stop
+
+REPO = Path(__file__).resolve().parent.parent
+PROBE = REPO / "test" / "nodes" / "seca_probe.py"
+PARAMS = REPO / "config" / "seca_params.yaml"
+SCENARIO = "cycles"
+SCENARIO_S = 26.6
+EXTRA_TOPIC = T.REFERENCE_CLUTCH
+STREAMS = (T.MOTOR_STATE, *T.TRUTH_TOPICS, *T.ESTIMATE_TOPICS, *T.FUSED_TOPICS)
+WINDOW_START_S = 6.0   # [s] after the plant's first sample: every subscription settled
+
+
+def ros_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.setdefault("ROS_DOMAIN_ID", str(151 + os.getpid() % 80))
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def node_cmd(module: str, *args: str) -> list[str]:
+    return [sys.executable, "-m", f"seca_ros.nodes.{module}", "--ros-args",
+            "--params-file", str(PARAMS), *args]
+
+
+# --- helper processes --------------------------------------------------------------
+
+def feed(rate: float, seconds: float) -> int:
+    """``rate`` WrenchStamped/s on EXTRA_TOPIC: stamp = publish time, torque.z = index."""
+    import gc
+
+    import rclpy
+    from geometry_msgs.msg import WrenchStamped
+
+    from seca_ros.io.cdr import encode_wrench_stamped
+    from seca_ros.nodes.common import STREAM_QOS
+
+    rclpy.init()
+    node = rclpy.create_node("bench_feeder")
+    pub = node.create_publisher(WrenchStamped, EXTRA_TOPIC, STREAM_QOS)
+    gc.freeze()
+    t0 = time.monotonic()
+    k = 0
+    while (now := time.monotonic() - t0) < seconds:
+        due = int(now * rate) + 1
+        while k < due:
+            pub.publish(encode_wrench_stamped(time.time_ns(), "seca_clutch",
+                                              (0.0, 0.0, 0.0), (0.0, 0.0, float(k))))
+            k += 1
+        time.sleep(0.0005)
+    print(json.dumps({"sent": k}), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+def client(port: int, seconds: float, out: str) -> int:
+    """A Foxglove client subscribed to every advertised channel; per topic it keeps the
+    header stamp, the log time, the receive time (and the feeder's index). asyncio's
+    client: about a third of the CPU per message of the threaded sync client, so the
+    measuring tool takes less of the 2 cores from the rig it measures."""
+    import asyncio
+    import gc
+
+    from websockets.asyncio.client import connect
+
+    gc.freeze()
+    topic_of: dict[int, str] = {}
+    rows: dict[str, list[tuple[int, int, int, float]]] = {}
+    unpack_head = struct.Struct("<IQ").unpack_from
+    unpack_stamp = struct.Struct("<iI").unpack_from
+    unpack_last = struct.Struct("<d").unpack_from  # torque.z: the last double of a wrench
+
+    async def run() -> None:
+        async with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"],
+                           max_size=None, open_timeout=30, max_queue=None) as ws:
+            next_id = 1
+            end = time.monotonic() + seconds
+            while (left := end - time.monotonic()) > 0:
+                try:
+                    msg = await asyncio.wait_for(ws.recv(), timeout=min(left, 0.5))
+                except TimeoutError:
+                    continue
+                if isinstance(msg, str):
+                    doc = json.loads(msg)
+                    if doc["op"] == "advertise":
+                        subs = []
+                        for ch in doc["channels"]:
+                            topic_of[next_id] = ch["topic"]
+                            subs.append({"id": next_id, "channelId": ch["id"]})
+                            next_id += 1
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                    continue
+                if msg[0] != 1:
+                    continue
+                rx = time.time_ns()
+                sub_id, log_time = unpack_head(msg, 1)
+                sec, nsec = unpack_stamp(msg, 17)  # payload at 13, CDR header 4 bytes
+                topic = topic_of[sub_id]
+                index = unpack_last(msg, len(msg) - 8)[0] if topic == EXTRA_TOPIC else 0.0
+                rows.setdefault(topic, []).append((sec * 1_000_000_000 + nsec, log_time, rx,
+                                                   index))
+            print("STOPPING", flush=True)
+            # keep the connection while the live view is stopped: it must exit with a
+            # client on it; the server closing the connection ends this
+            try:
+                await asyncio.wait_for(ws.wait_closed(), timeout=10.0)
+            except TimeoutError:
+                pass
+
+    asyncio.run(run())
+    np.savez(out, **{key(t, "index"): np.asarray([r[3] for r in v], dtype=np.float64)
+                     for t, v in rows.items()},
+             **{key(t, "times"): np.asarray([r[:3] for r in v], dtype=np.int64)
+                for t, v in rows.items()})
+    return 0
+
+
+def key(topic: str, what: str) -> str:
+    """An npz member name for a topic's array (no slashes in zip member names)."""
+    return f"{what}:{topic.replace('/', '~')}"
+
+
+# --- one run -----------------------------------------------------------------------
+
+def percentile(xs, q: float) -> float:
+    xs = np.sort(np.asarray(xs, dtype=np.float64))
+    return float(xs[min(len(xs) - 1, int(q * len(xs)))]) if len(xs) else float("nan")
+
+
+def wait_port(log: Path, proc: subprocess.Popen, timeout: float = 60.0) -> int:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        m = re.search(r"ws://127\.0\.0\.1:(\d+)", log.read_text())
+        if m:
+            return int(m.group(1))
+        if proc.poll() is not None:
+            raise SystemExit(f"live_view ended: {log.read_text()}")
+        time.sleep(0.1)
+    raise SystemExit("live_view logged no port")
+
+
+def one_run(env: dict[str, str], tmp: Path, live: bool, extra_rate: float,
+            window_s: float) -> dict:
+    tag = f"{'live' if live else 'base'}_{time.monotonic_ns()}"
+    procs: dict[str, subprocess.Popen] = {}
+    res: dict = {"live": live}
+    try:
+        procs["observer"] = subprocess.Popen(node_cmd("observer"), env=env,
+                                             stdout=subprocess.DEVNULL,
+                                             stderr=subprocess.DEVNULL)
+        if live:
+            lv_log = tmp / f"{tag}_live_view.log"
+            procs["live_view"] = subprocess.Popen(
+                node_cmd("live_view", "-p", "port:=0"), env=env, stdout=lv_log.open("w"),
+                stderr=subprocess.STDOUT)
+            port = wait_port(lv_log, procs["live_view"])
+            client_out = tmp / f"{tag}_client.npz"
+            procs["client"] = subprocess.Popen(
+                [sys.executable, __file__, "--client", str(port), "--seconds",
+                 str(SCENARIO_S + 25), "--out", str(client_out)], env=env,
+                stdout=subprocess.PIPE, text=True)
+        probe_out = tmp / f"{tag}_probe.json"
+        procs["probe"] = subprocess.Popen(
+            [sys.executable, str(PROBE), "--topics", T.RISE_LOAD, "--out", str(probe_out),
+             "--idle", "3", "--ready-when-published", T.RISE_LOAD,
+             "--timeout", str(SCENARIO_S + 80)], env=env, stdout=subprocess.PIPE, text=True)
+        assert procs["probe"].stdout.readline().strip() == "READY"
+        procs["feeder"] = subprocess.Popen(
+            [sys.executable, __file__, "--feed", str(extra_rate), "--seconds",
+             str(SCENARIO_S + 8)], env=env, stdout=subprocess.PIPE, text=True)
+        procs["plant"] = subprocess.Popen(
+            node_cmd("plant_sim", "-p", f"scenario:={SCENARIO}", "-p", "at_end:=exit",
+                     "-p", "min_subscribers:=1", "-p", "min_truth_subscribers:=0",
+                     "-p", "start_delay_s:=1.0"),
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        # CPU of the relay over the window (the plant starts within a few seconds)
+        time.sleep(WINDOW_START_S + 2.0)
+        if live:
+            pid = procs["live_view"].pid
+            c0, t0 = cpu_seconds(pid), time.monotonic()
+            cpid = procs["client"].pid
+            k0 = cpu_seconds(cpid)
+            time.sleep(window_s)
+            dt = time.monotonic() - t0
+            res["relay_cpu_pct"] = 100.0 * (cpu_seconds(pid) - c0) / dt
+            res["client_cpu_pct"] = 100.0 * (cpu_seconds(cpid) - k0) / dt
+        procs["plant"].wait(SCENARIO_S + 60)
+        procs["probe"].wait(60)
+        res["feeder_sent"] = json.loads(procs["feeder"].stdout.readline())["sent"]
+        procs["feeder"].wait(30)
+        if live:
+            assert procs["client"].stdout.readline().strip() == "STOPPING"
+            t0 = time.monotonic()
+            procs["live_view"].send_signal(signal.SIGINT)
+            res["live_view_exit"] = procs["live_view"].wait(30)
+            res["exit_s"] = time.monotonic() - t0
+            procs["client"].wait(30)
+    finally:
+        for p in reversed(list(procs.values())):
+            stop(p)
+    probe = json.loads(probe_out.read_text())["topics"][T.RISE_LOAD]
+    lat = (np.asarray(probe["recv"]) - np.asarray(probe["stamp"])) / 1e6
+    n = int(round(SCENARIO_S * 1000))
+    res["observer_received"] = len(probe["stamp"])
+    res["observer_lost"] = n - len(probe["stamp"])
+    res["observer_p99_ms"] = percentile(lat, 0.99)
+    res["observer_p50_ms"] = percentile(lat, 0.50)
+    if live:
+        res.update(relay_figures(np.load(client_out), window_s))
+    return res
+
+
+def relay_figures(data, window_s: float) -> dict:
+    """Missing %, latencies and rates in the window, from the client's records."""
+    first_rx = min(int(data[key(t, "times")][0, 2]) for t in STREAMS
+                   if key(t, "times") in data)
+    w0 = first_rx + int(WINDOW_START_S * 1e9)
+    w1 = w0 + int(window_s * 1e9)
+    expected = received = 0
+    per_topic: dict[str, object] = {}
+    pub_lat = np.zeros(0)
+    for topic in (*STREAMS, EXTRA_TOPIC):
+        if key(topic, "times") not in data:
+            per_topic[topic] = "absent"
+            continue
+        rows = data[key(topic, "times")]
+        inside = (rows[:, 2] >= w0) & (rows[:, 2] < w1)
+        if topic == EXTRA_TOPIC:
+            seq = data[key(topic, "index")][inside].astype(np.int64)
+        else:
+            seq = np.rint((rows[inside, 0] - rows[inside, 0].min()) / 1e6).astype(np.int64)
+        if len(seq) == 0:
+            per_topic[topic] = "none in window"
+            continue
+        exp = int(seq.max() - seq.min() + 1)
+        got = len(np.unique(seq))
+        expected += exp
+        received += got
+        per_topic[topic] = exp - got
+        if topic == EXTRA_TOPIC:
+            pub_lat = (rows[inside, 2] - rows[inside, 0]) / 1e6
+        in_order = bool(np.all(np.diff(seq) > 0))
+        if not in_order:
+            per_topic[topic] = f"{exp - got}, OUT OF ORDER"
+    relay_lat = []
+    total_in_window = 0
+    for name in data.files:
+        if name.startswith("times:"):
+            rows = data[name]
+            inside = (rows[:, 2] >= w0) & (rows[:, 2] < w1)
+            total_in_window += int(inside.sum())
+            relay_lat.append((rows[inside, 2] - rows[inside, 1]) / 1e6)
+    relay_lat = np.concatenate(relay_lat) if relay_lat else np.zeros(0)
+    return {
+        "window_msgs_per_s": total_in_window / window_s,
+        "expected": expected, "received": received,
+        "missing_pct": 100.0 * (expected - received) / max(expected, 1),
+        "missing_by_topic": per_topic,
+        "publish_to_client_p50_ms": percentile(pub_lat, 0.50),
+        "publish_to_client_p99_ms": percentile(pub_lat, 0.99),
+        "relay_to_client_p50_ms": percentile(relay_lat, 0.50),
+        "relay_to_client_p99_ms": percentile(relay_lat, 0.99),
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reps", type=int, default=2, help="repetitions of the pair of runs")
+    ap.add_argument("--extra-rate", type=float, default=3000.0,
+                    help="messages/s of the feeder on top of the rig's 9,000")
+    ap.add_argument("--window", type=float, default=10.0, help="measurement window [s]")
+    ap.add_argument("--feed", type=float, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--client", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--seconds", type=float, default=0.0, help=argparse.SUPPRESS)
+    ap.add_argument("--out", default="", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.feed is not None:
+        return feed(args.feed, args.seconds)
+    if args.client is not None:
+        return client(args.client, args.seconds, args.out)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env = ros_env()
+    base, live = [], []
+    with tempfile.TemporaryDirectory() as td:
+        for i in range(args.reps):
+            for runs, with_live in ((base, False), (live, True)):
+                r = one_run(env, Path(td), with_live, args.extra_rate, args.window)
+                runs.append(r)
+                print(f"run {i + 1} {'with' if with_live else 'without'} live view: "
+                      f"{json.dumps(r)}", flush=True)
+
+    def med(runs: list[dict], key: str) -> float:
+        return statistics.median(r[key] for r in runs)
+
+    ratio = med(live, "observer_p99_ms") / med(base, "observer_p99_ms")
+    extra_loss = sum(r["observer_lost"] for r in live) - sum(r["observer_lost"] for r in base)
+    print(f"live view, one client on every channel, {med(live, 'window_msgs_per_s'):,.0f} "
+          f"msgs/s relayed in the {args.window:g} s window ({args.reps} reps, medians):")
+    worst = max(r["missing_pct"] for r in live)
+    print(f"  missing {med(live, 'missing_pct'):.3f} % (worst {worst:.3f} %); "
+          f"publish -> client p50 {med(live, 'publish_to_client_p50_ms'):.2f} ms, "
+          f"p99 {med(live, 'publish_to_client_p99_ms'):.2f} ms; "
+          f"live view -> client p99 {med(live, 'relay_to_client_p99_ms'):.2f} ms")
+    print(f"  relay CPU {med(live, 'relay_cpu_pct'):.0f} % of one core (the test client "
+          f"{med(live, 'client_cpu_pct'):.0f} %); load average {os.getloadavg()[0]:.1f} "
+          f"on {os.cpu_count()} cores; "
+          f"exit after SIGINT {max(r['exit_s'] for r in live):.2f} s (worst), "
+          f"status {sorted({r['live_view_exit'] for r in live})}")
+    print(f"  observer p99 without {med(base, 'observer_p99_ms'):.2f} ms, with "
+          f"{med(live, 'observer_p99_ms'):.2f} ms (ratio {ratio:.2f}); lost without "
+          f"{sum(r['observer_lost'] for r in base)}, with {sum(r['observer_lost'] for r in live)}")
+    ok = {
+        "missing <= 0.5 %": max(r["missing_pct"] for r in live) <= 0.5,
+        "p99 <= 5 ms": med(live, "publish_to_client_p99_ms") <= 5.0,
+        "observer p99 ratio <= 1.10": ratio <= 1.10,
+        "no extra observer loss": extra_loss <= 0,
+        "exit <= 2 s": max(r["exit_s"] for r in live) <= 2.0,
+    }
+    print("targets: " + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in ok.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
