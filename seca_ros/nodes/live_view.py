@@ -17,16 +17,18 @@ unsubscribe), so an idle live view relays nothing. Channels follow the graph
 (polled every ``discovery_period_s``): a configured topic is advertised once it
 has a publisher, and unadvertised when its last publisher is gone.
 
-Threads. foxglove-sdk calls the listener (subscribe, unsubscribe, parameters)
-on its own threads. Those callbacks touch no rclpy object: they append a job to
-a ``collections.deque`` (``append``/``popleft`` are atomic, documented
-thread-safe) and, for parameters, wait on a ``concurrent.futures.Future``; a
-steady timer of the executor (every :data:`JOB_PERIOD_S`) runs the jobs, so
-every subscription, service call and graph query happens on the executor's
-thread, the only one rclpy's objects are used from. (The EventsExecutor
-supports no guard condition to wake it sooner.) The other way round, the ROS
-callbacks call ``Channel.log``, which foxglove-sdk documents for use from any
-thread (its sinks are behind its own locks).
+Threads: why this is safe. foxglove-sdk calls the listener (subscribe,
+unsubscribe, parameters) on its own threads. Those callbacks call neither rclpy
+nor foxglove-sdk: they only append a job to a ``collections.deque``
+(``append``/``popleft`` are atomic, documented thread-safe) and, for parameters,
+wait on a ``concurrent.futures.Future`` (made for a result crossing threads; the
+wait releases the GIL). A steady timer of the executor (every
+:data:`JOB_PERIOD_S`; the EventsExecutor supports no guard condition to wake it
+sooner) runs the jobs, so every ROS subscription, service call and graph query
+and every call into foxglove-sdk of ours (channels, ``log``, ``close``, status,
+time) happens on the executor's one thread: nothing of ours is shared between
+threads but the deque and the futures. Calling into the server from inside its
+own callback is what foxglove-sdk warns may deadlock; this never does.
 
 Parameters. With ``parameter_node`` (default ``observer``, relative names follow
 ``__ns``) the server has the parameters capability: Foxglove shows that node's
@@ -319,6 +321,8 @@ class LiveViewNode(common.SecaNode):
                 self._get_parameters(job[1], job[2])
             elif kind == "set":
                 self._set_parameters(job[1], job[2])
+            elif kind == "status":
+                self.server.publish_status(job[1], StatusLevel.Warning)
 
     def wait_for(self, request: tuple[str, Any]) -> list[foxglove.Parameter]:
         """Run a parameter request on the executor thread and wait for its answer
@@ -330,8 +334,8 @@ class LiveViewNode(common.SecaNode):
         try:
             return answer.result(timeout=self.cfg.parameter_timeout_s * 3 + JOB_PERIOD_S)
         except concurrent.futures.TimeoutError:
-            self.server.publish_status(f"{self._param_node}: no answer from its parameter "
-                                       f"services", StatusLevel.Warning)
+            self.jobs.append(("status", f"{self._param_node}: no answer from its parameter "
+                                        f"services"))
             return []
 
     def _call(self, name: str, request: Any, then: Any, answer: concurrent.futures.Future
@@ -340,6 +344,8 @@ class LiveViewNode(common.SecaNode):
         client = self._param_clients[name]
         if not client.service_is_ready():
             answer.set_result([])
+            self.server.publish_status(f"{self._param_node}: its parameter services are not "
+                                       f"up", StatusLevel.Warning)
             return
         future = client.call_async(request)
         timer = self.create_timer(self.cfg.parameter_timeout_s, lambda: future.cancel(),

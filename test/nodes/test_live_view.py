@@ -340,15 +340,17 @@ def test_simulated_time_is_the_server_time(ros_env, tmp_path):
         assert "time" in info["capabilities"], info
         with ros_graph() as graph:
             clock = graph.create_publisher(Clock, "/clock", QoSProfile(depth=1))
-            for k in range(100):
+            k = 0
+            deadline = time.monotonic() + 60.0       # discovery under load, bounded
+            while len(client.times) < 20 and time.monotonic() < deadline:
                 msg = Clock()
-                ns = t_sim + k * 10_000_000
-                msg.clock.sec, msg.clock.nanosec = divmod(ns, 1_000_000_000)
+                msg.clock.sec, msg.clock.nanosec = divmod(t_sim + k * 10_000_000,
+                                                          1_000_000_000)
                 clock.publish(msg)
+                k += 1
                 client.pump(lambda: False, 0.02)
-        client.pump(lambda: False, 0.5)
-        assert client.times, "no time broadcast"
-        assert all(t_sim <= t <= t_sim + 100 * 10_000_000 for t in client.times)
+        assert len(client.times) >= 20, "no time broadcast"
+        assert all(t_sim <= t < t_sim + k * 10_000_000 for t in client.times)
         assert client.times == sorted(client.times)
         assert "/clock" not in client.channels
     finally:
