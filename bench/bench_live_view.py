@@ -8,7 +8,10 @@ publish time (default 3,000: 12,000 messages/s in total, the contract's bound);
 an independent probe (``test/nodes/seca_probe.py``) on ``rise/load_torque`` for
 the observer's own latency (stamp -> estimate) and loss. Each repetition runs the
 rig twice, without and with ``live_view`` plus one WebSocket client (this script,
-``--client``, a separate process) subscribed to every channel it advertises.
+``--client``, a separate process) subscribed to every channel it advertises. The live
+view runs at ``nice 10`` as the launch files and ``seca demo --live`` start it; so does
+the client, which stands in for Foxglove (on a rig: another machine, or a desktop app
+that must not delay the estimator either).
 
 Figures, over a 10 s window of the run (``--window``, by receive time):
 - relayed / published: per stream topic, messages received by the client against
@@ -44,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from seca_ros import topics as T
+from seca_ros.commands.demo import LIVE_NICE
 from seca_ros.procs import cpu_seconds
 from seca_ros.procs import stop_process as stop
 
@@ -199,12 +203,12 @@ def one_run(env: dict[str, str], tmp: Path, live: bool, extra_rate: float,
         if live:
             lv_log = tmp / f"{tag}_live_view.log"
             procs["live_view"] = subprocess.Popen(
-                node_cmd("live_view", "-p", "port:=0"), env=env, stdout=lv_log.open("w"),
-                stderr=subprocess.STDOUT)
+                [*LIVE_NICE, *node_cmd("live_view", "-p", "port:=0")], env=env,
+                stdout=lv_log.open("w"), stderr=subprocess.STDOUT)
             port = wait_port(lv_log, procs["live_view"])
             client_out = tmp / f"{tag}_client.npz"
             procs["client"] = subprocess.Popen(
-                [sys.executable, __file__, "--client", str(port), "--seconds",
+                [*LIVE_NICE, sys.executable, __file__, "--client", str(port), "--seconds",
                  str(SCENARIO_S + 25), "--out", str(client_out)], env=env,
                 stdout=subprocess.PIPE, text=True)
         probe_out = tmp / f"{tag}_probe.json"

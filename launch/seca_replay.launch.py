@@ -54,10 +54,12 @@ def generate_launch_description() -> LaunchDescription:
             "use_sim_time": use_sim_time,
         }],
     )
-    # the Foxglove live view (live_view:=true): relays only what a client watches
+    # the Foxglove live view (live_view:=true): relays only what a client watches; a
+    # viewer, so below the rig's nodes in CPU priority: it never delays the estimates
     live_view = Node(
         package="seca_ros", executable="live_view", name="live_view", namespace=namespace,
         output="screen", condition=IfCondition(LaunchConfiguration("live_view")),
+        prefix="nice -n 10",
         parameters=[params_file, {
             "port": ParameterValue(LaunchConfiguration("live_port"), value_type=int),
             "use_sim_time": use_sim_time,

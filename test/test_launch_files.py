@@ -160,6 +160,7 @@ def test_launch_file_structure(name):
         if ast.literal_eval(kw["executable"]) != "live_view":
             assert condition is None
             continue
+        assert ast.literal_eval(kw["prefix"]) == "nice -n 10"   # below the rig's nodes
         assert call_name(condition) == "IfCondition"
         (arg,) = condition.args
         assert call_name(arg) == "LaunchConfiguration" and arg.args[0].value == "live_view"

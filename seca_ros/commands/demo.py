@@ -35,6 +35,9 @@ DISCOVERY_TIMEOUT_S = 30.0   # process start (imports, numba cache) plus DDS dis
 DRAIN_TIMEOUT_S = 15.0       # plant done -> recorder has every message
 STOP_TIMEOUT_S = 10.0        # SIGINT -> exit, before SIGTERM and SIGKILL
 LIVE_PORT = 8765             # the live view's default port (INTERFACES.md)
+# a viewer runs below the rig's nodes in CPU priority (as the launch files start it):
+# on a loaded machine it lags, buffered, instead of delaying the estimates
+LIVE_NICE = ("nice", "-n", "10")
 
 
 class DemoError(Exception):
@@ -81,10 +84,11 @@ class Processes:
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs: list = []
 
-    def start(self, name: str, module: str, ros_args: list[str]) -> None:
+    def start(self, name: str, module: str, ros_args: list[str],
+              prefix: tuple[str, ...] = ()) -> None:
         log = open(self.log_dir / f"{name}.log", "w")  # noqa: SIM115 - closed in stop_all
         self._logs.append(log)
-        cmd = [sys.executable, "-m", module, "--ros-args", *ros_args]
+        cmd = [*prefix, sys.executable, "-m", module, "--ros-args", *ros_args]
         self.procs[name] = subprocess.Popen(cmd, env=self.env, stdout=log,
                                             stderr=subprocess.STDOUT, start_new_session=True)
 
@@ -202,7 +206,7 @@ def run_processes(out: Path, scenario_name: str, n_samples: int, params_file: Pa
             task = progress.add_task("starting recorder and observer", total=n_samples)
             if live_port is not None:
                 procs.start("live_view", "seca_ros.nodes.live_view",
-                            [*common, "-p", f"port:={live_port}"])
+                            [*common, "-p", f"port:={live_port}"], prefix=LIVE_NICE)
                 progress.console.print(
                     f"live view: connect Foxglove to ws://localhost:{live_port} and open "
                     f"config/seca_foxglove_layout.json")
