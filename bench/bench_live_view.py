@@ -277,13 +277,13 @@ def relay_figures(data, window_s: float) -> dict:
             continue
         rows = data[key(topic, "times")]
         inside = (rows[:, 2] >= w0) & (rows[:, 2] < w1)
+        if not inside.any():
+            per_topic[topic] = "none in window"
+            continue
         if topic == EXTRA_TOPIC:
             seq = data[key(topic, "index")][inside].astype(np.int64)
         else:
             seq = np.rint((rows[inside, 0] - rows[inside, 0].min()) / 1e6).astype(np.int64)
-        if len(seq) == 0:
-            per_topic[topic] = "none in window"
-            continue
         exp = int(seq.max() - seq.min() + 1)
         got = len(np.unique(seq))
         expected += exp
