@@ -19,6 +19,7 @@ import contextlib
 import json
 import re
 import signal
+import socket
 import struct
 import subprocess
 import sys
@@ -358,3 +359,68 @@ def test_simulated_time_is_the_server_time(ros_env, tmp_path):
         lv.send_signal(signal.SIGINT)
         code = lv.wait(20)
     assert code == 0, lv_log.read_text()
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_demo_live_relays_the_bags_bytes(ros_env, tmp_path):
+    """``seca demo --live PORT``: a client watching ``fused/clutch`` during the demo gets
+    the very bytes the recorder wrote to the bag, in order."""
+    from seca_ros.io.bag import BagReader
+
+    port = free_port()
+    out = tmp_path / "demo"
+    demo = subprocess.Popen([sys.executable, "-m", "seca_ros.cli", "demo", "--live", str(port),
+                             "--out", str(out)], env=ros_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    watched: list[bytes] = []
+    try:
+        deadline = time.monotonic() + 90
+        while True:                       # the live view starts first; retry until it is up
+            try:
+                with FoxgloveClient.connected(port) as client:
+                    assert client.pump(lambda: "/seca/fused/clutch" in client.channels, 120)
+                    ch = client.channels["/seca/fused/clutch"]
+                    assert ch["schemaName"] == "geometry_msgs/msg/WrenchStamped"
+                    client.send(op="subscribe", subscriptions=[{"id": 3, "channelId": ch["id"]}])
+                    # until the demo stops the live view (the connection closes)
+                    with contextlib.suppress(Exception):
+                        client.pump(lambda: demo.poll() is not None, 240)
+                    watched = [p for _, p, _ in client.data.get(3, [])]
+                break
+            except OSError:
+                assert time.monotonic() < deadline and demo.poll() is None, "no live view"
+                time.sleep(0.5)
+        stdout, stderr = demo.communicate(timeout=240)
+    finally:
+        if demo.poll() is None:
+            stop_process(demo, 10.0, 5.0, 5.0)
+    assert demo.returncode == 0, stderr
+    assert f"ws://localhost:{port}" in stderr
+    bag = [data for _t, _y, data, _l, _p in BagReader(out / "bag").messages(
+        ["/seca/fused/clutch"])]
+    assert len(bag) == 2500
+    # subscribed once the plant ran: a tail of the run, byte for byte, in order
+    assert len(watched) >= 500, len(watched)
+    start = bag.index(watched[0])
+    assert watched == bag[start:start + len(watched)]
+    assert "Traceback" not in (out / "logs" / "live_view.log").read_text()
+
+
+def test_demo_live_on_a_busy_port_is_one_line(ros_env, tmp_path):
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        r = subprocess.run([sys.executable, "-m", "seca_ros.cli", "demo", "--live", str(port),
+                            "--out", str(tmp_path / "demo")], env=ros_env, capture_output=True,
+                           text=True, timeout=120)
+    assert r.returncode == 1
+    lines = r.stderr.strip().splitlines()
+    assert lines[-1].startswith("seca: error: live_view exited with status 2: live_view: "
+                                "error: port: cannot listen on 127.0.0.1:"), r.stderr
+    assert "Traceback" not in r.stderr
