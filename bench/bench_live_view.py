@@ -192,7 +192,7 @@ def wait_port(log: Path, proc: subprocess.Popen, timeout: float = 60.0) -> int:
 
 
 def one_run(env: dict[str, str], tmp: Path, live: bool, extra_rate: float,
-            window_s: float) -> dict:
+            window_s: float, nice: list[str]) -> dict:
     tag = f"{'live' if live else 'base'}_{time.monotonic_ns()}"
     procs: dict[str, subprocess.Popen] = {}
     res: dict = {"live": live}
@@ -203,12 +203,12 @@ def one_run(env: dict[str, str], tmp: Path, live: bool, extra_rate: float,
         if live:
             lv_log = tmp / f"{tag}_live_view.log"
             procs["live_view"] = subprocess.Popen(
-                [*LIVE_NICE, *node_cmd("live_view", "-p", "port:=0")], env=env,
+                [*nice, *node_cmd("live_view", "-p", "port:=0")], env=env,
                 stdout=lv_log.open("w"), stderr=subprocess.STDOUT)
             port = wait_port(lv_log, procs["live_view"])
             client_out = tmp / f"{tag}_client.npz"
             procs["client"] = subprocess.Popen(
-                [*LIVE_NICE, sys.executable, __file__, "--client", str(port), "--seconds",
+                [*nice, sys.executable, __file__, "--client", str(port), "--seconds",
                  str(SCENARIO_S + 25), "--out", str(client_out)], env=env,
                 stdout=subprocess.PIPE, text=True)
         probe_out = tmp / f"{tag}_probe.json"
@@ -321,6 +321,8 @@ def main() -> int:
     ap.add_argument("--extra-rate", type=float, default=3000.0,
                     help="messages/s of the feeder on top of the rig's 9,000")
     ap.add_argument("--window", type=float, default=10.0, help="measurement window [s]")
+    ap.add_argument("--nice", type=int, default=int(LIVE_NICE[-1]),
+                    help="niceness of the live view and the client (default: as launched)")
     ap.add_argument("--feed", type=float, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--client", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--seconds", type=float, default=0.0, help=argparse.SUPPRESS)
@@ -336,7 +338,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as td:
         for i in range(args.reps):
             for runs, with_live in ((base, False), (live, True)):
-                r = one_run(env, Path(td), with_live, args.extra_rate, args.window)
+                r = one_run(env, Path(td), with_live, args.extra_rate, args.window,
+                            ["nice", "-n", str(args.nice)] if args.nice else [])
                 runs.append(r)
                 print(f"run {i + 1} {'with' if with_live else 'without'} live view: "
                       f"{json.dumps(r)}", flush=True)

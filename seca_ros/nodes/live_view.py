@@ -68,11 +68,18 @@ from seca_ros.errors import ParamError
 from seca_ros.io import msgdefs
 from seca_ros.nodes import common
 from seca_ros.nodes.recorder import message_class
-from seca_ros.params import INTEGER, STRING, STRINGS, rule_field
+from seca_ros.params import BOOL, INTEGER, STRING, STRINGS, rule_field
 
 # Relative names of every contract topic (INTERFACES.md, seca_ros/topics.py) but /clock.
 DEFAULT_TOPICS = [common.relative(t) for t in T.CONTRACT_TYPES if t != T.CLOCK]
 JOB_PERIOD_S = 0.02  # [s] longest wait of a client's request for the executor thread
+# the parameter node's services (rcl_interfaces), as `ros2 param` calls them
+PARAMETER_SERVICES = {
+    "list": (ListParameters, "list_parameters"),
+    "describe": (DescribeParameters, "describe_parameters"),
+    "get": (GetParameters, "get_parameters"),
+    "set": (SetParametersAtomically, "set_parameters_atomically"),  # all or none
+}
 SCHEMA_ENCODING = "ros2msg"
 MESSAGE_ENCODING = "cdr"
 
@@ -90,6 +97,10 @@ class LiveViewConfig:
     parameter_node: str = rule_field(STRING, default="observer",
                                      doc="node whose run-time parameters clients may set "
                                          "(relative names follow __ns); empty: none")
+    reliable: bool = rule_field(BOOL, default=True,
+                                doc="subscribe the per-sample streams reliable (every message "
+                                    "relayed); false: best effort, a lagging viewer then "
+                                    "loses messages instead of asking for them again")
     queue_depth: int = rule_field(INTEGER, unit="messages", lo=1, hi=1_000_000, default=10000,
                                   doc="keep-last depth of each ROS subscription")
     client_backlog: int = rule_field(INTEGER, unit="messages", lo=16, hi=10_000_000,
@@ -194,13 +205,9 @@ class LiveViewNode(common.SecaNode):
                             if p.parameter_node else "")
         self._param_clients: dict[str, Any] = {}
         if self._param_node:
-            for name, srv in (("list", ListParameters), ("describe", DescribeParameters),
-                              ("get", GetParameters), ("set", SetParametersAtomically)):
-                service = {"list": "list_parameters", "describe": "describe_parameters",
-                           "get": "get_parameters",
-                           "set": "set_parameters_atomically"}[name]
-                self._param_clients[name] = self.create_client(
-                    srv, f"{self._param_node}/{service}")
+            self._param_clients = {
+                name: self.create_client(srv, f"{self._param_node}/{service}")
+                for name, (srv, service) in PARAMETER_SERVICES.items()}
         capabilities = [Capability.Parameters] if self._param_node else []
         if self._use_sim_time:
             capabilities.append(Capability.Time)
@@ -265,13 +272,14 @@ class LiveViewNode(common.SecaNode):
     def _subscribe(self, topic: str) -> None:
         infos = self.get_publishers_info_by_topic(topic)
         qos = [i.qos_profile for i in infos]
-        # as rosbag2's adapt_request_to_offers: best effort / transient local when every
-        # publisher offers it (a latched kiss point then reaches a late client), else the
-        # stricter request that matches them all
-        best_effort = bool(qos) and all(
-            q.reliability == ReliabilityPolicy.BEST_EFFORT for q in qos)
+        # transient local when every publisher offers it (as rosbag2's
+        # adapt_request_to_offers): a latched kiss point then reaches a late client,
+        # reliably. The streams reliable (the contract: every message relayed), best
+        # effort with `reliable:=false` or where every publisher offers only that.
         durable = bool(qos) and all(
             q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in qos)
+        best_effort = not durable and (not self.cfg.reliable or (bool(qos) and all(
+            q.reliability == ReliabilityPolicy.BEST_EFFORT for q in qos)))
         profile = QoSProfile(
             reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
             else ReliabilityPolicy.RELIABLE,
