@@ -17,6 +17,7 @@ from typing import Any
 
 import yaml
 
+from seca_ros import inputs
 from seca_ros.errors import ParamError
 
 __all__ = ["ParamError", "SecaParams", "GROUPS", "load_params", "params_from_dict"]
@@ -551,22 +552,9 @@ _RosYamlLoader.add_implicit_resolver(
 
 def read_yaml_file(path: str | Path) -> Any:
     """A YAML file read as ROS 2 reads a parameter file; :class:`ParamError` naming the
-    file if it cannot be read, is not text or is not YAML."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ParamError(f"cannot read parameter file {path}: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise ParamError(f"{path}: not a text file (byte {exc.start} is not UTF-8); "
-                         f"expected a ROS 2 parameter file") from None
-    if "\x00" in text:
-        raise ParamError(f"{path}: not a text file (NUL byte at offset {text.index(chr(0))}); "
-                         f"expected a ROS 2 parameter file")
-    try:
-        return yaml.load(text, Loader=_RosYamlLoader)  # noqa: S506 - a SafeLoader
-    except yaml.YAMLError as exc:
-        raise ParamError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    file if it is not a regular file, is larger than 1 MiB, is not text, is not YAML
+    or exceeds the YAML limits (:mod:`seca_ros.inputs`)."""
+    return inputs.read_yaml(path, "", inputs.PARAM_FILE_MAX, ParamError, _RosYamlLoader)
 
 
 def load_params(path: str | Path | None = None) -> SecaParams:

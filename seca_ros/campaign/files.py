@@ -5,12 +5,14 @@ and ``campaign.png`` (the trends across the campaign in time order)."""
 from __future__ import annotations
 
 import csv
+import io
 import math
 from pathlib import Path
 
 import numpy as np
 
 from seca_ros.campaign.task import CAMPAIGN_COLUMNS, ENGAGEMENT_COLUMNS, OK, BagResult
+from seca_ros.report.outdir import atomic_file, write_file_atomically
 
 
 def ordered(results: list[BagResult]) -> list[BagResult]:
@@ -33,11 +35,12 @@ def _field(v) -> str:
 
 
 def _write(path: Path, columns: tuple[str, ...], rows: list[dict]) -> None:
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(columns)
-        for row in rows:
-            w.writerow([_field(row.get(c)) for c in columns])
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    for row in rows:
+        w.writerow([_field(row.get(c)) for c in columns])
+    write_file_atomically(path, buf.getvalue(), fsync=False)   # whole or not at all
 
 
 def write_campaign_csv(path: Path, results: list[BagResult]) -> None:
@@ -117,7 +120,8 @@ def write_campaign_plot(path: Path, results: list[BagResult], title: str) -> Non
         if ax.get_legend_handles_labels()[0]:
             ax.legend(loc="best", fontsize=8)
     fig.suptitle(title)
-    fig.savefig(path, dpi=100)
+    with atomic_file(path) as fh:
+        fig.savefig(fh, format="png", dpi=100)
 
 
 def write_campaign_files(out: Path, results: list[BagResult], title: str) -> list[Path]:

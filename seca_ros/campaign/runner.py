@@ -17,8 +17,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from seca_ros.campaign.task import FAILED, BagOptions, BagResult, analyze_bag, failed_row
+from seca_ros.campaign.task import FAILED, OK, BagOptions, BagResult, analyze_bag, failed_row
 from seca_ros.errors import SecaError
+from seca_ros.report.outdir import staged_dir
 
 DASK_CONNECT_TIMEOUT_S = 20.0
 
@@ -53,8 +54,17 @@ def make_jobs(bags: list[str], out: Path, per_bag: bool) -> list[Job]:
 
 
 def run_job(job: Job, options: BagOptions) -> BagResult:
-    """What a worker runs: the task function, with the worker's host noted."""
-    result = analyze_bag(job.path, options, job.report_dir, job.title, job.label)
+    """What a worker runs: the task function, with the worker's host noted. A per-bag
+    report folder is written under a temporary name and renamed into place when the
+    bag succeeded (outdir.staged_dir): it appears whole or not at all."""
+    if job.report_dir is None:
+        result = analyze_bag(job.path, options, None, job.title, job.label)
+    else:
+        with staged_dir(job.report_dir) as staged:
+            result = analyze_bag(job.path, options, staged.path, job.title, job.label)
+            if result.status != OK:
+                staged.discard()
+        result.report_dir = job.report_dir if result.status == OK else None
     result.worker["host"] = socket.gethostname()
     return result
 

@@ -92,7 +92,7 @@ def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: fl
     # then imports matplotlib and renders the figure while this process estimates.
     figure = BackgroundFigure().start(prefetch=read)
     try:
-        outdir.prepare(out, args.overwrite)
+        out = outdir.prepare(out, args.overwrite)     # links resolved once
         code = _single_run(bag, out, args, options, t_start, figure)
     except BaseException:
         figure.abandon()          # bad input is told now, not after matplotlib's import
@@ -163,7 +163,7 @@ def _campaign(bags: list[str], args: argparse.Namespace, options: BagOptions,
     from seca_ros.report.tables import print_campaign
 
     out = Path(args.out) if args.out else Path(args.bag[0].rstrip("/") + "_campaign")
-    outdir.prepare(out, args.overwrite)
+    out = outdir.prepare(out, args.overwrite)         # links resolved once
     # workers (Dask ones on other machines) open these files: absolute paths
     options = replace(options, keep_going=True,
                       params_file=_absolute(options.params_file),

@@ -61,7 +61,8 @@ def run(args: argparse.Namespace) -> int:
     report = LogReport(log)
     out: Path = args.out if args.out is not None else log.with_name(f"{log.stem}_bag")
     try:
-        outdir.prepare_bag(out, args.overwrite)   # an existing bag: refused unless --overwrite
+        # an existing bag: refused unless --overwrite; links resolved once
+        out = outdir.prepare_bag(out, args.overwrite)
     except outdir.OutputExistsError as exc:
         raise CommandError(str(exc)) from None
     existed = out.exists()

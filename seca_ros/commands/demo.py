@@ -66,7 +66,8 @@ class Processes:
         self._logs: list = []
 
     def start(self, name: str, module: str, ros_args: list[str]) -> None:
-        log = open(self.log_dir / f"{name}.log", "w")  # noqa: SIM115 - closed in stop_all
+        # created exclusively: never through a link (outdir.prepare removed old logs)
+        log = outdir.open_new_file(self.log_dir / f"{name}.log")
         self._logs.append(log)
         cmd = [sys.executable, "-m", module, "--ros-args", *ros_args]
         self.procs[name] = subprocess.Popen(cmd, env=self.env, stdout=log,
@@ -235,7 +236,7 @@ def run(args: argparse.Namespace) -> int:
     params = load_params(params_file)                    # ParamError: one line, exit 2
     scenario = get_scenario(args.scenario, params)       # ValueError if unknown
     out = Path(args.out)
-    outdir.prepare(out, args.overwrite, writes_bag=True)
+    out = outdir.prepare(out, args.overwrite, writes_bag=True)   # links resolved once
     try:
         run_processes(out, scenario.name, scenario.n_samples, params_file.resolve())
     except DemoError as exc:

@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
         # Checked before the run; with --overwrite a stale bag/ goes even with --no-bag, so
         # a report never sits beside the bag of another run.
         get_scenario(args.scenario, load_params(args.params))   # bad input: before any work
-        outdir.prepare(out, args.overwrite, writes_bag=True)
+        out = outdir.prepare(out, args.overwrite, writes_bag=True)   # links resolved once
         from seca_ros.commands.startup import load_numba
 
         load_numba()

@@ -23,6 +23,7 @@ Every frame that does not become part of a sample is counted under one reason.
 from __future__ import annotations
 
 import math
+import os
 import struct
 from collections import deque
 from pathlib import Path
@@ -30,6 +31,7 @@ from typing import Any, NamedTuple
 
 import cantools
 
+from seca_ros import inputs
 from seca_ros.errors import CanConfigError
 
 ENCODER_MESSAGE = "MOTOR_ENCODER"
@@ -141,10 +143,12 @@ class MotorCodec:
 
     def __init__(self, dbc_path: str | Path | None = None, *, fast: bool = True) -> None:
         path = Path(dbc_path) if dbc_path is not None else default_dbc_path()
+        if not os.path.exists(path):
+            raise CanConfigError(f"DBC file not found: {path}")
+        # regular, at most 10 MiB, UTF-8 (DBC files are ASCII): refused before cantools
+        text = inputs.read_text(path, "DBC", inputs.DBC_FILE_MAX, CanConfigError)
         try:
-            self.db = cantools.database.load_file(str(path), strict=True)
-        except FileNotFoundError:
-            raise CanConfigError(f"DBC file not found: {path}") from None
+            self.db = cantools.database.load_string(text, database_format="dbc", strict=True)
         except Exception as exc:  # noqa: BLE001 - cantools raises many types on bad files
             raise CanConfigError(f"cannot load DBC {path}: {str(exc).splitlines()[0]}") from None
         try:

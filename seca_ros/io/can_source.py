@@ -34,6 +34,7 @@ from typing import Any, BinaryIO
 import can
 import can.io.blf
 
+from seca_ros import inputs
 from seca_ros.errors import CanLogError  # noqa: F401 - re-exported
 from seca_ros.io.can_codec import MotorFrameDecoder, MotorSample
 
@@ -481,8 +482,9 @@ def read_log(path: str | Path, decoder: MotorFrameDecoder,
     flushed at the end, so its counts are final once the iterator is exhausted.
     """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise CanLogError(f"no such CAN log: {path}")
+    inputs.check_file(path, "CAN log", CanLogError)    # a FIFO or a device: refused unopened
     suffix = path.suffix.lower()
     if suffix not in LOG_SUFFIXES:
         raise CanLogError(f"{path}: unknown CAN log format {path.suffix!r} "

@@ -11,7 +11,8 @@ timers; ``main()`` is ``return run_node(MyNode, args, prog="name")``.
 Runtime (:func:`run_node`, the shape of ros2/demos' ``listener_serialized.py``):
 init, construct, spin in :data:`SPIN_SLICE_S` slices, then ``destroy_node`` and
 ``try_shutdown`` in ``finally``, :func:`bounded` against a Fast DDS hang. One
-executor choice (:func:`make_executor`), one signal path (SIGINT/SIGTERM set a
+executor choice (:func:`make_executor`), one signal path (SIGINT/SIGTERM, handled
+from the first line of :func:`run_node`: during start they abandon it, then they set a
 flag that the loop sees within a slice). Bad input (a
 :class:`~seca_ros.errors.SecaError`: a parameter, a file, a bag) is one line
 ``<prog>: error: ...`` and exit status 2, at start or while running; any other
@@ -277,37 +278,65 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     Bad input (:class:`SecaError`, or rclpy refusing a parameter value) while
     building the node or while it runs is one line on stderr and exit status 2,
     never a traceback; any other exception is a bug and propagates (traceback,
-    exit status 1). SIGINT and SIGTERM only set a flag (Python handlers; rclpy's
-    own would raise ``KeyboardInterrupt`` inside whatever callback runs at that
-    moment); the loop sees it within :data:`SPIN_SLICE_S`, then the node is
-    destroyed and rclpy shut down, exit status 0. A node that finishes on its
+    exit status 1). The handlers of SIGINT and SIGTERM are installed first, before
+    any file is checked or DDS touched. While the node starts, a signal raises
+    :class:`StartInterrupted` there, so a start that waits ends at once; once it
+    runs, a signal only sets a flag (rclpy's own handler would raise
+    ``KeyboardInterrupt`` inside whatever callback runs at that moment) that the
+    loop sees within :data:`SPIN_SLICE_S`; then the node is destroyed and rclpy
+    shut down, exit status 0 either way. Input files (``--params-file``, a state
+    file) are checked with ``stat`` before they are opened (:mod:`seca_ros.inputs`),
+    so a FIFO is one line, exit status 2, never a wait. A node that finishes on its
     own sets ``self.done`` (an ``rclpy.task.Future``) and may set
     ``self.exit_code``; a node that drives its own work (``replay``) has a
     ``step()`` method, called between executor slices: it returns the seconds
     until it needs the CPU again, or None when it has finished.
     """
-    global _CLI_ARGS, _BUILDING
     from rclpy.signals import SignalHandlerOptions
-    from rclpy.task import Future
 
     prog = prog or (sys.argv[0].rsplit("/", 1)[-1] if sys.argv else "node")
     cli_args = list(sys.argv if args is None else args)
-    try:
-        check_ros_args(cli_args)
-    except ParamError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return 2
-    try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except RCLError as exc:  # e.g. an unparsable --params-file or -p
-        print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
-        return 2
-    stop = {"signal": None}
+    stop: dict[str, Any] = {"signal": None, "starting": True}
 
     def on_signal(signum: int, _frame: Any) -> None:
         stop["signal"] = signum
+        if stop["starting"]:      # nothing to finish yet: abandon whatever start is doing
+            raise StartInterrupted(signum)
 
+    # First of all, before any file is opened or DDS is touched: from here on SIGINT and
+    # SIGTERM end the node whatever it is doing (the files are checked unopened too).
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        try:
+            check_ros_args(cli_args)
+        except ParamError as exc:
+            print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
+            return 2
+        try:
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        except RCLError as exc:  # e.g. an unparsable --params-file or -p
+            print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
+            return 2
+        return _run_started(node_factory, prog, cli_args, stop)
+    except StartInterrupted:
+        return 0                  # stopped before it ran: nothing half-done to report
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+class StartInterrupted(BaseException):
+    """SIGINT or SIGTERM while a node starts: raised by the signal handler so that a
+    start that waits (on DDS, on a slow file system) ends at once. A BaseException,
+    like KeyboardInterrupt, so no ``except Exception`` on the way swallows it."""
+
+
+def _run_started(node_factory: Callable[[], Node], prog: str, cli_args: list[str],
+                 stop: dict[str, Any]) -> int:
+    """The part of :func:`run_node` after ``rclpy.init``: construct, spin, tear down."""
+    global _CLI_ARGS, _BUILDING
+    from rclpy.task import Future
+
     _CLI_ARGS = cli_args
     node: Node | None = None
     executor: Executor | None = None
@@ -323,6 +352,7 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
             _BUILDING = False
         executor = make_executor()
         executor.add_node(node)
+        stop["starting"] = False  # running: a signal only sets the flag the loop sees
         # Setup garbage is now permanent: no full collection of it at run time
         # (a 17-23 ms pause longer than a small queue lasts at 1 kHz).
         gc.freeze()
@@ -343,10 +373,11 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
         code = 2
     except ExternalShutdownException:
         code = 0
+    except StartInterrupted:
+        code = 0                  # a signal while the node was being built
     finally:
+        stop["starting"] = False  # a second signal during teardown only sets the flag
         teardown(executor, node)
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
         _CLI_ARGS = None
     # destroy_node may fail too (a recorder that cannot close its bag)
     return code or int(getattr(node, "exit_code", 0) or 0)

@@ -23,8 +23,11 @@ name, so a JointState with more joints is used, as offline.
 The fused estimator publishes ``fused/load_torque`` and ``fused/clutch`` per sample and
 the learned kiss point on ``fused/kiss_point`` (transient-local) at start and whenever
 it changes. With ``fusion.state_file`` set, the node starts from the kiss point stored
-there (a file that exists but cannot be read is a one-line error at start) and writes
-it atomically whenever it learns a new one; a write that fails is a WARN, never a stop.
+there (a path that is not a regular file, or a file that cannot be read, is a one-line
+error at start) and writes it atomically whenever it learns a new one; a write that
+fails is a WARN, never a stop. Two observers on one state file: the second finds its
+lock held (:class:`~seca_ros.estimation.kiss_state.KissStateFile`), warns once and runs
+without persistence.
 
 Publishers come from :data:`PUBLISHERS` (name -> message type, topic, QoS) and the
 observer's own diagnostics values from :meth:`ObserverNode.diagnostics_values` (a
@@ -38,7 +41,6 @@ import sys
 import time
 from collections import deque
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from geometry_msgs.msg import PointStamped, WrenchStamped
@@ -46,7 +48,7 @@ from sensor_msgs.msg import JointState
 
 from seca_ros.errors import ParamError
 from seca_ros.estimation.bank import GAIN_NAMES, EstimatorBank
-from seca_ros.estimation.kiss_state import load_kiss_state, save_kiss_state
+from seca_ros.estimation.kiss_state import KissStateFile
 from seca_ros.nodes import common
 from seca_ros.params import rule_field
 
@@ -91,8 +93,14 @@ class ObserverNode(common.SecaNode):
         super().__init__("observer", core=True, **node_kwargs)
         self.state_file = self.params.fusion.state_file
         kiss = None
-        if self.state_file and Path(self.state_file).exists():
-            kiss = load_kiss_state(self.state_file)       # KissStateError: one line, exit 2
+        self.state: KissStateFile | None = None
+        if self.state_file:
+            # not a regular file (a FIFO), unreadable, no kiss point: one line, exit 2
+            self.state = KissStateFile(self.state_file)
+            kiss = self.state.load()
+            if not self.state.persistent:
+                self.get_logger().warn(f"fusion.state_file {self.state_file}: "
+                                       f"{self.state.reason}; running without persistence")
         self.bank = EstimatorBank(self.params, kiss=kiss)
         self.mu_hat = math.nan          # the last defined μ̂
         self.state_errors = 0
@@ -173,14 +181,18 @@ class ObserverNode(common.SecaNode):
         self.pubs["fused_kiss"].publish(common.point_raw(stamp_ns, kiss))
         self.get_logger().info(f"kiss point learned: {kiss * 1e3:.4f} mm "
                                f"(engagement {self.bank.engagements})")
-        if not self.state_file:
+        if self.state is None:
             return
         try:
-            save_kiss_state(self.state_file, kiss, self.bank.engagements, stamp_ns)
+            self.state.save(kiss, self.bank.engagements, stamp_ns)
         except OSError as exc:
             self.state_errors += 1
             self.get_logger().warn(f"fusion.state_file {self.state_file}: cannot write "
                                    f"({exc.strerror or exc})")
+
+    def close(self) -> None:
+        if self.state is not None:
+            self.state.close()                    # releases the state file's lock
 
     def apply_runtime(self, changes: dict[str, Any]) -> str | None:
         """Run-time gains (already checked by their rule): the whole set validated again

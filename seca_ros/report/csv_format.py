@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from seca_ros.report.outdir import atomic_file
+
 _DIGITS = 15                       # significant digits
 _WIDTH = _DIGITS + 26              # sign, up to 20 leading zeros or 'e-308', ','
 # Correctly rounded powers of ten (a table: pow() per value would cost as much as the rest).
@@ -211,7 +213,7 @@ def write_columns(path: str | Path, header: str, cols: np.ndarray,
     threads = threads or min(4, os.cpu_count() or 1)
     starts = list(range(0, n, BLOCK_ROWS))
     written = 0
-    with open(path, "wb") as fh:
+    with atomic_file(path) as fh:       # whole or not at all (a full disk, Ctrl-C)
         written += fh.write(header.encode())
         if threads <= 1 or len(starts) <= 1:
             for r0 in starts:

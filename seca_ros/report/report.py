@@ -17,6 +17,7 @@ from seca_ros.report.metrics import (
     compute_metrics,
     contact_time,
 )
+from seca_ros.report.outdir import atomic_file, write_file_atomically
 
 PNG_DPI = 110
 # Points per line; longer runs are min/max decimated, so no spike is lost: a panel is
@@ -64,7 +65,8 @@ def write_parquet(path: Path, series: EstimateSeries) -> None:
     except ImportError:
         raise ReportFormatError(PYARROW_HINT) from None
     table = pa.table({c: pa.array(series.column(c), pa.float64()) for c in CSV_COLUMNS})
-    pq.write_table(table, path, compression="zstd")
+    with atomic_file(path) as fh:
+        pq.write_table(table, fh, compression="zstd")
 
 
 def _decimate(t: np.ndarray, y: np.ndarray, points: int = PLOT_POINTS):
@@ -235,7 +237,8 @@ def render_plot(path: Path, data: dict, empty=None) -> None:
             ax.legend(loc="best", fontsize=8)
     fig.suptitle(data["title"])
     # zlib level 1: the plot's flat colours compress almost as well, in a third of the time
-    fig.savefig(path, dpi=PNG_DPI, pil_kwargs={"compress_level": 1})
+    with atomic_file(path) as fh:
+        fig.savefig(fh, format="png", dpi=PNG_DPI, pil_kwargs={"compress_level": 1})
 
 
 def write_plot(path: Path, series: EstimateSeries, meta: ReportMeta, title: str) -> None:
@@ -268,6 +271,7 @@ def write_report(out_dir: str | Path, series: EstimateSeries, meta: ReportMeta,
             metrics = compute_metrics(series, meta)
         if here:
             render_plot(out / "estimates.png", data)
-        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        write_file_atomically(out / "metrics.json", json.dumps(metrics, indent=2) + "\n",
+                              fsync=False)
         estimates.result()
     return metrics

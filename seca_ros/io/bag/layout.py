@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from seca_ros import inputs
 from seca_ros.io.bag.errors import BagError
 from seca_ros.io.bag.metadata import (
     METADATA_FILE,
@@ -110,6 +111,7 @@ def bag_files(path: str | os.PathLike[str]) -> BagFiles:
     path = Path(path)
     if not path.exists():
         raise BagError(f"bag {path} does not exist")
+    inputs.check_bag_path(path, "bag", BagError)   # a FIFO or a device: refused unopened
     if path.is_file():
         if path.suffix != ".mcap":
             raise BagError(f"{path} is not a bag (expected a rosbag2 directory or an .mcap file)")

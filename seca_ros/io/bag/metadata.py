@@ -33,6 +33,9 @@ from typing import Any
 
 import yaml
 
+from seca_ros import inputs
+from seca_ros.report.outdir import write_file_atomically
+
 METADATA_VERSION = 9
 STORAGE_IDENTIFIER = "mcap"
 METADATA_FILE = "metadata.yaml"
@@ -149,8 +152,8 @@ def _parse_qos_text(text: str) -> list[dict[str, Any]]:
     if not text.strip():
         return []
     try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError:
+        value = inputs.load_yaml(text, "offered_qos_profiles")   # a bag's text: limits
+    except inputs.InputError:
         return []
     return _parse_qos_list(value)
 
@@ -261,23 +264,24 @@ def dump(info: dict[str, Any]) -> str:
 
 
 def write_metadata_yaml(directory: Path, info: dict[str, Any]) -> None:
-    """Atomically replace ``metadata.yaml`` (a crash never leaves half a file)."""
-    tmp = directory / (METADATA_FILE + ".tmp")
-    tmp.write_text(dump({"rosbag2_bagfile_information": info}), "utf-8")
-    tmp.replace(directory / METADATA_FILE)
+    """Atomically replace ``metadata.yaml``: a crash or a full disk never leaves half a
+    file, nor a temporary one (:func:`seca_ros.report.outdir.write_file_atomically`;
+    an :class:`OSError` if it cannot be written)."""
+    write_file_atomically(directory / METADATA_FILE,
+                          dump({"rosbag2_bagfile_information": info}), fsync=False)
 
 
 def read_metadata_yaml(directory: Path) -> tuple[dict[str, Any] | None, str | None]:
     """``(rosbag2_bagfile_information, problem)``: the mapping when it is one, else
     ``None`` and a one-line reason (missing file: ``(None, None)``)."""
     path = directory / METADATA_FILE
-    if not path.exists():
+    if not os.path.lexists(path):
         return None, None
     try:
-        doc = yaml.safe_load(path.read_bytes())
-    except (yaml.YAMLError, OSError, ValueError) as exc:
-        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        return None, f"{path}: unreadable ({reason}); using the .mcap files"
+        doc = inputs.read_yaml(path, "", inputs.METADATA_FILE_MAX)
+    except inputs.InputError as exc:
+        reason = str(exc).removeprefix(f"{inputs.shown(path)}: ")
+        return None, f"{inputs.shown(path)}: unreadable ({reason}); using the .mcap files"
     info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
     if not isinstance(info, dict):
         return None, f"{path}: not rosbag2 metadata (no rosbag2_bagfile_information mapping); using the .mcap files"  # noqa: E501

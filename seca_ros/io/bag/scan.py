@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from seca_ros import inputs
 from seca_ros.io.bag.errors import BagError
 from seca_ros.io.msgdefs import MessageDefinitionError, normalize_type
 
@@ -197,10 +198,7 @@ class McapFile:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        try:
-            self.data = path.read_bytes()
-        except OSError as exc:
-            raise BagError(f"cannot read {path}: {exc.strerror or exc}") from exc
+        self.data = inputs.read_bytes(path, "", None, BagError)   # regular files only
         if not self.data.startswith(MCAP_MAGIC):
             what = "empty" if not self.data else "not an MCAP file"
             raise BagError(f"{path.name}: {what}; skipped")
