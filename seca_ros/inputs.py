@@ -45,9 +45,11 @@ YAML_MAX_NUMBER_CHARS = 100
 MAX_LINE_BYTES = 300              # one error line, prefix ("seca: error: ") included
 _SHOWN_PATH_CHARS = 120
 
-# A plain scalar that starts like a number (YAML 1.1 int/float, ROS's 1e3): the length
-# limit applies to these only, a long string stays a string.
-_NUMBERISH = re.compile(r"^[-+]?(?:\.?[0-9]|0[xob])")
+# A plain scalar made like a number (YAML 1.1 decimal, hex, octal, binary, sexagesimal
+# ints and floats, ROS's 1e3): the length limit applies to these only (Python refuses
+# to convert ints of more than 4,300 digits), a long text stays a text.
+_NUMBERISH = re.compile(r"^[-+]?(?:0x[0-9a-fA-F_]+|0b[01_]+|0o[0-7_]+"
+                        r"|[0-9_.:]*[0-9][0-9_.:]*(?:[eE][-+]?[0-9]+)?)$")
 
 
 class InputError(SecaError):
@@ -165,8 +167,7 @@ def _size(n: int) -> str:
     return f"{n >> 20} MiB" if n >= 1 << 20 and n % (1 << 20) == 0 else f"{n:,} bytes"
 
 
-def check_yaml_limits(text: str, where: str, error: type[Exception] = InputError,
-                      loader: type = yaml.SafeLoader) -> None:
+def check_yaml_limits(text: str, where: str, error: type[Exception] = InputError) -> None:
     """``error`` (one line, ``where`` first) if ``text`` nests deeper than
     :data:`YAML_MAX_DEPTH`, unfolds more than :data:`YAML_MAX_ALIASES` aliases or holds
     a plain number longer than :data:`YAML_MAX_NUMBER_CHARS` characters; a YAML syntax
@@ -174,57 +175,78 @@ def check_yaml_limits(text: str, where: str, error: type[Exception] = InputError
 
     An anchor's weight is the aliases its node unfolds to; an alias adds 1 plus the
     weight of its anchor, so the count is that of the document as constructed and
-    walked, computed in one pass over the events without unfolding anything."""
+    walked, computed in one pass over the events without unfolding anything.
+
+    The events come from libyaml where PyYAML has it (``yaml.CSafeLoader``: 50,000
+    nested brackets are refused in 7 ms, against 1.4 s for the pure-Python scanner,
+    whose simple-key bookkeeping is quadratic there); what libyaml cannot parse is
+    walked again with the pure-Python parser, which the loader uses."""
+    if yaml.__with_libyaml__:
+        try:
+            _walk_events(text, where, error, yaml.CSafeLoader)
+            return
+        except yaml.YAMLError as exc:
+            # libyaml's scanner stops at 1,000 flow levels before the events get here
+            if "maximum nesting depth" in str(exc):
+                raise error(f"{where}: YAML nested deeper than {YAML_MAX_DEPTH} levels "
+                            f"(more than 1000)") from None
+            # anything else: PyYAML's own parser decides, below
+    try:
+        _walk_events(text, where, error, yaml.SafeLoader)
+    except yaml.YAMLError:
+        return                      # the loader reports it, with its own message
+
+
+def _walk_events(text: str, where: str, error: type[Exception], loader: type) -> None:
+    """:func:`check_yaml_limits` over the events of ``loader``'s parser (a
+    ``yaml.YAMLError`` propagates)."""
     weight: dict[str, int] = {}        # anchor -> aliases inside its node
     height: dict[str, int] = {}        # anchor -> depth of its node
     # open collections: [anchor, aliases so far, deepest level below]
     stack: list[list[Any]] = []
     total = 0
-    try:
-        for event in yaml.parse(text, Loader=loader):
-            if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
-                stack.append([event.anchor, 0, 0])
-                if len(stack) > YAML_MAX_DEPTH:
-                    raise error(f"{where}: YAML nested deeper than {YAML_MAX_DEPTH} levels "
-                                f"(line {event.start_mark.line + 1})")
-            elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
-                anchor, n, below = stack.pop()
-                if anchor is not None:
-                    weight[anchor], height[anchor] = n, below + 1
-                if stack:
-                    stack[-1][1] += n
-                    stack[-1][2] = max(stack[-1][2], below + 1)
-            elif isinstance(event, yaml.AliasEvent):
-                n = 1 + weight.get(event.anchor, 0)
-                total += n
-                if total > YAML_MAX_ALIASES:
-                    raise error(f"{where}: YAML unfolds more than {YAML_MAX_ALIASES} alias "
-                                f"expansions (line {event.start_mark.line + 1})")
-                if len(stack) + height.get(event.anchor, 0) > YAML_MAX_DEPTH:
-                    raise error(f"{where}: YAML nested deeper than {YAML_MAX_DEPTH} levels "
-                                f"through alias *{event.anchor} "
-                                f"(line {event.start_mark.line + 1})")
-                if stack:
-                    stack[-1][1] += n
-                    stack[-1][2] = max(stack[-1][2], height.get(event.anchor, 0))
-            elif isinstance(event, yaml.ScalarEvent):
-                if event.anchor is not None:
-                    weight[event.anchor], height[event.anchor] = 0, 0
-                value = event.value
-                if (event.style is None and len(value) > YAML_MAX_NUMBER_CHARS
-                        and _NUMBERISH.match(value)):
-                    raise error(f"{where}: a number of {len(value):,} characters at line "
-                                f"{event.start_mark.line + 1} (at most "
-                                f"{YAML_MAX_NUMBER_CHARS})")
-    except yaml.YAMLError:
-        return                      # the loader reports it, with its own message
+    for event in yaml.parse(text, Loader=loader):
+        if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+            stack.append([event.anchor, 0, 0])
+            if len(stack) > YAML_MAX_DEPTH:
+                raise error(f"{where}: YAML nested deeper than {YAML_MAX_DEPTH} levels "
+                            f"(line {event.start_mark.line + 1})")
+        elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+            anchor, n, below = stack.pop()
+            if anchor is not None:
+                weight[anchor], height[anchor] = n, below + 1
+            if stack:
+                stack[-1][1] += n
+                stack[-1][2] = max(stack[-1][2], below + 1)
+        elif isinstance(event, yaml.AliasEvent):
+            n = 1 + weight.get(event.anchor, 0)
+            total += n
+            if total > YAML_MAX_ALIASES:
+                raise error(f"{where}: YAML unfolds more than {YAML_MAX_ALIASES} alias "
+                            f"expansions (line {event.start_mark.line + 1})")
+            if len(stack) + height.get(event.anchor, 0) > YAML_MAX_DEPTH:
+                raise error(f"{where}: YAML nested deeper than {YAML_MAX_DEPTH} levels "
+                            f"through alias *{event.anchor} "
+                            f"(line {event.start_mark.line + 1})")
+            if stack:
+                stack[-1][1] += n
+                stack[-1][2] = max(stack[-1][2], height.get(event.anchor, 0))
+        elif isinstance(event, yaml.ScalarEvent):
+            if event.anchor is not None:
+                weight[event.anchor], height[event.anchor] = 0, 0
+            value = event.value
+            if (not event.style and len(value) > YAML_MAX_NUMBER_CHARS   # plain: None or ""
+                    and _NUMBERISH.match(value)):
+                raise error(f"{where}: a number of {len(value):,} characters at line "
+                            f"{event.start_mark.line + 1} (at most "
+                            f"{YAML_MAX_NUMBER_CHARS})")
 
 
 def load_yaml(text: str, where: str, error: type[Exception] = InputError,
               loader: type = yaml.SafeLoader, invalid: str = "not valid YAML") -> Any:
     """``text`` loaded with ``loader`` (a SafeLoader) after :func:`check_yaml_limits`;
     a syntax error is ``error``: ``<where>: <invalid> (<problem> at line N)``."""
-    check_yaml_limits(text, where, error, loader)
+    check_yaml_limits(text, where, error)
     try:
         return yaml.load(text, Loader=loader)  # noqa: S506 - a SafeLoader (the caller's)
     except yaml.YAMLError as exc:

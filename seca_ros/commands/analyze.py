@@ -21,6 +21,7 @@ from pathlib import Path
 from seca_ros import topics as T
 from seca_ros.campaign.task import OK, BagOptions, BagResult, find_bags, load_kiss_state
 from seca_ros.errors import CommandError
+from seca_ros.inputs import check_bag_path
 from seca_ros.report import outdir
 from seca_ros.report.report import FORMATS, check_format
 from seca_ros.scenario.scenarios import SCENARIO_NAMES
@@ -81,6 +82,7 @@ def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: fl
 
     if not Path(bag).exists():    # a mistyped path: told before numba starts (as read_run says)
         raise BagError(f"no such bag: {bag}")
+    check_bag_path(bag, "bag", BagError)      # a FIFO or a device: told now, unopened
     out = Path(args.out) if args.out else Path(bag.rstrip("/") + "_analysis")
 
     def read():      # in the child, while this process imports numba

@@ -14,6 +14,7 @@ from pathlib import Path
 from seca_ros import topics as T
 from seca_ros.cli import CommandError
 from seca_ros.errors import SecaError, one_line
+from seca_ros.inputs import check_file
 from seca_ros.io import can_diag
 from seca_ros.io.can_codec import MotorCodec, MotorFrameDecoder
 from seca_ros.io.can_source import LOG_SUFFIXES, CanLogError, LogReport, read_log
@@ -50,8 +51,9 @@ def run(args: argparse.Namespace) -> int:
     from seca_ros.params import load_params
 
     log: Path = args.log
-    if not log.is_file():
+    if not log.exists():
         raise CommandError(f"no such CAN log: {log}")
+    check_file(log, "CAN log", CommandError)   # a FIFO or a device: refused unopened
     if log.suffix.lower() not in LOG_SUFFIXES:
         raise CommandError(f"{log}: unknown CAN log format {log.suffix!r} "
                            f"(expected one of {', '.join(LOG_SUFFIXES)})")
