@@ -6,6 +6,7 @@ campaign), demo, can-decode."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -217,3 +218,211 @@ def test_an_out_that_cannot_be_created_is_one_line(tmp_path, under):
         assert "Traceback" not in r.stderr
     r = seca("simulate", "--no-bag", "--out", str(parent / "out"))
     assert "cannot create it" in r.stderr
+
+
+# --- symbolic links (issue 16): never removed or written through, refused up front ------
+
+SECA = str(Path(sys.executable).with_name("seca"))
+
+
+def run_seca(*args: str, timeout: float = 240, **kw) -> tuple[subprocess.CompletedProcess, float]:
+    """The console script as a user runs it; (result, seconds)."""
+    import time
+
+    t0 = time.perf_counter()
+    r = subprocess.run([SECA, *args], capture_output=True, text=True, timeout=timeout, **kw)
+    return r, time.perf_counter() - t0
+
+
+def tree_hash(d: Path) -> dict[str, str]:
+    """Every entry under ``d`` without following links: files by content hash, links by
+    their target, folders by name; compared before and after, byte for byte."""
+    import hashlib
+
+    out = {}
+    for root, dirs, files in os.walk(d, followlinks=False):
+        for name in (*dirs, *files):
+            p = Path(root, name)
+            rel = str(p.relative_to(d))
+            if p.is_symlink():
+                out[rel] = "-> " + os.readlink(p)
+            elif p.is_dir():
+                out[rel] = "dir"
+            else:
+                out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return out
+
+
+def _user_data(tmp_path: Path) -> Path:
+    """A user's own folder: bags, notes, a report of theirs."""
+    user = tmp_path / "user"
+    (user / "bags").mkdir(parents=True)
+    (user / "bags" / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    (user / "bags" / "drive_0.mcap").write_bytes(b"\x89MCAP0\r\n" + os.urandom(4096))
+    (user / "notes.txt").write_text(NOTE)
+    for f in outdir.REPORT_FILES + outdir.CAMPAIGN_FILES:
+        (user / f).write_bytes(os.urandom(64))
+    (user / "observer.log").write_text("the user's log\n")
+    return user
+
+
+# (link name in --out, target in the user's folder); every seca output name
+LINKS = [
+    ("estimates.csv", "estimates.csv"), ("estimates.parquet", "estimates.parquet"),
+    ("estimates.png", "estimates.png"), ("metrics.json", "metrics.json"),
+    ("campaign.csv", "campaign.csv"), ("engagements.csv", "engagements.csv"),
+    ("campaign.png", "campaign.png"),
+    ("bag", "bags"), ("bag/bag_0.mcap", "bags/drive_0.mcap"),
+    ("bag/metadata.yaml", "bags/metadata.yaml"),
+    ("logs", "."), ("logs/observer.log", "observer.log"),
+    ("bags", "."), ("bags/0_a", "."), ("bags/0_a/metrics.json", "metrics.json"),
+    ("metrics.json", "missing.json"),                   # a dangling link: not created
+]
+
+
+def _plant(out: Path, user: Path, link: str, target: str) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text("{}") if link != "metrics.json" else None
+    p = out / link
+    p.parent.mkdir(parents=True, exist_ok=True)
+    os.symlink(user / target, p)
+
+
+def _link_refused(r: subprocess.CompletedProcess, took: float) -> None:
+    assert r.returncode == 2, r.stderr + r.stdout
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("seca: error: --out"), r.stderr
+    assert "symbolic link" in lines[0] and len(lines[0].encode()) <= 300
+    assert "Traceback" not in r.stderr and took < 30
+
+
+@pytest.mark.parametrize("link, target", LINKS, ids=[f"{a}->{b}" for a, b in LINKS])
+def test_a_link_at_any_seca_name_is_refused_and_nothing_touched(tmp_path, link, target):
+    user = _user_data(tmp_path)
+    out = tmp_path / "out"
+    _plant(out, user, link, target)
+    before_user, before_out = tree_hash(user), tree_hash(out)
+    for overwrite in ((), ("--overwrite",)):
+        r, took = run_seca("simulate", "--out", str(out), *overwrite)
+        _link_refused(r, took)
+        assert link.split("/")[0] in r.stderr
+        assert tree_hash(user) == before_user and tree_hash(out) == before_out
+    if not link.startswith("bag/") and link != "bag":   # analyze writes or removes these
+        bags = [tmp_path / "x.mcap", tmp_path / "y.mcap"]
+        for b in bags:
+            b.write_bytes(b"not read: refused before")
+        r, took = run_seca("analyze", str(bags[0]), "--out", str(out), "--overwrite")
+        _link_refused(r, took)
+        r, took = run_seca("analyze", *map(str, bags), "--out", str(out), "--per-bag",
+                           "--workers", "1")                             # a campaign
+        _link_refused(r, took)
+    if link.startswith("logs") or link == "bag":
+        r, took = run_seca("demo", "--out", str(out), "--overwrite", timeout=60)
+        _link_refused(r, took)
+    assert tree_hash(user) == before_user and tree_hash(out) == before_out
+    assert not (user / "missing.json").exists()
+
+
+def test_analyze_leaves_a_linked_bag_folder_alone(sim_dir, tmp_path):
+    """analyze neither writes nor removes bag/: a link there is the user's business."""
+    user = tmp_path / "user"
+    user.mkdir()
+    for f in (sim_dir / "bag").iterdir():
+        (user / f.name).write_bytes(f.read_bytes())
+    out = tmp_path / "out"
+    out.mkdir()
+    os.symlink(user, out / "bag")
+    before = tree_hash(user)
+    r, _took = run_seca("analyze", str(out / "bag"), "--out", str(out), "--overwrite")
+    assert r.returncode == 0, r.stderr
+    assert tree_hash(user) == before and (out / "metrics.json").is_file()
+
+
+def test_out_itself_may_be_a_link(tmp_path):
+    real = tmp_path / "disk" / "runs"
+    real.mkdir(parents=True)
+    (real / "notes.txt").write_text(NOTE)
+    os.symlink(tmp_path / "disk", tmp_path / "link")
+    r, _took = run_seca("simulate", "--out", str(tmp_path / "link" / "runs"), "--no-bag")
+    assert r.returncode == 0, r.stderr
+    assert (real / "metrics.json").is_file() and (real / "notes.txt").read_text() == NOTE
+    assert not list(real.glob(".*" + outdir.TMP_SUFFIX))
+
+
+def test_can_decode_refuses_a_link_among_the_bag_files(tmp_path):
+    log = tmp_path / "drive.log"
+    _candump(log, 20)
+    user = _user_data(tmp_path)
+    out = tmp_path / "bag"
+    out.mkdir()
+    os.symlink(user / "bags" / "drive_0.mcap", out / "bag_0.mcap")
+    before = tree_hash(user)
+    r, took = run_seca("can-decode", str(log), "--out", str(out), "--overwrite")
+    _link_refused(r, took)
+    assert tree_hash(user) == before and os.path.islink(out / "bag_0.mcap")
+
+
+def _full_disk(limit_bytes: int):
+    """A child whose files cannot grow past ``limit_bytes`` (EFBIG, as a full disk's
+    ENOSPC: the write fails, the process goes on)."""
+    import resource
+    import signal
+
+    def pre() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    return pre
+
+
+@pytest.mark.parametrize("args", [("--no-bag",), ()], ids=["report", "report+bag"])
+def test_a_full_disk_leaves_no_partial_or_temporary_file(tmp_path, args):
+    out = tmp_path / "out"
+    r, _took = run_seca("simulate", "--out", str(out), *args, preexec_fn=_full_disk(60_000))
+    assert r.returncode == 2, r.stderr[-3000:]
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr[-3000:]
+    assert len(lines[0].encode()) <= 300
+    names = sorted(str(p.relative_to(out)) for p in out.rglob("*"))
+    assert not [n for n in names if n.endswith((outdir.TMP_SUFFIX, ".tmp"))], names
+    # what exists is whole: a CSV of 2,500 rows does not fit, so it is not there at all
+    assert "estimates.csv" not in names
+    for p in out.rglob("*"):
+        if p.is_file() and p.suffix != ".mcap":     # an .mcap is kept readable as written
+            assert p.stat().st_size > 0, p
+
+
+def test_staged_dir_appears_whole_or_not_at_all(tmp_path):
+    final = tmp_path / "bags" / "0_a"
+    with outdir.staged_dir(final) as staged:
+        (staged.path / "metrics.json").write_text("{}")
+        assert not final.exists()
+    assert (final / "metrics.json").read_text() == "{}"
+    with pytest.raises(RuntimeError), outdir.staged_dir(tmp_path / "bags" / "1_b") as staged:
+        (staged.path / "metrics.json").write_text("{}")
+        raise RuntimeError("the bag failed")
+    with outdir.staged_dir(tmp_path / "bags" / "2_c") as staged:
+        staged.discard()
+    assert sorted(p.name for p in (tmp_path / "bags").iterdir()) == ["0_a"]
+    os.symlink(tmp_path, tmp_path / "bags" / "3_d")
+    with pytest.raises(outdir.OutputLinkError), outdir.staged_dir(tmp_path / "bags" / "3_d"):
+        pass
+
+
+def test_write_file_atomically_rules(tmp_path):
+    target = tmp_path / "fit.yaml"
+    outdir.write_file_atomically(target, "a: 1\n", overwrite=False)
+    assert target.read_text() == "a: 1\n" and oct(target.stat().st_mode & 0o777) != "0o600"
+    with pytest.raises(outdir.OutputExistsError):
+        outdir.write_file_atomically(target, "a: 2\n", overwrite=False)
+    outdir.write_file_atomically(target, "a: 3\n", overwrite=True)
+    assert target.read_text() == "a: 3\n"
+    user = tmp_path / "user.yaml"
+    user.write_text(NOTE)
+    os.symlink(user, tmp_path / "link.yaml")
+    with pytest.raises(outdir.OutputLinkError):
+        outdir.write_file_atomically(tmp_path / "link.yaml", "x")
+    with pytest.raises(outdir.OutputLinkError):
+        outdir.check_output_file(tmp_path / "link.yaml", overwrite=True)
+    assert user.read_text() == NOTE
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fit.yaml", "link.yaml", "user.yaml"]
