@@ -377,6 +377,8 @@ def _full_disk(limit_bytes: int):
 
 @pytest.mark.parametrize("args", [("--no-bag",), ()], ids=["report", "report+bag"])
 def test_a_full_disk_leaves_no_partial_or_temporary_file(tmp_path, args):
+    # numba's cache filled first (a cold cache is numba's own write, not seca's output)
+    assert run_seca("simulate", "--out", str(tmp_path / "warm"), *args)[0].returncode == 0
     out = tmp_path / "out"
     r, _took = run_seca("simulate", "--out", str(out), *args, preexec_fn=_full_disk(60_000))
     assert r.returncode == 2, r.stderr[-3000:]
@@ -426,3 +428,21 @@ def test_write_file_atomically_rules(tmp_path):
         outdir.check_output_file(tmp_path / "link.yaml", overwrite=True)
     assert user.read_text() == NOTE
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fit.yaml", "link.yaml", "user.yaml"]
+
+
+def test_a_full_disk_leaves_no_metadata_tmp_in_a_bag(tmp_path):
+    """The issue's case: the bag's metadata.yaml on a full disk left a 0-byte
+    metadata.yaml.tmp. Now: an OSError (one line), the old metadata.yaml intact, no
+    temporary name left."""
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("old: 1\n")
+    code = ("import sys\nfrom pathlib import Path\n"
+            "from seca_ros.io.bag.metadata import write_metadata_yaml\n"
+            "try:\n    write_metadata_yaml(Path(sys.argv[1]), {'k': 'x' * 10000})\n"
+            "except OSError as exc:\n    print(exc)\n    sys.exit(2)\n")
+    r = subprocess.run([sys.executable, "-c", code, str(bag)], capture_output=True, text=True,
+                       timeout=60, preexec_fn=_full_disk(1000))
+    assert r.returncode == 2 and "cannot write" in r.stdout and "File too large" in r.stdout
+    assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml"]
+    assert (bag / "metadata.yaml").read_text() == "old: 1\n"
