@@ -245,3 +245,45 @@ def test_hostile_files_through_seca(tmp_path):
     r, took = _run("analyze", str(fifo_mcap), "--out", str(tmp_path / "c"))
     assert "a FIFO" in _one_line(r, took, bound)
     assert not (tmp_path / "o").exists() and not (tmp_path / "b").exists()
+
+
+# --- the state file (fusion.state_file, --kiss-state) ------------------------------------
+
+def test_state_file_write_ignores_planted_links_and_is_locked(tmp_path):
+    from seca_ros.estimation.kiss_state import KissStateFile, save_kiss_state
+
+    state = tmp_path / "kiss.yaml"
+    victim = tmp_path / "victim.txt"
+    victim.write_text("the user's file\n")
+    # the fixed temporary names of before, and a folder's worth of guesses
+    for name in (".kiss.yaml.tmp", "kiss.yaml.tmp", *(f".kiss.yaml.{i}.tmp" for i in range(50))):
+        os.symlink(victim, tmp_path / name)
+    save_kiss_state(state, 1.5e-3, 2, 123)
+    assert victim.read_text() == "the user's file\n"
+    assert load_kiss_state(state) == 1.5e-3
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".seca-tmp")]
+
+    first = KissStateFile(state)
+    second = KissStateFile(state)                # another observer on the same file
+    assert first.persistent and not second.persistent
+    assert "holds its lock" in second.reason
+    assert second.save(1.9e-3, 3, 456) is False and load_kiss_state(state) == 1.5e-3
+    assert first.save(1.7e-3, 3, 456) is True and load_kiss_state(state) == 1.7e-3
+    assert second.load() == 1.7e-3               # the second still starts from it
+    first.close()
+    third = KissStateFile(state)                 # the lock is free again
+    assert third.persistent
+    third.close()
+    second.close()
+
+
+def test_a_non_regular_state_path_is_refused(tmp_path):
+    from seca_ros.estimation.kiss_state import KissStateFile
+
+    fifo = tmp_path / "kiss.yaml"
+    os.mkfifo(fifo)
+    for path, kind in ((fifo, "a FIFO"), (tmp_path, "a directory")):
+        with pytest.raises(KissStateError) as exc:
+            KissStateFile(path)
+        assert str(exc.value) == f"fusion.state_file {path}: {kind}, not a regular file"
+    assert KissStateFile(tmp_path / "new.yaml").load() is None    # not there yet: fine
