@@ -56,7 +56,23 @@ class CommandError(SecaError):
     """Any other bad command-line input."""
 
 
-def one_line(exc: BaseException) -> str:
-    """The first line of an exception's message, or its type name if it has none."""
-    text = str(exc).strip()
-    return text.splitlines()[0] if text else type(exc).__name__
+# An error line is at most 300 bytes with its "<prog>: error: " prefix (INTERFACES.md
+# "Inputs"); the longest prefix (can_bridge) is 19 bytes.
+MESSAGE_MAX_BYTES = 280
+
+
+def one_line(exc: BaseException, max_bytes: int = MESSAGE_MAX_BYTES) -> str:
+    """The first line of an exception's message (or its type name if it has none), cut
+    to ``max_bytes`` bytes of UTF-8."""
+    return clip_line(str(exc), max_bytes) or type(exc).__name__
+
+
+def clip_line(text: str, max_bytes: int = MESSAGE_MAX_BYTES) -> str:
+    """The first line of ``text``, cut to ``max_bytes`` bytes of UTF-8 (``...`` marks
+    a cut)."""
+    stripped = text.strip()
+    first = stripped.splitlines()[0] if stripped else ""
+    raw = first.encode("utf-8")
+    if len(raw) <= max_bytes:
+        return first
+    return raw[:max_bytes - 3].decode("utf-8", "ignore") + "..."

@@ -33,7 +33,7 @@ from typing import Any
 
 import yaml
 
-from seca_ros.errors import SecaError
+from seca_ros.errors import SecaError, clip_line
 
 PARAM_FILE_MAX = 1 << 20          # parameter and kiss-point state files [bytes]
 STATE_FILE_MAX = PARAM_FILE_MAX
@@ -64,16 +64,6 @@ def shown(path: str | os.PathLike[str]) -> str:
         return text
     keep = _SHOWN_PATH_CHARS - 3
     return f"{text[:keep // 3]}...{text[-(keep - keep // 3):]}"
-
-
-def clip_line(text: str, max_bytes: int = MAX_LINE_BYTES) -> str:
-    """The first line of ``text``, cut to ``max_bytes`` bytes of UTF-8 (``...`` marks
-    a cut)."""
-    first = text.strip().splitlines()[0] if text.strip() else ""
-    raw = first.encode("utf-8")
-    if len(raw) <= max_bytes:
-        return first
-    return raw[:max_bytes - 3].decode("utf-8", "ignore") + "..."
 
 
 def _kind(mode: int) -> str:
