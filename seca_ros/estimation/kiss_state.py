@@ -97,6 +97,9 @@ class KissStateFile:
     def __init__(self, path: str | Path, what: str = "fusion.state_file") -> None:
         self.path = Path(path)
         self.what = what
+        if os.path.islink(self.path):   # replaced on every write: never through a link
+            raise KissStateError(f"{inputs.named(what, self.path)}: a symbolic link; give "
+                                 f"the real path (the file is replaced on every write)")
         check_state_path(self.path, what)
         self._lock_fd: int | None = None
         self.persistent, self.reason = self._lock()

@@ -73,7 +73,8 @@ def test_failed_child_leaves_the_figure_to_the_parent(tmp_path):
     fig = BackgroundFigure().start()
     assert fig.render(missing, data)
     # the child cannot write there either; the parent's own render raises the real error
-    with pytest.raises(FileNotFoundError):
+    # (one line naming the file: an OSError and a SecaError, outdir.OutputWriteError)
+    with pytest.raises(OSError, match="e.png: No such file or directory"):
         fig.wait()
     assert fig.pid is None
 

@@ -287,3 +287,6 @@ def test_a_non_regular_state_path_is_refused(tmp_path):
             KissStateFile(path)
         assert str(exc.value) == f"fusion.state_file {path}: {kind}, not a regular file"
     assert KissStateFile(tmp_path / "new.yaml").load() is None    # not there yet: fine
+    os.symlink(tmp_path / "elsewhere.yaml", tmp_path / "link.yaml")
+    with pytest.raises(KissStateError, match="a symbolic link"):
+        KissStateFile(tmp_path / "link.yaml")
