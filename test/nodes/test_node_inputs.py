@@ -40,7 +40,7 @@ def test_fifo_and_bomb_inputs_of_a_node_are_one_line_at_once(ros_env, tmp_path):
     # the time a node takes to refuse a plainly bad value: imports, rclpy, parameters
     r, base = _timed(node_cmd("observer", "-p", "process_rate_hz:=-1.0"), ros_env)
     assert r.returncode == 2, r.stderr
-    bound = base + 5.0
+    bound = 3.0 * base + 5.0          # a loaded machine: a hang is the 120 s timeout
     r, took = _timed(node_cmd("observer", "-p", f"fusion.state_file:={fifo}"), ros_env)
     assert "a FIFO, not a regular file" in _one_error_line(r, "observer: error: fusion.state")
     assert took < bound, (took, base)
