@@ -279,8 +279,8 @@ def _unlink_files(d: Path, names: tuple[str, ...]) -> None:
     except FileNotFoundError:
         return
     except OSError as exc:
-        raise OutputLinkError(f"{d}: cannot open it as a folder ({exc.strerror or exc}); "
-                              f"not touching it") from None
+        raise OutputDirError(f"{d}: cannot open it as a folder ({exc.strerror or exc}); "
+                             f"not touching it") from None
     try:
         for name in names:
             try:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 from mcap.writer import Writer
 
@@ -24,6 +25,7 @@ from seca_ros.io.bag.metadata import FileStats, TopicInfo
 from seca_ros.io.bag.reader import foreign_warnings
 from seca_ros.io.bag.scan import McapFile, chunk_messages
 from seca_ros.io.bag.writer import COMPRESSION, LIBRARY, PROFILE
+from seca_ros.report.outdir import atomic_file
 
 
 @dataclass
@@ -56,54 +58,53 @@ def _scan(f: McapFile) -> tuple[FileStats, dict[int, int]]:
     return stats, counts
 
 
-def _rewrite_file(src: McapFile, dst: Path) -> None:
+def _rewrite_file(src: McapFile, out: BinaryIO) -> None:
     """Copy every readable message of ``src`` (every channel) into a complete MCAP
-    at ``dst``, with the ``rosbag2`` metadata record of that file."""
+    written to ``out``, with the ``rosbag2`` metadata record of that file."""
     chunks = list(src.chunks())
     compression = next((c.compression for c in chunks if c.compression), "")
     topics: dict[str, TopicInfo] = {}
     stats = FileStats(src.path.name)
-    with open(dst, "wb") as out:
-        w = Writer(out, compression=COMPRESSION[compression])
-        w.start(src.profile or PROFILE, src.library or LIBRARY)
-        schema_ids: dict[int, int] = {}
-        chan_ids: dict[int, int] = {}
+    w = Writer(out, compression=COMPRESSION[compression])
+    w.start(src.profile or PROFILE, src.library or LIBRARY)
+    schema_ids: dict[int, int] = {}
+    chan_ids: dict[int, int] = {}
 
-        def channel(cid: int) -> int | None:
-            if cid in chan_ids:
-                return chan_ids[cid]
-            ch = src.channels.get(cid)
-            if ch is None:
-                return None
-            if ch.schema_id not in schema_ids and ch.schema_id in src.schemas:
-                name, enc, text = src.schemas[ch.schema_id]
-                schema_ids[ch.schema_id] = w.register_schema(name, enc, text)
-            chan_ids[cid] = w.register_channel(
-                ch.topic, ch.message_encoding, schema_ids.get(ch.schema_id, 0), ch.metadata
-            )
+    def channel(cid: int) -> int | None:
+        if cid in chan_ids:
             return chan_ids[cid]
+        ch = src.channels.get(cid)
+        if ch is None:
+            return None
+        if ch.schema_id not in schema_ids and ch.schema_id in src.schemas:
+            name, enc, text = src.schemas[ch.schema_id]
+            schema_ids[ch.schema_id] = w.register_schema(name, enc, text)
+        chan_ids[cid] = w.register_channel(
+            ch.topic, ch.message_encoding, schema_ids.get(ch.schema_id, 0), ch.metadata
+        )
+        return chan_ids[cid]
 
-        for cid in sorted(src.channels):
-            channel(cid)
-        unknown = 0
-        for chunk in chunks:
-            for log_t, cid, seq, pub_t, data in chunk_messages(chunk):
-                new = channel(cid)
-                if new is None:
-                    unknown += 1
-                    continue
-                w.add_message(new, log_t, bytes(data), pub_t, seq)
-                ch = src.channels[cid]
-                if not ch.foreign:
-                    topics.setdefault(ch.topic, _topic(ch)).count += 1
-                    stats.add(log_t)
-        if unknown:
-            src.warnings.append(
-                f"{src.path.name}: {unknown} messages of channels never defined skipped"
-            )
-        info = metadata.metadata_dict(topics.values(), [stats])
-        w.add_metadata("rosbag2", {"serialized_metadata": metadata.dump(info)})
-        w.finish()
+    for cid in sorted(src.channels):
+        channel(cid)
+    unknown = 0
+    for chunk in chunks:
+        for log_t, cid, seq, pub_t, data in chunk_messages(chunk):
+            new = channel(cid)
+            if new is None:
+                unknown += 1
+                continue
+            w.add_message(new, log_t, bytes(data), pub_t, seq)
+            ch = src.channels[cid]
+            if not ch.foreign:
+                topics.setdefault(ch.topic, _topic(ch)).count += 1
+                stats.add(log_t)
+    if unknown:
+        src.warnings.append(
+            f"{src.path.name}: {unknown} messages of channels never defined skipped"
+        )
+    info = metadata.metadata_dict(topics.values(), [stats])
+    w.add_metadata("rosbag2", {"serialized_metadata": metadata.dump(info)})
+    w.finish()
 
 
 def reindex(path: str | os.PathLike[str]) -> ReindexResult:
@@ -140,10 +141,10 @@ def reindex(path: str | os.PathLike[str]) -> ReindexResult:
     if total == 0 and (damaged or len(all_stats) < len(found.files)):
         raise BagError(f"bag {path} has no readable messages: {warnings[0] if warnings else ''}")
     for f in damaged:
-        tmp = f.path.with_name(f.path.name + ".reindex")
         try:
-            _rewrite_file(McapFile(f.path), tmp)
-            tmp.replace(f.path)
+            # a unique temporary name beside it, renamed over it when complete
+            with atomic_file(f.path) as out:
+                _rewrite_file(McapFile(f.path), out)
         except OSError as exc:
             raise BagError(f"cannot rewrite {f.path}: {exc.strerror or exc}") from exc
         rewritten.append(f.path.name)
