@@ -7,7 +7,6 @@ observers over a recorded drive exactly as over a live one."""
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
 from pathlib import Path
 
@@ -91,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         # becomes one line, a bug keeps its traceback
         writer.close()
         if not existed:
-            shutil.rmtree(out, ignore_errors=True)
+            outdir.remove_tree(out, ignore_errors=True)
         if isinstance(exc, SecaError):
             raise
         if isinstance(exc, OSError):
@@ -100,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     summary = can_diag.summary_line(counts, report.bad_lines, report.bad_blocks)
     if not counts["samples"]:
         if not existed:
-            shutil.rmtree(out, ignore_errors=True)
+            outdir.remove_tree(out, ignore_errors=True)
         what = ("no CAN frames" if not counts["frames"] else
                 f"no motor samples (ids 0x{decoder.codec.encoder_id:X}/"
                 f"0x{decoder.codec.voltage_id:X}) among {counts['frames']} frames")

@@ -294,14 +294,15 @@ def _unlink_files(d: Path, names: tuple[str, ...]) -> None:
         os.close(fd)
 
 
-def remove_tree(path: Path) -> None:
-    """Remove a folder seca made (a staged per-bag folder, a whole bag) without
-    following any link in it (``shutil.rmtree`` is symlink-attack resistant on Linux);
-    a link at ``path`` itself is refused."""
+def remove_tree(path: Path, ignore_errors: bool = False) -> None:
+    """Remove a folder seca made (a staged per-bag folder, a whole bag, a bag that
+    failed) without following any link in it (``shutil.rmtree`` is symlink-attack
+    resistant on Linux); a link at ``path`` itself is refused. ``ignore_errors``: as
+    ``shutil.rmtree``'s, for clean-up while another error is on its way."""
     if _is_link(path):
         raise OutputLinkError(f"{path} is a symbolic link; not touching it")
     if _is_real_dir(path):
-        shutil.rmtree(path)
+        shutil.rmtree(path, ignore_errors=ignore_errors)
 
 
 def remove_stale_temps(d: Path) -> list[str]:
@@ -343,8 +344,10 @@ class StagedDir:
 def staged_dir(final: str | Path) -> Iterator[StagedDir]:
     """A folder that appears whole or not at all: yields a fresh temporary folder
     beside ``final`` (``.<name>.<random>.seca-tmp``); when the block succeeds it is
-    renamed to ``final`` (which must not exist, or be an empty folder), else (an
-    exception, or :meth:`StagedDir.discard`) removed. A link at ``final`` is refused."""
+    renamed to ``final``, else (an exception, or :meth:`StagedDir.discard`) removed.
+    Where ``final`` is already a folder (a user's file kept in it by ``--overwrite``),
+    each finished file is renamed into it instead, each whole. A link at ``final`` is
+    refused."""
     final = Path(final)
     if _is_link(final):
         raise OutputLinkError(f"{final} is a symbolic link; not writing through it")
@@ -353,12 +356,14 @@ def staged_dir(final: str | Path) -> Iterator[StagedDir]:
                                              dir=final.parent)))
     try:
         yield staged
-        if staged.keep:
-            if _is_real_dir(final):
-                final.rmdir()               # an empty leftover; a full one is an error
-            os.rename(staged.path, final)
-        else:
+        if not staged.keep:
             remove_tree(staged.path)
+        elif _is_real_dir(final):
+            for entry in sorted(staged.path.iterdir()):
+                os.replace(entry, final / entry.name)     # a name, never through a link
+            staged.path.rmdir()
+        else:
+            os.rename(staged.path, final)
     except BaseException:
         remove_tree(staged.path)
         raise

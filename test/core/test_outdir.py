@@ -446,3 +446,13 @@ def test_a_full_disk_leaves_no_metadata_tmp_in_a_bag(tmp_path):
     assert r.returncode == 2 and "cannot write" in r.stdout and "File too large" in r.stdout
     assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml"]
     assert (bag / "metadata.yaml").read_text() == "old: 1\n"
+
+
+def test_staged_dir_into_a_folder_the_user_kept(tmp_path):
+    final = tmp_path / "bags" / "0_a"
+    final.mkdir(parents=True)
+    (final / "keep.txt").write_text(NOTE)
+    with outdir.staged_dir(final) as staged:
+        (staged.path / "metrics.json").write_text("{}")
+    assert sorted(p.name for p in final.iterdir()) == ["keep.txt", "metrics.json"]
+    assert sorted(p.name for p in (tmp_path / "bags").iterdir()) == ["0_a"]
