@@ -23,7 +23,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from seca_ros.campaign.files import partial_name, publish_folder, remove_partial
 from seca_ros.campaign.task import (
     FAILED,
     INTERRUPTED,
@@ -35,6 +34,7 @@ from seca_ros.campaign.task import (
     interrupted_row,
 )
 from seca_ros.errors import SecaError, one_line
+from seca_ros.report.outdir import publish_dir, remove_tree, staged_name
 
 DASK_CONNECT_TIMEOUT_S = 20.0          # --scheduler-timeout's default
 # INTERFACES.md's synopsis: tcp://HOST:PORT only (a name, an IPv4 or a bracketed IPv6).
@@ -120,7 +120,7 @@ def make_jobs(bags: list[str], out: Path, per_bag: bool) -> list[Job]:
         if per_bag:
             name = report_dir_name(i, len(bags), bag)
             rdir = str((out / PER_BAG_DIR / name).absolute())
-            partial = str((out / PER_BAG_DIR / partial_name(name)).absolute())
+            partial = str(staged_name(out / PER_BAG_DIR / name).absolute())
         jobs.append(Job(i, bag, os.path.abspath(bag), rdir,
                         f"seca analyze {Path(bag.rstrip('/')).name}", partial))
     return jobs
@@ -128,10 +128,11 @@ def make_jobs(bags: list[str], out: Path, per_bag: bool) -> list[Job]:
 
 def run_job(job: Job, options: BagOptions) -> BagResult:
     """What a worker runs: the task function, with the worker's host noted; a per-bag
-    report goes to the job's partial folder (renamed by the campaign's process)."""
+    report goes to the job's staged folder (renamed into place by the campaign's process,
+    outdir.publish_dir, so it appears whole or not at all)."""
     result = analyze_bag(job.path, options, job.partial_dir, job.title, job.label)
     if result.status != OK and job.partial_dir is not None:
-        remove_partial(Path(job.partial_dir))
+        remove_tree(Path(job.partial_dir), ignore_errors=True)
     result.worker["host"] = socket.gethostname()
     return result
 
@@ -157,10 +158,10 @@ class _Collect:
             return
         if job.partial_dir is not None:
             if res.status == OK:
-                publish_folder(Path(job.partial_dir), Path(job.report_dir))
+                publish_dir(Path(job.partial_dir), Path(job.report_dir))
                 res.report_dir = job.report_dir
             else:                          # its worker died while writing it
-                remove_partial(Path(job.partial_dir))
+                remove_tree(Path(job.partial_dir), ignore_errors=True)
         self.results[job.index] = res
         self.done(res)
 
@@ -168,7 +169,7 @@ class _Collect:
         for job in self.jobs:
             if self.results[job.index] is None:
                 if job.partial_dir is not None:
-                    remove_partial(Path(job.partial_dir))
+                    remove_tree(Path(job.partial_dir), ignore_errors=True)
                 self.results[job.index] = BagResult(job.label, INTERRUPTED,
                                                     row=interrupted_row(job.label))
         return self.results

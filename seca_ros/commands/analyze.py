@@ -29,6 +29,7 @@ from seca_ros.campaign.task import (
     load_kiss_state,
 )
 from seca_ros.errors import CommandError
+from seca_ros.inputs import check_bag_path
 from seca_ros.report import outdir
 from seca_ros.report.report import FORMATS, check_format
 from seca_ros.scenario.scenarios import SCENARIO_NAMES
@@ -100,6 +101,7 @@ def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: fl
 
     if not Path(bag).exists():    # a mistyped path: told before numba starts (as read_run says)
         raise BagError(f"no such bag: {bag}")
+    check_bag_path(bag, "bag", BagError)      # a FIFO or a device: told now, unopened
     out = Path(args.out) if args.out else Path(bag.rstrip("/") + "_analysis")
 
     def read():      # in the child, while this process imports numba
@@ -111,7 +113,7 @@ def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: fl
     # then imports matplotlib and renders the figure while this process estimates.
     figure = BackgroundFigure().start(prefetch=read)
     try:
-        outdir.prepare(out, args.overwrite)
+        out = outdir.prepare(out, args.overwrite)     # links resolved once
         code = _single_run(bag, out, args, options, t_start, figure)
     except BaseException:
         figure.abandon()          # bad input is told now, not after matplotlib's import
@@ -186,7 +188,7 @@ def _campaign(bags: list[str], args: argparse.Namespace, options: BagOptions,
     client = (runner.connect_dask(args.scheduler, args.scheduler_timeout) if args.scheduler
               else None)
     try:
-        outdir.prepare(out, args.overwrite)
+        out = outdir.prepare(out, args.overwrite)     # links resolved once
     except BaseException:
         if client is not None:
             client.close()

@@ -7,13 +7,13 @@ observers over a recorded drive exactly as over a live one."""
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
 from pathlib import Path
 
 from seca_ros import topics as T
 from seca_ros.cli import CommandError
 from seca_ros.errors import SecaError, one_line
+from seca_ros.inputs import check_file
 from seca_ros.io import can_diag
 from seca_ros.io.can_codec import MotorCodec, MotorFrameDecoder
 from seca_ros.io.can_source import LOG_SUFFIXES, CanLogError, LogReport, read_log
@@ -50,8 +50,9 @@ def run(args: argparse.Namespace) -> int:
     from seca_ros.params import load_params
 
     log: Path = args.log
-    if not log.is_file():
+    if not log.exists():
         raise CommandError(f"no such CAN log: {log}")
+    check_file(log, "CAN log", CommandError)   # a FIFO or a device: refused unopened
     if log.suffix.lower() not in LOG_SUFFIXES:
         raise CommandError(f"{log}: unknown CAN log format {log.suffix!r} "
                            f"(expected one of {', '.join(LOG_SUFFIXES)})")
@@ -61,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
     report = LogReport(log)
     out: Path = args.out if args.out is not None else log.with_name(f"{log.stem}_bag")
     try:
-        outdir.prepare_bag(out, args.overwrite)   # an existing bag: refused unless --overwrite
+        # an existing bag: refused unless --overwrite; links resolved once
+        out = outdir.prepare_bag(out, args.overwrite)
     except outdir.OutputExistsError as exc:
         raise CommandError(str(exc)) from None
     existed = out.exists()
@@ -88,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         # becomes one line, a bug keeps its traceback
         writer.close()
         if not existed:
-            shutil.rmtree(out, ignore_errors=True)
+            outdir.remove_tree(out, ignore_errors=True)
         if isinstance(exc, SecaError):
             raise
         if isinstance(exc, OSError):
@@ -97,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     summary = can_diag.summary_line(counts, report.bad_lines, report.bad_blocks)
     if not counts["samples"]:
         if not existed:
-            shutil.rmtree(out, ignore_errors=True)
+            outdir.remove_tree(out, ignore_errors=True)
         what = ("no CAN frames" if not counts["frames"] else
                 f"no motor samples (ids 0x{decoder.codec.encoder_id:X}/"
                 f"0x{decoder.codec.voltage_id:X}) among {counts['frames']} frames")
