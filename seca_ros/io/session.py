@@ -133,7 +133,12 @@ _WRENCH_FIELDS = {
     T.FUSED_CLUTCH: (("fused_clutch", "tz"), ("fused_normal_force", "fz")),
 }
 # latched PointStamped topics -> key; their value holds from its stamp on
-_POINT_FIELDS = {T.TRUTH_KISS: "truth_kiss", T.FUSED_KISS: "kiss_hat"}
+_POINT_FIELDS = {T.TRUTH_KISS: (("truth_kiss", "x"),), T.FUSED_KISS: (("kiss_hat", "x"),)}
+# where a field sits among the message's doubles (force then torque; the point)
+_VECTOR_INDEX = {
+    T.WRENCH_STAMPED: {"fx": 0, "fy": 1, "fz": 2, "tx": 3, "ty": 4, "tz": 5},
+    T.POINT_STAMPED: {"x": 0, "y": 1, "z": 2},
+}
 
 
 def _at_stamps(stamps: np.ndarray, msg_stamps: np.ndarray, values: np.ndarray,
@@ -155,13 +160,29 @@ def _at_stamps(stamps: np.ndarray, msg_stamps: np.ndarray, values: np.ndarray,
         ok[ok] &= ms[idx[ok]] == stamps[ok]
     out[ok] = mv[idx[ok]]
     return out
-    order = np.argsort(msg_stamps, kind="stable")
-    ms, mv = msg_stamps[order], values[order]
-    idx = np.searchsorted(ms, stamps)
-    ok = idx < len(ms)
-    ok[ok] &= ms[idx[ok]] == stamps[ok]
-    out[ok] = mv[idx[ok]]
+
+
+def _alignment(reader: BagReader) -> dict[str, tuple[str, bool, list[tuple[str, int]]]]:
+    """topic -> (type, hold, [(key, index among its doubles)]) of every topic of the
+    alignment tables that the bag has with the table's type."""
+    out = {}
+    for table, msgtype, hold in ((_WRENCH_FIELDS, T.WRENCH_STAMPED, False),
+                                 (_POINT_FIELDS, T.POINT_STAMPED, True)):
+        for topic, entries in table.items():
+            info = reader.topics.get(topic)
+            if info is not None and info.msgtype == msgtype:
+                out[topic] = (msgtype, hold, [(key, _VECTOR_INDEX[msgtype][fld])
+                                              for key, fld in entries])
     return out
+
+
+def _align_topics(run: RunData, alignment: dict, columns: dict) -> None:
+    """The decoded topics (:meth:`BagReader.run_columns`) at the motor stamps. A message
+    that does not decode is skipped, as one that is not there."""
+    for topic, (stamps, values) in columns.items():
+        _type, hold, entries = alignment[topic]
+        for j, (key, _index) in enumerate(entries):
+            run.aligned[key] = _at_stamps(run.stamps_ns, stamps, values[:, j], hold=hold)
 
 
 def _exact_rows(reader: BagReader, topic: str):
@@ -199,7 +220,10 @@ def read_run(path: str | Path, motor_topic: str = T.MOTOR_STATE,
                            f"(topics: {', '.join(sorted(reader.topics)) or 'none'})")
     if info.msgtype != T.JOINT_STATE:
         raise RunDataError(f"{motor_topic} in {p} is {info.msgtype}, not {T.JOINT_STATE}")
-    batch, log_ns = reader.joint_states(motor_topic, joint=T.MOTOR_JOINT)
+    # every topic in one pass over the bag: motor state and the aligned topics' columns
+    alignment = _alignment(reader) if with_topics else {}
+    batch, log_ns, columns = reader.run_columns(
+        motor_topic, T.MOTOR_JOINT, {t: [i for _k, i in a[2]] for t, a in alignment.items()})
     if len(batch) == 0:
         raise RunDataError(f"{motor_topic} in {p} has no messages")
     valid = batch.valid
@@ -214,40 +238,6 @@ def read_run(path: str | Path, motor_topic: str = T.MOTOR_STATE,
                            f"with position, velocity and effort")
     run = RunData(stamps[valid], pos[valid], vel[valid], eff[valid], logs[valid],
                   int(np.count_nonzero(~valid)))
-    if with_topics:
-        present = [t for t in _WRENCH_FIELDS if t in reader.topics
-                   and reader.topics[t].msgtype == T.WRENCH_STAMPED]
-        cols: dict[str, tuple[list[int], dict[str, list[float]]]] = {
-            t: ([], {"tz": [], "fz": []}) for t in present}
-        if present:
-            for topic, _type, data, _log, _pub in reader.messages(present):
-                try:
-                    w = cdr.decode_wrench_stamped(data)
-                except cdr.CdrError:
-                    continue
-                st, vals = cols[topic]
-                st.append(w.stamp_ns)
-                vals["tz"].append(w.torque[2])
-                vals["fz"].append(w.force[2])
-        for topic in present:
-            st, vals = cols[topic]
-            st_arr = np.array(st, dtype=np.int64)
-            for key, fld in _WRENCH_FIELDS[topic]:
-                run.aligned[key] = _at_stamps(run.stamps_ns, st_arr, np.array(vals[fld], float))
-        points = [t for t in _POINT_FIELDS if t in reader.topics
-                  and reader.topics[t].msgtype == T.POINT_STAMPED]
-        if points:
-            pcols: dict[str, tuple[list[int], list[float]]] = {t: ([], []) for t in points}
-            for topic, _type, data, _log, _pub in reader.messages(points):
-                try:
-                    pt = cdr.decode_point_stamped(data)
-                except cdr.CdrError:
-                    continue
-                pcols[topic][0].append(pt.stamp_ns)
-                pcols[topic][1].append(pt.point[0])
-            for topic, (st, vals) in pcols.items():
-                run.aligned[_POINT_FIELDS[topic]] = _at_stamps(
-                    run.stamps_ns, np.array(st, dtype=np.int64), np.array(vals, float),
-                    hold=True)
+    _align_topics(run, alignment, columns)
     run.warnings = list(reader.warnings)
     return run

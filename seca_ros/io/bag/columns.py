@@ -1,61 +1,147 @@
-"""Column-wise decoding of JointState messages straight from chunk bytes (numpy).
+"""Column-wise decoding of JointState, WrenchStamped and PointStamped messages
+straight from chunk bytes (numpy).
 
 The fast path of offline analysis: per chunk, message offsets come from the
 chunk's message index when :mod:`seca_ros.io.bag.scan` found it sound (else one
 pass over its records), payloads are gathered into a uint8 matrix and decoded
-by :func:`seca_ros.io.cdr.decode_matrix_into`; no Python object per message.
+by :func:`seca_ros.io.cdr.decode_matrix_into` (JointState) or read in place by
+:func:`seca_ros.io.cdr.decode_stamped_columns` (a header then doubles); no Python
+object per message.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
+
 import numpy as np
 
 from seca_ros.io import cdr
-from seca_ros.io.bag.scan import OP_MESSAGE, REC, U16, Chunk, gather_u64, index_offsets, rows
+from seca_ros.io.bag.scan import OP_MESSAGE, REC, U16, Chunk, index_offsets, rows
 
 BATCH_FIELDS = ("stamp_ns", "position", "velocity", "effort", "valid")
 
 
-def chunk_offsets(chunk: Chunk, cid: int) -> np.ndarray:
-    """Record offsets of channel ``cid``'s messages in the chunk."""
-    buf = chunk.records
-    idx = chunk.indexes.get(cid) if chunk.index_ok else None
-    if idx is not None:
-        offs = index_offsets(idx)
+def channel_offsets(chunk: Chunk, cids: Iterable[int]) -> dict[int, np.ndarray]:
+    """Record offsets of each channel's messages in the chunk: from the message index
+    where it is sound, else from one walk over the records for all of them."""
+    out: dict[int, np.ndarray] = {}
+    walk: dict[int, list[int]] = {}
+    for cid in cids:
+        idx = chunk.indexes.get(cid) if chunk.index_ok else None
+        offs = index_offsets(idx) if idx is not None else None
         if offs is not None:
-            return offs
-    elif chunk.index_ok and chunk.index_complete:
-        return np.zeros(0, np.int64)  # indexed chunk without this channel: none here
-    out = []
-    pos = 0
-    n = len(buf)
-    rec = REC.unpack_from
-    while pos + 9 <= n:
-        op, ln = rec(buf, pos)
-        if pos + 9 + ln > n:
-            break
-        if op == OP_MESSAGE and ln >= 22 and U16.unpack_from(buf, pos + 9)[0] == cid:
-            out.append(pos)
-        pos += 9 + ln
-    return np.asarray(out, np.int64)
+            out[cid] = offs
+        elif idx is None and chunk.index_ok and chunk.index_complete:
+            out[cid] = np.zeros(0, np.int64)  # indexed chunk without this channel: none here
+        else:
+            walk[cid] = []
+    if walk:
+        buf = chunk.records
+        pos = 0
+        n = len(buf)
+        rec = REC.unpack_from
+        u16 = U16.unpack_from
+        while pos + 9 <= n:
+            op, ln = rec(buf, pos)
+            if pos + 9 + ln > n:
+                break
+            if op == OP_MESSAGE and ln >= 22:
+                got = walk.get(u16(buf, pos + 9)[0])
+                if got is not None:
+                    got.append(pos)
+            pos += 9 + ln
+        out.update((cid, np.asarray(offs, np.int64)) for cid, offs in walk.items())
+    return out
+
+
+def records(arr: np.ndarray, offs: np.ndarray, width: int) -> np.ndarray:
+    """``arr[o : o + width]`` for every offset as an (n, width) uint8 array: a strided
+    view when the offsets are evenly spaced (a recorder writes the topics of a sample
+    in the same order, so one topic's records recur at a fixed distance), else a copy
+    (:func:`~seca_ros.io.bag.scan.rows`)."""
+    if offs.size > 1:
+        step = offs[1] - offs[0]
+        if step > 0 and (np.diff(offs) == step).all():
+            return np.lib.stride_tricks.as_strided(
+                arr[offs[0]:], shape=(offs.size, width), strides=(int(step), 1),
+                writeable=False)
+    return rows(arr, offs, width)
+
+
+def _payloads(arr: np.ndarray, offs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(which of the message records at ``offs`` lie whole in the chunk, as
+    :func:`~seca_ros.io.bag.scan.chunk_messages` yields them; their payload lengths and
+    log times)."""
+    head = records(arr, offs, 23) if offs.size else np.zeros((0, 23), np.uint8)
+    lens = head[:, 1:9].view("<u8")[:, 0].astype(np.int64)
+    keep = (offs + 9 + lens <= arr.size) & (lens >= 22)
+    log_t = head[:, 15:23].view("<u8")[:, 0]
+    return keep, lens[keep] - 22, log_t[keep]
+
+
+def chunk_stamped(
+    chunk: Chunk, offsets: Sequence[np.ndarray], count: int, fields: Sequence[int]
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
+    """For each array of record offsets in ``offsets`` (the topics of one header-then-
+    ``count``-doubles type: WrenchStamped 6, PointStamped 3), the (log times [ns],
+    header stamps [ns], doubles at ``fields``) of its messages that decode, or ``None``
+    if none does. Payloads are grouped by length, as the JointState path does."""
+    arr = np.frombuffer(chunk.records, np.uint8)
+    out: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = []
+    for offs in offsets:
+        if offs.size == 0:
+            out.append(None)
+            continue
+        keep, dlen, log_t = _payloads(arr, offs)
+        offs = offs[keep]
+        n = offs.size
+        if n == 0:
+            out.append(None)
+            continue
+        if (dlen == dlen[0]).all():
+            stamp, values, ok = cdr.decode_stamped_columns(
+                records(arr, offs + 31, int(dlen[0])), count, fields)
+        else:
+            stamp, values = np.zeros(n, np.int64), np.full((n, len(fields)), np.nan)
+            ok = np.zeros(n, bool)
+            for width in np.unique(dlen).tolist():
+                sel = np.flatnonzero(dlen == width)
+                stamp[sel], values[sel], ok[sel] = cdr.decode_stamped_columns(
+                    records(arr, offs[sel] + 31, width), count, fields)
+        if not ok.all():
+            log_t, stamp, values = log_t[ok], stamp[ok], values[ok]
+        out.append((log_t, stamp, values) if stamp.size else None)
+    return out
+
+
+def concatenate_stamped(
+    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]], width: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Join per-chunk stamped columns in log-time order (stable: ties keep file order,
+    as :meth:`~seca_ros.io.bag.BagReader.messages` yields them): (stamps, values)."""
+    if not parts:
+        return np.zeros(0, np.int64), np.zeros((0, width))
+    log_t = np.concatenate([p[0] for p in parts])
+    stamp = np.concatenate([p[1] for p in parts])
+    values = np.concatenate([p[2] for p in parts])
+    if log_t.size > 1 and (log_t[1:] < log_t[:-1]).any():
+        order = np.argsort(log_t, kind="stable")
+        stamp, values = stamp[order], values[order]
+    return stamp, values
 
 
 def chunk_joint_states(
-    chunk: Chunk, cid: int, joint: int | str
+    chunk: Chunk, offs: np.ndarray, joint: int | str
 ) -> tuple[np.ndarray, cdr.JointStateBatch] | None:
-    """(log times [ns], decoded columns) of channel ``cid``'s messages in ``chunk``."""
-    offs = chunk_offsets(chunk, cid)
+    """(log times [ns], decoded columns) of the JointState messages at record offsets
+    ``offs`` of ``chunk`` (:func:`channel_offsets`)."""
     if offs.size == 0:
         return None
     arr = np.frombuffer(chunk.records, np.uint8)
-    lens = gather_u64(arr, offs + 1).astype(np.int64)
-    ends = offs + 9 + lens
-    keep = (ends <= arr.size) & (lens >= 22)
-    offs, lens = offs[keep], lens[keep]
+    keep, dlen, log_t = _payloads(arr, offs)
+    offs = offs[keep]
     if offs.size == 0:
         return None
-    log_t = gather_u64(arr, offs + 15)
-    dlen = lens - 22
     n = offs.size
     out = cdr.JointStateBatch(
         np.zeros(n, np.int64), np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan),
@@ -66,7 +152,7 @@ def chunk_joint_states(
         sel = np.arange(n) if len(groups) == 1 else np.flatnonzero(dlen == width)
         if width < 4:
             continue  # too short for a CDR header: stays invalid
-        matrix = rows(arr, offs[sel] + 31, width)
+        matrix = records(arr, offs[sel] + 31, width)
         cdr.decode_matrix_into(matrix, width, sel, joint, out)
     return log_t, out
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import heapq
 import os
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -194,22 +194,76 @@ class BagReader:
     ) -> tuple[cdr.JointStateBatch, np.ndarray]:
         """All JointState messages of ``topic`` as columns, plus their log times [ns],
         sorted by log time (:mod:`seca_ros.io.bag.columns`)."""
-        info = self.topics.get(topic)
-        if info is None:
-            raise BagError(f"bag {self.path} has no topic {topic}")
-        if info.msgtype != "sensor_msgs/msg/JointState":
-            raise BagError(f"topic {topic} has type {info.msgtype}, not sensor_msgs/msg/JointState")
-        parts = []
+        batch, log_t, _ = self.run_columns(topic, joint, {})
+        return batch, log_t
+
+    def stamped(
+        self, fields: Mapping[str, Sequence[int]]
+    ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Header-then-doubles topics (WrenchStamped, PointStamped) as columns: for each
+        topic, the header stamps [ns] and the doubles at ``fields[topic]`` (indexes into
+        force + torque, or into point) of every message that decodes, in log-time order
+        as :meth:`messages` yields them (:func:`seca_ros.io.cdr.decode_stamped_columns`)."""
+        return self.run_columns(None, 0, fields)[2]
+
+    def run_columns(
+        self, topic: str | None, joint: int | str, fields: Mapping[str, Sequence[int]]
+    ) -> tuple[cdr.JointStateBatch, np.ndarray, dict[str, tuple[np.ndarray, np.ndarray]]]:
+        """:meth:`joint_states` of ``topic`` (none if ``None``) and :meth:`stamped` of
+        ``fields`` in one pass over the bag: each chunk is decompressed once."""
+        if topic is not None:
+            info = self.topics.get(topic)
+            if info is None:
+                raise BagError(f"bag {self.path} has no topic {topic}")
+            if info.msgtype != "sensor_msgs/msg/JointState":
+                raise BagError(
+                    f"topic {topic} has type {info.msgtype}, not sensor_msgs/msg/JointState")
+        counts = {}
+        for name in fields:
+            info = self.topics.get(name)
+            if info is None:
+                raise BagError(f"bag {self.path} has no topic {name}")
+            if info.msgtype not in cdr.STAMPED_DOUBLES:
+                raise BagError(f"topic {name} has type {info.msgtype}, not one of "
+                               f"{', '.join(cdr.STAMPED_DOUBLES)}")
+            counts[name] = cdr.STAMPED_DOUBLES[info.msgtype]
+        # per double count: every field any topic of that count wants, decoded once
+        union = {c: sorted({i for n, k in counts.items() if k == c for i in fields[n]})
+                 for c in set(counts.values())}
+        where = {n: [union[counts[n]].index(i) for i in fields[n]] for n in fields}
+        js_parts = []
+        parts: dict[str, list] = {name: [] for name in fields}
         for f0 in self._files:
             f = self._open(f0)
             for chunk in f.chunks():
-                for cid, ch in f.channels.items():
-                    if ch.topic == topic and not ch.foreign:
-                        got = columns.chunk_joint_states(chunk, cid, joint)
+                chans = {cid: ch.topic for cid, ch in f.channels.items() if not ch.foreign
+                         and (ch.topic == topic or ch.topic in parts)}
+                if not chans:
+                    continue
+                offsets = columns.channel_offsets(chunk, chans)
+                mine: dict[str, list[np.ndarray]] = {}
+                for cid, name in chans.items():
+                    if name == topic:
+                        got = columns.chunk_joint_states(chunk, offsets[cid], joint)
                         if got is not None:
-                            parts.append(got)
+                            js_parts.append(got)
+                    else:
+                        mine.setdefault(name, []).append(offsets[cid])
+                by_count: dict[int, list[str]] = {}
+                for name in mine:
+                    by_count.setdefault(counts[name], []).append(name)
+                for count, names in by_count.items():
+                    # a topic's channels in record order, as messages() yields them
+                    offs = [o[0] if len(o) == 1 else np.sort(np.concatenate(o))
+                            for o in (mine[n] for n in names)]
+                    decoded = columns.chunk_stamped(chunk, offs, count, union[count])
+                    for name, got in zip(names, decoded, strict=True):
+                        if got is not None:
+                            parts[name].append((got[0], got[1], got[2][:, where[name]]))
         self._collect_warnings()
-        return columns.concatenate(parts, joint)
+        batch, log_t = columns.concatenate(js_parts, joint)
+        return batch, log_t, {name: columns.concatenate_stamped(p, len(fields[name]))
+                              for name, p in parts.items()}
 
     def __enter__(self) -> BagReader:
         return self
