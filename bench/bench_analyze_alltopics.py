@@ -62,8 +62,9 @@ def env() -> dict[str, str]:
     return e
 
 
-def timed(cmd: list[str]) -> tuple[float, int, str]:
-    """(wall [s], peak RSS [bytes] of the process and its waited children, stdout)."""
+def timed(cmd: list[str]) -> tuple[float, int, str, float]:
+    """(wall [s], peak RSS [bytes] of the process and its waited children, stdout, CPU
+    [s] user + system of the process and its waited children)."""
     t0 = time.perf_counter()
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
         p = subprocess.Popen(cmd, stdout=out, stderr=err, env=env())
@@ -74,7 +75,7 @@ def timed(cmd: list[str]) -> tuple[float, int, str]:
         err.seek(0)
         if p.returncode != 0:
             sys.exit(f"{' '.join(cmd[2:4])} failed ({p.returncode}): {err.read().strip()}")
-        return wall, usage.ru_maxrss * 1024, out.read()
+        return wall, usage.ru_maxrss * 1024, out.read(), usage.ru_utime + usage.ru_stime
 
 
 def make_bag(root: Path, seconds: float) -> Path:
@@ -94,10 +95,11 @@ def make_bag(root: Path, seconds: float) -> Path:
     return bag
 
 
-def analyze(bag: Path, out: Path) -> tuple[float, int]:
-    """(wall [s], peak RSS [bytes]) of one fresh `seca analyze`."""
-    wall, rss, _out = timed([*SECA, "analyze", str(bag), "--out", str(out), "--overwrite"])
-    return wall, rss
+def analyze(bag: Path, out: Path) -> tuple[float, int, float]:
+    """(wall [s], peak RSS [bytes], CPU [s]) of one fresh `seca analyze`."""
+    wall, rss, _out, cpu = timed([*SECA, "analyze", str(bag), "--out", str(out),
+                                  "--overwrite"])
+    return wall, rss, cpu
 
 
 def main() -> None:
@@ -120,22 +122,26 @@ def main() -> None:
               f"{os.getloadavg()[0]:.1f}")
 
         results = []
-        plain = []
+        plain, plain_cpu = [], []
         for i in range(args.runs):  # interleaved: a load change hits both alike
-            _w, _rss, text = timed([sys.executable, "-c", PLAIN_READER, str(long_bag)])
+            _w, _rss, text, cpu = timed([sys.executable, "-c", PLAIN_READER, str(long_bag)])
             count, secs = text.split()
             plain.append(float(secs))
+            plain_cpu.append(cpu)
             results.append(analyze(long_bag, Path(tmp) / f"out{i}"))
-        p_s = statistics.median(plain)
-        s_s = statistics.median(w for w, _r in results)
-        rss_long = statistics.median(r for _w, r in results)
+        p_s, p_cpu = statistics.median(plain), statistics.median(plain_cpu)
+        s_s = statistics.median(w for w, _r, _c in results)
+        s_cpu = statistics.median(c for _w, _r, c in results)
+        rss_long = statistics.median(r for _w, r, _c in results)
         print(f"plain mcap + rosbags read + deserialize of every message ({int(count):,}), "
-              f"median of {args.runs}: {p_s:.2f} s -> {n_long / p_s:,.0f} samples/s")
+              f"median of {args.runs}: {p_s:.2f} s -> {n_long / p_s:,.0f} samples/s "
+              f"(process CPU {p_cpu:.2f} s)")
         print(f"seca analyze (fresh process, all topics), median of {args.runs}: {s_s:.2f} s "
               f"-> {n_long / s_s:,.0f} samples/s; {p_s / s_s:.1f}x the plain reader "
-              f"(target >= 10x)")
+              f"(target >= 10x); CPU {s_cpu:.2f} s, {p_cpu / s_cpu:.1f}x less than the plain "
+              f"reader's")
         short = [analyze(short_bag, Path(tmp) / f"short{i}") for i in range(args.runs)]
-        rss_short = statistics.median(r for _w, r in short)
+        rss_short = statistics.median(r for _w, r, _c in short)
         growth = (rss_long - rss_short) / (n_long - n_short)
         print(f"peak RSS (median): {args.short_seconds:g} s bag {rss_short / 1e6:.0f} MB, "
               f"{args.seconds:g} s bag {rss_long / 1e6:.0f} MB -> {growth:,.0f} bytes/sample "

@@ -6,10 +6,15 @@ only reads and decodes the same motor-state messages with mcap + rosbags, in the
 run. Prints medians, aggregate samples/s and the ratio.
 
 The bags are the nominal run tiled to --minutes at 1 kHz (motor state only, as a CAN
-log gives it), written once and copied --bags times. The plain reader is timed over one
-bag (its rate is per message; the whole campaign would take it minutes).
+log gives it), written once and copied --bags times. With --all-topics they are
+recorder-style bags holding every topic (motor state, truth, six estimate topics, kiss
+points: nine messages a sample), written by `seca simulate --params` of the nominal
+scenario lasting --minutes, and the plain reader reads and deserializes every message
+of them. The plain reader is timed over one bag (its rate is per sample; the whole
+campaign would take it minutes).
 
     .venv/bin/python bench/bench_campaign.py [--bags 6] [--minutes 10] [--runs 3]
+        [--all-topics]
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import statistics
 import subprocess
@@ -37,12 +43,22 @@ from rosbags.typesys import Stores, get_typestore
 t0 = time.perf_counter()
 ts = get_typestore(Stores.ROS2_JAZZY)
 stamps, pos, vel, eff = [], [], [], []
+others = {}
+topics = None if sys.argv[2:] == ["all"] else ["/seca/motor/state"]
 for f in sorted(Path(sys.argv[1]).glob("*.mcap")):
     with open(f, "rb") as fh:
-        for _s, _c, m in make_reader(fh).iter_messages(topics=["/seca/motor/state"]):
-            js = ts.deserialize_cdr(m.data, "sensor_msgs/msg/JointState")
-            stamps.append(js.header.stamp.sec * 10**9 + js.header.stamp.nanosec)
-            pos.append(js.position[0]); vel.append(js.velocity[0]); eff.append(js.effort[0])
+        for schema, ch, m in make_reader(fh).iter_messages(topics=topics):
+            msg = ts.deserialize_cdr(m.data, schema.name)
+            st = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            if ch.topic == "/seca/motor/state":
+                stamps.append(st)
+                pos.append(msg.position[0]); vel.append(msg.velocity[0])
+                eff.append(msg.effort[0])
+            elif schema.name == "geometry_msgs/msg/PointStamped":
+                others.setdefault(ch.topic, []).append((st, msg.point.x))
+            else:
+                others.setdefault(ch.topic, []).append(
+                    (st, msg.wrench.force.z, msg.wrench.torque.z))
 print(len(stamps), time.perf_counter() - t0)
 """
 
@@ -70,6 +86,25 @@ def make_bags(root: Path, count: int, minutes: float) -> int:
     for i in range(1, count):
         shutil.copytree(first, root / f"bag_{i:02d}")
     return n
+
+
+def make_recorder_bags(root: Path, count: int, minutes: float) -> int:
+    """--all-topics: `seca simulate --params` of the nominal scenario lasting ``minutes``
+    writes every topic; copied ``count`` times."""
+    out = root / "sim"
+    text = (REPO / "config" / "seca_params.yaml").read_text()
+    new, k = re.subn(r"(?m)^(\s+duration:\s*)[0-9.eE+-]+", rf"\g<1>{minutes * 60:.1f}", text)
+    if k != 1:
+        sys.exit("config/seca_params.yaml: no single scenario duration to set")
+    (root / "params.yaml").write_text(new)
+    r = subprocess.run([sys.executable, "-m", "seca_ros.cli", "simulate", "--params",
+                        str(root / "params.yaml"), "--out", str(out)], capture_output=True,
+                       text=True, timeout=3600, env=env())
+    if r.returncode != 0:
+        sys.exit(f"seca simulate failed: {r.stderr.strip()}")
+    for i in range(count):
+        shutil.copytree(out / "bag", root / "bags" / f"bag_{i:02d}")
+    return round(minutes * 60_000)
 
 
 def env() -> dict[str, str]:
@@ -131,21 +166,29 @@ def main() -> None:
     ap.add_argument("--minutes", type=float, default=10.0, help="length of each bag")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--no-dask", action="store_true")
+    ap.add_argument("--all-topics", action="store_true",
+                    help="recorder-style bags of every topic (seca simulate)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         bags = tmp / "bags"
         t0 = time.perf_counter()
-        n = make_bags(bags, args.bags, args.minutes)
+        if args.all_topics:
+            n = make_recorder_bags(tmp, args.bags, args.minutes)
+        else:
+            n = make_bags(bags, args.bags, args.minutes)
         total = n * args.bags
-        print(f"{args.bags} bags x {n:,} motor-state samples ({total:,}), written in "
+        what = "samples of every topic (9 messages each)" if args.all_topics else \
+            "motor-state samples"
+        print(f"{args.bags} bags x {n:,} {what} ({total:,}), written in "
               f"{time.perf_counter() - t0:.1f} s; {os.cpu_count()} cores")
 
-        r = subprocess.run([sys.executable, "-c", PLAIN_READER, str(bags / "bag_00")],
-                           capture_output=True, text=True, timeout=900, env=env())
+        r = subprocess.run([sys.executable, "-c", PLAIN_READER, str(bags / "bag_00"),
+                            *(["all"] if args.all_topics else [])],
+                           capture_output=True, text=True, timeout=3600, env=env())
         count, plain_s = r.stdout.split()
         plain_rate = int(count) / float(plain_s)
-        print(f"plain mcap + rosbags read+decode, one process: {int(count):,} messages in "
+        print(f"plain mcap + rosbags read+decode, one process: {int(count):,} samples in "
               f"{float(plain_s):.2f} s -> {plain_rate:,.0f} samples/s "
               f"(the campaign would take it {total / plain_rate:.0f} s)")
 

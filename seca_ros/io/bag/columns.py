@@ -30,7 +30,9 @@ def channel_offsets(chunk: Chunk, cids: Iterable[int]) -> dict[int, np.ndarray]:
         idx = chunk.indexes.get(cid) if chunk.index_ok else None
         offs = index_offsets(idx) if idx is not None else None
         if offs is not None:
-            out[cid] = offs
+            # an index may list its messages by log time: records in file order, as
+            # chunk_messages() yields them (ties in log time keep that order)
+            out[cid] = offs if (offs[1:] > offs[:-1]).all() else np.sort(offs)
         elif idx is None and chunk.index_ok and chunk.index_complete:
             out[cid] = np.zeros(0, np.int64)  # indexed chunk without this channel: none here
         else:

@@ -262,8 +262,10 @@ class BagReader:
                             parts[name].append((got[0], got[1], got[2][:, where[name]]))
         self._collect_warnings()
         batch, log_t = columns.concatenate(js_parts, joint)
-        return batch, log_t, {name: columns.concatenate_stamped(p, len(fields[name]))
-                              for name, p in parts.items()}
+        # each topic's chunk parts are let go as soon as they are joined
+        return batch, log_t, {name: columns.concatenate_stamped(parts.pop(name),
+                                                                len(fields[name]))
+                              for name in list(parts)}
 
     def __enter__(self) -> BagReader:
         return self
