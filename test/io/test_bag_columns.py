@@ -11,6 +11,7 @@ recorder's layout)."""
 from __future__ import annotations
 
 import random
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +24,13 @@ from seca_ros import topics as T
 from seca_ros.io import cdr
 from seca_ros.io.bag import BagReader
 from seca_ros.io.msgdefs import full_definition
-from seca_ros.io.session import read_run, write_run_bag
+from seca_ros.io.session import (
+    _POINT_FIELDS,
+    _VECTOR_INDEX,
+    _WRENCH_FIELDS,
+    read_run,
+    write_run_bag,
+)
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T0 = 1_700_000_000_000_000_000
@@ -219,8 +226,6 @@ def test_read_run_aligns_as_a_plain_python_reference(tmp_path, compression):
     bag = record_like_bag(tmp_path / "rec.mcap", compression, indexed=True, n=800)
     run = read_run(bag)
     ref = rosbags_reference(bag)
-    from seca_ros.io.session import _POINT_FIELDS, _VECTOR_INDEX, _WRENCH_FIELDS
-
     checked = 0
     for table, msgtype, hold in ((_WRENCH_FIELDS, T.WRENCH_STAMPED, False),
                                  (_POINT_FIELDS, T.POINT_STAMPED, True)):
@@ -312,3 +317,27 @@ def test_stamped_decoder_on_every_short_or_odd_payload():
             assert stamp[i] == want_stamp
             np.testing.assert_array_equal(values[i], want)
         assert 0 < decoded < len(group)
+
+
+@pytest.mark.parametrize("bad", ["out_of_range", "another_channel"])
+def test_unsound_message_index_falls_back_to_the_records(tmp_path, bad):
+    """A chunk whose message index for a WrenchStamped channel points out of the chunk or
+    at another channel's message is read record by record: every message still comes
+    once, as the exact decoders read them."""
+    bag = record_like_bag(tmp_path / "rec.mcap", "none", indexed=True, n=600, seed=9)
+    with bag.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    wrench_cids = {c for c, ch in summary.channels.items() if ch.topic in WRENCHES}
+    victim = summary.chunk_indexes[3]
+    cid = next(c for c in victim.message_index_offsets if c in wrench_cids)
+    at = victim.message_index_offsets[cid] + 9 + 2 + 4 + 16 * 2 + 8  # 3rd entry's offset
+    other = next(c for c in victim.message_index_offsets if c != cid)
+    other_at = victim.message_index_offsets[other] + 9 + 2 + 4 + 8  # its 1st entry's offset
+    data = bytearray(bag.read_bytes())
+    data[at : at + 8] = (struct.pack("<Q", 10**9) if bad == "out_of_range"
+                         else data[other_at : other_at + 8])
+    bag.write_bytes(bytes(data))
+    reader = BagReader(bag)
+    n = assert_columns_equal(reader, exact_reference(reader))
+    assert n == sum(len(v) for v in rosbags_reference(bag).values())
+    assert any("message index" in w and "nothing skipped" in w for w in reader.warnings)
