@@ -3,10 +3,11 @@ straight from chunk bytes (numpy).
 
 The fast path of offline analysis: per chunk, message offsets come from the
 chunk's message index when :mod:`seca_ros.io.bag.scan` found it sound (else one
-pass over its records), payloads are gathered into a uint8 matrix and decoded
-by :func:`seca_ros.io.cdr.decode_matrix_into` (JointState) or read in place by
-:func:`seca_ros.io.cdr.decode_stamped_columns` (a header then doubles); no Python
-object per message.
+pass over its records, for all channels at once); the payloads of one length form a
+uint8 matrix (a strided view of the chunk where they recur evenly, else a gathered
+copy) decoded by :func:`seca_ros.io.cdr.decode_matrix_into` (JointState) or
+:func:`seca_ros.io.cdr.decode_stamped_columns` (WrenchStamped, PointStamped: a header
+then doubles); no Python object per message.
 """
 
 from __future__ import annotations
