@@ -21,7 +21,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from seca_ros import topics as T
-from seca_ros.io import cdr
+from seca_ros.io import cdr, cdr_stamped
 from seca_ros.io.bag import BagReader
 from seca_ros.io.msgdefs import full_definition
 from seca_ros.io.session import (
@@ -273,7 +273,8 @@ def test_recorder_bag_columns_equal_rosbags(tmp_path, compression):
 def test_stamped_decoder_on_every_short_or_odd_payload():
     """Every prefix of a WrenchStamped and a PointStamped payload, with frame ids of
     each length 0-17 and a non-UTF-8 and a non-ASCII UTF-8 one: the columnar decoder
-    decodes exactly what :func:`cdr.decode_stamped_doubles` decodes, to the same values."""
+    decodes exactly what :func:`cdr.decode_wrench_stamped` / :func:`cdr.decode_point_stamped`
+    decode, to the same values."""
     payloads = []
     for count, enc in ((6, lambda s, f: cdr.encode_wrench_stamped(s, f, (1, 2, 3), (4, 5, 6))),
                        (3, lambda s, f: cdr.encode_point_stamped(s, f, (7, 8, 9)))):
@@ -297,21 +298,18 @@ def test_stamped_decoder_on_every_short_or_odd_payload():
             rows = [i for i, d in enumerate(group) if len(d) == length]
             matrix = np.frombuffer(b"".join(group[i] for i in rows), np.uint8).reshape(
                 len(rows), length)
-            stamp[rows], values[rows], ok[rows] = cdr.decode_stamped_columns(matrix, count,
-                                                                             fields)
+            stamp[rows], values[rows], ok[rows] = cdr_stamped.decode_stamped_columns(
+                matrix, count, fields)
         decoded = 0
         for i, data in enumerate(group):
             one = cdr.decode_wrench_stamped if count == 6 else cdr.decode_point_stamped
             try:
-                want_stamp, want = cdr.decode_stamped_doubles(data, count)
+                msg = one(data)
             except cdr.CdrError:
-                with pytest.raises(cdr.CdrError):
-                    one(data)
                 assert not ok[i], data
                 continue
-            msg = one(data)
-            assert (msg.stamp_ns, (*msg.force, *msg.torque) if count == 6 else msg.point) == (
-                want_stamp, want)
+            want_stamp = msg.stamp_ns
+            want = (*msg.force, *msg.torque) if count == 6 else msg.point
             decoded += 1
             assert ok[i], data
             assert stamp[i] == want_stamp

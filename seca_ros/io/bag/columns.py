@@ -6,7 +6,7 @@ chunk's message index when :mod:`seca_ros.io.bag.scan` found it sound (else one
 pass over its records, for all channels at once); the payloads of one length form a
 uint8 matrix (a strided view of the chunk where they recur evenly, else a gathered
 copy) decoded by :func:`seca_ros.io.cdr.decode_matrix_into` (JointState) or
-:func:`seca_ros.io.cdr.decode_stamped_columns` (WrenchStamped, PointStamped: a header
+:func:`seca_ros.io.cdr_stamped.decode_stamped_columns` (WrenchStamped, PointStamped: a header
 then doubles); no Python object per message.
 """
 
@@ -16,7 +16,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from seca_ros.io import cdr
+from seca_ros.io import cdr, cdr_stamped
 from seca_ros.io.bag.scan import OP_MESSAGE, REC, U16, Chunk, index_offsets, rows
 
 BATCH_FIELDS = ("stamp_ns", "position", "velocity", "effort", "valid")
@@ -102,14 +102,14 @@ def chunk_stamped(
             out.append(None)
             continue
         if (dlen == dlen[0]).all():
-            stamp, values, ok = cdr.decode_stamped_columns(
+            stamp, values, ok = cdr_stamped.decode_stamped_columns(
                 records(arr, offs + 31, int(dlen[0])), count, fields)
         else:
             stamp, values = np.zeros(n, np.int64), np.full((n, len(fields)), np.nan)
             ok = np.zeros(n, bool)
             for width in np.unique(dlen).tolist():
                 sel = np.flatnonzero(dlen == width)
-                stamp[sel], values[sel], ok[sel] = cdr.decode_stamped_columns(
+                stamp[sel], values[sel], ok[sel] = cdr_stamped.decode_stamped_columns(
                     records(arr, offs[sel] + 31, width), count, fields)
         if not ok.all():
             log_t, stamp, values = log_t[ok], stamp[ok], values[ok]

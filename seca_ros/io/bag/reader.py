@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from seca_ros.io import cdr
+from seca_ros.io import cdr, cdr_stamped
 from seca_ros.io.bag import columns
 from seca_ros.io.bag.errors import BagError
 from seca_ros.io.bag.layout import bag_files
@@ -203,7 +203,7 @@ class BagReader:
         """Header-then-doubles topics (WrenchStamped, PointStamped) as columns: for each
         topic, the header stamps [ns] and the doubles at ``fields[topic]`` (indexes into
         force + torque, or into point) of every message that decodes, in log-time order
-        as :meth:`messages` yields them (:func:`seca_ros.io.cdr.decode_stamped_columns`)."""
+        as :meth:`messages` yields them (:func:`seca_ros.io.cdr_stamped.decode_stamped_columns`)."""
         return self.run_columns(None, 0, fields)[2]
 
     def run_columns(
@@ -223,10 +223,10 @@ class BagReader:
             info = self.topics.get(name)
             if info is None:
                 raise BagError(f"bag {self.path} has no topic {name}")
-            if info.msgtype not in cdr.STAMPED_DOUBLES:
+            if info.msgtype not in cdr_stamped.STAMPED_DOUBLES:
                 raise BagError(f"topic {name} has type {info.msgtype}, not one of "
-                               f"{', '.join(cdr.STAMPED_DOUBLES)}")
-            counts[name] = cdr.STAMPED_DOUBLES[info.msgtype]
+                               f"{', '.join(cdr_stamped.STAMPED_DOUBLES)}")
+            counts[name] = cdr_stamped.STAMPED_DOUBLES[info.msgtype]
         # per double count: every field any topic of that count wants, decoded once
         union = {c: sorted({i for n, k in counts.items() if k == c for i in fields[n]})
                  for c in set(counts.values())}
