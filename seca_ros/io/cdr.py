@@ -649,4 +649,3 @@ def decode_matrix_into(
     bad = np.flatnonzero(~ok)
     if bad.size:
         _decode_rows_exact([matrix[i].tobytes() for i in bad.tolist()], rows[bad], joint, out)
-
