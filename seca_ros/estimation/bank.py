@@ -25,7 +25,9 @@ from seca_ros.estimation.fusion import (
     U_EVENT,
     U_FN,
     U_GATE,
+    U_HOLD,
     U_KISS,
+    U_LOAD,
     U_MU,
     U_SIZE,
     U_TC,
@@ -54,7 +56,8 @@ FRICTION_MODELS = ("static", "lugre")
 OK, REJECT_NONFINITE, REJECT_ORDER, OK_AFTER_RESET = 0, 1, 2, 3
 STATUS_REASONS = {REJECT_NONFINITE: "nonfinite", REJECT_ORDER: "out_of_order"}
 # Output vector: τ̂L, T̂c, F̂n for RISE then PI (the paper's map (12)), then the fused
-# estimator: its τ̂L, T̂c, F̂n, μ̂ (NaN where undefined), x̂kiss, gate, fit event.
+# estimator: its τ̂L, T̂c, F̂n, μ̂ (NaN where undefined), x̂kiss, gate, fit event, the
+# fused load as published (in a hold: implied by position, SECA_MODEL.md §8), hold flag.
 O_RISE_LOAD, O_RISE_TC, O_RISE_FN, O_PI_LOAD, O_PI_TC, O_PI_FN = range(6)
 O_FU_LOAD = 6
 O_FU = 7                     # fusion_step's outputs start here (U_* offsets)
@@ -110,8 +113,8 @@ def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns
     tf_fu = lugre_friction(st_fu_fr, dt_fu, x2, m)
     d_fu = rise_step(st_fu_rise, g[G_KS], g[G_ALPHA], g[G_K1], 1.0, dt_fu, x2, u, tf_fu, m)
     tau_fu = -m[M_J] * d_fu
-    out[O_FU_LOAD] = tau_fu
     fusion_step(st_fu, fg, px, pf, dt_fu, theta, x2, tau_fu, out[O_FU:])
+    out[O_FU_LOAD] = out[O_FU + U_LOAD]
     return status
 
 
@@ -153,6 +156,8 @@ class Estimates(NamedTuple):
     kiss_point: float = math.nan
     gate_open: bool = False
     kiss_changed: bool = False
+    # SECA_MODEL.md §8: T̂c, F̂n, μ̂ and τ̂L from position with μ held from the last slip
+    hold: bool = False
 
 
 @dataclass
@@ -174,6 +179,7 @@ class BatchResult:
     kiss_hat: np.ndarray | None = None
     gate: np.ndarray | None = None
     fit_event: np.ndarray | None = None
+    hold: np.ndarray | None = None          # 1.0 where the fused outputs are a hold's (§8)
 
 
 GAIN_NAMES = ("gamma0", "rise_ks", "rise_alpha", "rise_k1", "gap_reset")
@@ -280,7 +286,7 @@ class EstimatorBank:
         return Estimates(r[0], r[1], r[2], r[3], r[4], r[5], s == OK_AFTER_RESET,
                          r[O_FU_LOAD], r[O_FU + U_TC], r[O_FU + U_FN], r[O_FU + U_MU],
                          r[O_FU + U_KISS], r[O_FU + U_GATE] != 0.0,
-                         r[O_FU + U_KISS] != kiss_before)
+                         r[O_FU + U_KISS] != kiss_before, r[O_FU + U_HOLD] != 0.0)
 
     # -- offline -------------------------------------------------------------
     def run_batch(self, stamps_ns: np.ndarray, theta_m: np.ndarray, omega_m: np.ndarray,
@@ -309,4 +315,4 @@ class EstimatorBank:
         return BatchResult(col[0], col[1], col[2], col[3], col[4], col[5], status, counts,
                            col[O_FU_LOAD], col[O_FU + U_TC], col[O_FU + U_FN],
                            col[O_FU + U_MU], col[O_FU + U_KISS], col[O_FU + U_GATE],
-                           col[O_FU + U_EVENT])
+                           col[O_FU + U_EVENT], col[O_FU + U_HOLD])

@@ -51,19 +51,24 @@ from seca_ros.params import SecaParams
 # Configuration vector.
 (FG_BETA, FG_NG, FG_KA, FG_RC, FG_FCA, FG_FSA, FG_WAS, FG_S0A, FG_S2A, FG_SIGMA, FG_FLOOR,
  FG_NGATE, FG_FREE_TAU, FG_WA_TAU, FG_FIT_TRAVEL, FG_FIT_MIN, FG_JUMP, FG_MU_MIN_F,
- FG_SLOPE_MIN, FG_SLOPE_MAX, FG_KISS0) = range(21)
-FG_SIZE = 21
+ FG_SLOPE_MIN, FG_SLOPE_MAX, FG_KISS0, FG_Q, FG_NHOLD) = range(23)
+FG_SIZE = 23
 
 # State vector.
 (F_KISS, F_LEARNED, F_PENDING, F_HAS_PENDING, F_B, F_VAR, F_NFREE, F_GATE, F_NABOVE,
  F_NBELOW, F_WA, F_ZA, F_FIT, F_X0, F_SX, F_SY, F_SXX, F_SXY, F_N, F_ENG, F_THR,
  F_ACCEPTED, F_REJECTED, F_LAST_KISS_FIT, F_YF, F_TAU_PREV, F_TWIST, F_SLOPE,
- F_RESTARTED, F_VAR_SAVED, F_WAS_OPEN, F_SLIDE_N) = range(32)
-F_SIZE = 32
+ F_RESTARTED, F_VAR_SAVED, F_WAS_OPEN, F_SLIDE_N,
+ # hold mode (SECA_MODEL.md §8): encoder anchor, samples without a certain motion, the
+ # hold flag, μ's least-squares sums over the slip, μ held, the plate friction held
+ F_ANCHOR, F_HAS_ANCHOR, F_STILL_N, F_HOLD, F_MU_STF, F_MU_SFF, F_MU_N, F_MU_SLIP,
+ F_TFA_HOLD) = range(41)
+F_SIZE = 41
 
-# Outputs written by fusion_step.
-U_TC, U_FN, U_MU, U_KISS, U_GATE, U_EVENT = range(6)
-U_SIZE = 6
+# Outputs written by fusion_step: T̂c, F̂n, μ̂, x̂kiss, gate, fit event, then the fused
+# load τ̂L (in a hold the one implied by position, else the observer's) and the hold flag.
+U_TC, U_FN, U_MU, U_KISS, U_GATE, U_EVENT, U_LOAD, U_HOLD = range(8)
+U_SIZE = 8
 # Event codes (U_EVENT): a fit ended this sample.
 EV_NONE, EV_KISS_ACCEPTED, EV_KISS_PENDING, EV_FIT_REJECTED = 0, 1, 2, 3
 
@@ -103,6 +108,14 @@ def pack_fusion(params: SecaParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     g[FG_SLOPE_MIN] = 0.5 * pl.xi(pl.mu_max) * max(k_lo, 1e-9) / pl.Ng
     g[FG_SLOPE_MAX] = 2.0 * pl.xi(pl.mu_min) * k_hi / pl.Ng
     g[FG_KISS0] = pl.x_kiss
+    # Hold detection (SECA_MODEL.md §8). One count q is the quantizer's dither: a count
+    # that ticks may be a move of any size across a boundary, two in one direction are a
+    # move of at least q (five motor bristle lengths fsm/σ0m). The motor is at standstill
+    # once no such move showed for the time one at its Stribeck speed ωms would take:
+    # slower, its friction sits in the static band that §8 says no observer resolves.
+    q = 2.0 * math.pi / params.sensor.encoder_counts
+    g[FG_Q] = q
+    g[FG_NHOLD] = max(1.0, math.ceil(2.0 * q / (pl.omega_ms * params.sensor.sample_period)))
     return g, px, pf
 
 
@@ -137,6 +150,25 @@ def pack_force(pen: float, px: np.ndarray, pf: np.ndarray) -> float:
 
 
 @njit(cache=True)
+def hold_force(x0: float, c: float, px: np.ndarray, pf: np.ndarray) -> float:
+    """Normal force [N] in a hold (SECA_MODEL.md §8): the root of F = pack(x0 − c F), with
+    x0 = β θm/Ng − β T̂fa/ka − x̂kiss the penetration the link would allow untwisted and
+    c = β ξ(μ)/ka the travel the link's twist under Ta = ξ(μ) F + T̂fa takes back a newton.
+    Exact on each segment of the (piecewise linear, non-decreasing) pack: on segment i,
+    F = (pf_i + k_i (x0 − px_i)) / (1 + k_i c); the one whose penetration lies in it."""
+    if x0 <= 0.0 or x0 < px[0]:
+        return 0.0
+    n = len(px)
+    for i in range(n - 1):
+        k = (pf[i + 1] - pf[i]) / (px[i + 1] - px[i])
+        f = (pf[i] + k * (x0 - px[i])) / (1.0 + k * c)
+        pen = x0 - c * f
+        if pen <= px[i + 1] or i == n - 2:
+            return f if f > 0.0 else 0.0
+    return 0.0
+
+
+@njit(cache=True)
 def reset_dynamics(s: np.ndarray) -> None:
     """After a gap: the observer restarts, so the gate, the fit and the free level do
     too; what was learned (kiss point, engagements, the noise level) and the plate's
@@ -154,6 +186,19 @@ def reset_dynamics(s: np.ndarray) -> None:
     s[F_YF] = 0.0
     s[F_SLIDE_N] = 0.0
     s[F_RESTARTED] = 1.0
+    # the count may have moved in the gap: standstill is judged anew; μ of the slip and
+    # the plate friction held are what the clutch still has
+    s[F_HAS_ANCHOR] = 0.0
+    s[F_STILL_N] = 0.0
+    s[F_HOLD] = 0.0
+
+
+@njit(cache=True)
+def _forget_mu(s: np.ndarray) -> None:
+    """A new engagement: μ is learned from its own slip."""
+    s[F_MU_STF] = 0.0
+    s[F_MU_SFF] = 0.0
+    s[F_MU_N] = 0.0
 
 
 @njit(cache=True)
@@ -265,6 +310,7 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
                 s[F_FIT] = 0.0
                 if s[F_WAS_OPEN] == 0.0:      # not the engagement the gap interrupted
                     s[F_ENG] += 1.0
+                    _forget_mu(s)
         # Each forward slide starts with free_tau_s of learning the level: it is not the
         # one at rest or while releasing (the model's and the plate's friction flip at
         # slightly different instants), and a contact cannot be told from that step.
@@ -291,6 +337,7 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
             s[F_SXX] = 0.0
             s[F_SXY] = 0.0
             s[F_N] = 0.0
+            _forget_mu(s)
     if s[F_GATE] != 0.0:
         if s[F_FIT] != 0.0:
             # Centre x on the opening point: the sums stay well conditioned.
@@ -313,7 +360,39 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
                 event = _finish_fit(s, g)
             s[F_GATE] = 0.0
             s[F_FIT] = 0.0
-    if s[F_GATE] != 0.0:
+    # Standstill (SECA_MODEL.md §8): no move of two counts from the anchor for FG_NHOLD
+    # samples. A move ends a hold at once.
+    count = math.floor(theta / g[FG_Q] + 0.5)
+    if s[F_HAS_ANCHOR] == 0.0 or abs(count - s[F_ANCHOR]) >= 2.0:
+        s[F_ANCHOR] = count
+        s[F_HAS_ANCHOR] = 1.0
+        s[F_STILL_N] = 0.0
+        s[F_HOLD] = 0.0
+    elif dt > 0.0:
+        s[F_STILL_N] += 1.0
+    still = s[F_STILL_N] >= g[FG_NHOLD]
+    mu_known = s[F_MU_N] >= g[FG_FIT_MIN] and s[F_MU_SFF] > 0.0
+    out[U_LOAD] = tau
+    out[U_HOLD] = 0.0
+    if s[F_GATE] != 0.0 and still and mu_known:
+        if s[F_HOLD] == 0.0:
+            # the plate stopped with the friction it had: its bristles keep it
+            s[F_HOLD] = 1.0
+            s[F_TFA_HOLD] = tfa
+        # μ from the last slip, F̂n from position (§8): τ̂L is unknown within the motor's
+        # static band here, and a count ticking must not move the estimate.
+        mu = s[F_MU_STF] / (g[FG_RC] * s[F_MU_SFF])
+        beta = g[FG_BETA]
+        xi = beta - mu * g[FG_RC]
+        x0 = beta * theta / ng - beta * s[F_TFA_HOLD] / g[FG_KA] - s[F_KISS]
+        fn = hold_force(x0, beta * xi / g[FG_KA], px, pf)
+        out[U_TC] = mu * g[FG_RC] * fn
+        out[U_FN] = fn
+        out[U_MU] = mu
+        out[U_LOAD] = (xi * fn + s[F_TFA_HOLD]) / ng
+        out[U_HOLD] = 1.0
+    elif s[F_GATE] != 0.0:
+        s[F_HOLD] = 0.0
         fn = pack_force(xp - s[F_KISS], px, pf)
         tc = g[FG_BETA] * fn - ng * tau + tfa
         if tc < 0.0:
@@ -321,7 +400,14 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
         out[U_TC] = tc
         out[U_FN] = fn
         out[U_MU] = tc / (g[FG_RC] * fn) if fn >= g[FG_MU_MIN_F] else np.nan
+        if s[F_FIT] == 0.0 and sliding and not still and fn >= g[FG_MU_MIN_F]:
+            # μ of this slip: least squares of T̂c = μ Rc F̂n (constant noise on T̂c),
+            # once the kiss point of this engagement is settled
+            s[F_MU_STF] += tc * fn
+            s[F_MU_SFF] += fn * fn
+            s[F_MU_N] += 1.0
     else:
+        s[F_HOLD] = 0.0
         out[U_TC] = 0.0
         out[U_FN] = 0.0
         out[U_MU] = np.nan
