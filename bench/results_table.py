@@ -18,11 +18,11 @@ from seca_ros.commands.simulate import simulate
 from seca_ros.params import load_params
 from seca_ros.report.metrics import ReportMeta, ramp_lag
 from seca_ros.report.report import write_report
-from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
+from seca_ros.scenario.scenarios import SHORT_NAMES, get_scenario
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 # The paper's single-engagement windows (§6) apply to these; `cycles` has §7's.
-SINGLE = tuple(n for n in SCENARIO_NAMES if n != "cycles")
+SINGLE = tuple(n for n in SHORT_NAMES if n != "cycles")
 
 
 def _f(x, d=4):
@@ -119,7 +119,7 @@ def main() -> None:
         "[N·m] | Tc open between [N·m] | Tc slip rms fused [N·m] | gate late [ms] "
         "| μ̂ − μ | kiss err [µm] |", "|" + "---|" * 9]
     with tempfile.TemporaryDirectory() as tmp:
-        for name in SCENARIO_NAMES:
+        for name in SHORT_NAMES:
             scenario, run, est, series = simulate(name)
             out = Path(tmp) / name
             m = write_report(out, series, ReportMeta(name, scenario.t_contact,

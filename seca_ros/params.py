@@ -45,6 +45,8 @@ MAGNITUDE_MAX = 1e12
 # (peak RSS of `seca simulate` for 1,000 s at 1 kHz: 771 MB against 250 MB at 2.5 s),
 # so 5e6 samples (83 min at 1 kHz) need about 2.6 GB; more would end in a MemoryError.
 MAX_SAMPLES = 5_000_000
+# Approach, engagement and release of one cycle (scenario/profile.py CycleTiming) [s].
+CYCLE_MOVES_S = 2.0
 
 # Explicit Euler, which carries the observers from one sample to the next, is stable
 # for the error dynamics e_k = (1 - g Ts) e_{k-1} only while g Ts < 2 (g: gamma0,
@@ -221,6 +223,43 @@ class ScenarioParams:
                          constraint=f"duration / sensor.sample_period <= {MAX_SAMPLES} samples")
     clutch_torque_target: float = _f(doc="clutch torque at full engagement, sets theta_f",
                                      unit="N m")
+    # Long runs (scenario/schedule.py). Defaults: the single engagement of today.
+    cycles: int = _f(INTEGER, doc="engage/hold/release cycles (1: one engagement held to "
+                                  "duration; more: the run lasts as long as its cycles)",
+                     unit="-", lo=1, hi=100_000, default=1)
+    hold_s: float = _f(doc="hold at full engagement of each cycle (cycles > 1)", unit="s",
+                       lo=1e-3, hi=1e5, default=0.8)
+    hold_max_s: float = _f(NONNEGATIVE, doc="if above hold_s: each hold drawn log-uniformly "
+                                            "in [hold_s, hold_max_s] (seeded)", unit="s",
+                           hi=1e5, default=0.0)
+    long_hold_s: float = _f(NONNEGATIVE, doc="a long hold of this length every "
+                                             "long_hold_every cycles (0: none)", unit="s",
+                            hi=1e5, default=0.0)
+    long_hold_every: int = _f(INTEGER, doc="cycles between long holds (0: none)", unit="-",
+                              lo=0, hi=100_000, default=0)
+    open_s: float = _f(doc="open dwell between cycles", unit="s", lo=1e-3, hi=1e5,
+                       default=0.5)
+    open_max_s: float = _f(NONNEGATIVE, doc="if above open_s: the dwell lengthens "
+                                            "log-linearly from open_s to open_max_s over the "
+                                            "second half of the cycles (seeded jitter)",
+                           unit="s", hi=1e5, default=0.0)
+    seed: int = _f(INTEGER, doc="seed of the drawn hold and open times", unit="-", lo=0,
+                   hi=2**31 - 1, default=0)
+    mu_drift: float = _f(FINITE, doc="plant mu change over the run, linear in time",
+                         unit="1", lo=-1.0, hi=1.0, default=0.0)
+    kiss_drift: float = _f(FINITE, doc="plant kiss point change over the run (wear), a step "
+                                       "at each approach", unit="m", lo=-0.01, hi=0.01,
+                           default=0.0)
+    mu_hot: float = _f(NONNEGATIVE, doc="thermal fade (0: none): plant mu of the hot "
+                                        "clutch; cold: plant.mu", unit="1", hi=2.0,
+                       default=0.0, constraint="mu_min <= mu_hot <= mu_max")
+    heat_per_engagement: float = _f(NONNEGATIVE, doc="temperature rise of one engagement's "
+                                                     "slip, in units of the fade temperature",
+                                    unit="1", hi=100.0, default=0.05)
+    cool_tau_s: float = _f(doc="cooling time constant of the open clutch", unit="s",
+                           lo=1e-3, hi=1e6, default=60.0)
+    fade_width: float = _f(doc="width of the fade of mu around the fade temperature, in its "
+                               "units", unit="1", lo=1e-3, hi=10.0, default=0.15)
 
 
 @dataclass(frozen=True)
@@ -452,8 +491,28 @@ def validate(params: SecaParams) -> None:
                          f"{sc.t_contact!r}, {sc.t_engaged!r}, {sc.duration!r}")
     ts = params.sensor.sample_period
     n_samples = sc.duration / ts
+    if sc.cycles > 1:
+        # the run lasts as long as its cycles (scenario/schedule.py): at most this long
+        n_long = 0
+        if sc.long_hold_every > 0 and sc.long_hold_s > 0.0:
+            n_long = len(range(sc.long_hold_every // 2, sc.cycles, sc.long_hold_every))
+        longest = (sc.t_contact + sc.cycles * (CYCLE_MOVES_S + max(sc.open_s, sc.open_max_s))
+                   + n_long * sc.long_hold_s
+                   + (sc.cycles - n_long) * max(sc.hold_s, sc.hold_max_s))
+        n_samples = max(n_samples, longest / ts)
+    if sc.mu_hot > 0.0 and not pl.mu_min <= sc.mu_hot <= pl.mu_max:
+        raise ParamError(f"scenario.mu_hot: {sc.mu_hot!r} outside the configured range "
+                         f"[{pl.mu_min!r}, {pl.mu_max!r}]")
+    if not pl.mu_min <= pl.mu + sc.mu_drift <= pl.mu_max:
+        raise ParamError(f"scenario.mu_drift: plant.mu + {sc.mu_drift!r} outside the "
+                         f"configured range [{pl.mu_min!r}, {pl.mu_max!r}]")
+    if pl.x_kiss + sc.kiss_drift < 0.0:
+        raise ParamError(f"scenario.kiss_drift: {sc.kiss_drift!r} makes the kiss point "
+                         f"negative")
     if n_samples > MAX_SAMPLES:
-        raise ParamError(f"scenario.duration: {sc.duration!r} s is {n_samples:.3g} samples at "
+        key = "scenario.cycles" if sc.cycles > 1 else "scenario.duration"
+        what = f"{sc.cycles!r} cycles" if sc.cycles > 1 else f"{sc.duration!r} s"
+        raise ParamError(f"{key}: {what} is up to {n_samples:.3g} samples at "
                          f"sensor.sample_period {ts!r} s, above the limit of {MAX_SAMPLES} "
                          f"(about 0.5 kB of memory each)")
     check_gains(params.observer, ts)

@@ -11,6 +11,8 @@ The profile is designed from the nominal parameters, as a rig engineer would.
 
 from __future__ import annotations
 
+import bisect
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -103,7 +105,10 @@ class CycleProfile:
 
     @classmethod
     def design(cls, plant: PlantParams, sc: ScenarioParams, cycles: int,
-               timing: CycleTiming = CycleTiming(), open_fraction: float = 0.5) -> CycleProfile:
+               timing: CycleTiming | Sequence[CycleTiming] = CycleTiming(),
+               open_fraction: float = 0.5) -> CycleProfile:
+        """``timing``: one for every cycle, or one per cycle."""
+        timings = [timing] * cycles if isinstance(timing, CycleTiming) else list(timing)
         base = ReferenceProfile.design(plant, sc)
         theta_k, theta_f = base.theta_kiss, base.theta_final
         theta_o = open_fraction * theta_k
@@ -111,6 +116,7 @@ class CycleProfile:
         t = 0.0
         start = 0.0
         for i in range(cycles):
+            timing = timings[i]
             approach = sc.t_contact if i == 0 else timing.approach
             vc = 2.0 * (theta_f - theta_k) / timing.engage
             tc, te = t + approach, t + approach + timing.engage
@@ -130,17 +136,26 @@ class CycleProfile:
         return cls(tuple((a, b, tuple(float(x) for x in c)) for a, b, c in segs), tuple(holds),
                    tuple(tcs), tuple(tes), t)
 
+    def __post_init__(self) -> None:
+        # segment and hold starts, for a lookup in O(log n) (runs of hundreds of cycles)
+        object.__setattr__(self, "_seg_starts", [s[0] for s in self.segments])
+        object.__setattr__(self, "_hold_starts", [h[0] for h in self.holds])
+
     def __call__(self, t: float) -> tuple[float, float, float]:
         if t <= 0.0:
             return 0.0, 0.0, 0.0
-        for t0, t1, c in self.segments:
+        k = bisect.bisect_right(self._seg_starts, t) - 1
+        if k >= 0:
+            t0, t1, c = self.segments[k]
             if t0 <= t < t1:
                 tau = t - t0
                 th = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
                 dth = c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))
                 ddth = 2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))
                 return th, dth, ddth
-        for t0, t1, angle in self.holds:
+        k = bisect.bisect_right(self._hold_starts, t) - 1
+        if k >= 0:
+            t0, t1, angle = self.holds[k]
             if t0 <= t < t1:
                 return angle, 0.0, 0.0
         return self.holds[-1][2], 0.0, 0.0

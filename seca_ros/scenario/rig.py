@@ -89,16 +89,21 @@ class ScenarioRun:
     mu: np.ndarray | None = None
 
 
+_COLUMNS = ("t", "theta_m", "omega_m", "u_volts", "encoder_count", "tau_load",
+            "clutch_torque", "normal_force", "current", "u_applied", "kiss_point", "mu")
+
+
 def run_scenario(scenario: Scenario) -> ScenarioRun:
     """Run the scenario to its end on the internal controller."""
     rig = SimulatedRig(scenario)
-    rows = [rig.step() for _ in range(rig.n_samples)]
+    n = rig.n_samples
+    # Columns filled as the run goes: 8 bytes a value, not a Python object per sample
+    # (a list of samples cost about 0.4 kB each, 0.8 GB for half an hour at 1 kHz).
+    cols = {name: np.empty(n, dtype=np.int64 if name == "encoder_count" else float)
+            for name in _COLUMNS}
+    for k in range(n):
+        r = rig.step()
+        for name, col in cols.items():
+            col[k] = getattr(r, name)
     ts_ns = int(round(scenario.sample_period * 1e9))
-
-    def col(name: str, dtype: type = float) -> np.ndarray:
-        return np.array([getattr(r, name) for r in rows], dtype=dtype)
-
-    return ScenarioRun(np.arange(len(rows), dtype=np.int64) * ts_ns, col("t"), col("theta_m"),
-                       col("omega_m"), col("u_volts"), col("encoder_count", np.int64),
-                       col("tau_load"), col("clutch_torque"), col("normal_force"),
-                       col("current"), col("u_applied"), col("kiss_point"), col("mu"))
+    return ScenarioRun(np.arange(n, dtype=np.int64) * ts_ns, *(cols[c] for c in _COLUMNS))

@@ -15,7 +15,7 @@ from seca_ros.errors import ScenarioError
 # imports neither the parameters (yaml) nor the profiles (numpy) until a scenario is built.
 if TYPE_CHECKING:
     from seca_ros.params import SecaParams
-    from seca_ros.scenario.profile import CycleProfile, ReferenceProfile
+    from seca_ros.scenario.profile import CycleProfile, CycleTiming, ReferenceProfile
 
 # A plant condition over time: t [s] -> (μ, x_kiss [m]). None: constant.
 Condition = Callable[[float], tuple[float, float]]
@@ -29,6 +29,7 @@ class Scenario:
     nominal_params: SecaParams   # observers, controller design, reference profile
     cycles: int = 1              # engage/hold/release cycles (1: the paper's single engagement)
     condition: Condition | None = None   # μ and kiss point drifting over the run
+    timings: tuple[CycleTiming, ...] | None = None   # per cycle (None: CycleTiming())
 
     @property
     def sample_period(self) -> float:
@@ -50,7 +51,8 @@ class Scenario:
 
         nom = self.nominal_params
         if self.cycles > 1:
-            return CycleProfile.design(nom.plant, nom.scenario, self.cycles, CycleTiming())
+            return CycleProfile.design(nom.plant, nom.scenario, self.cycles,
+                                       self.timings or CycleTiming())
         return ReferenceProfile.design(nom.plant, nom.scenario)
 
     def plant_condition(self, t: float) -> tuple[float, float]:
@@ -127,15 +129,71 @@ _SPECIAL: dict[str, tuple[str, Callable[[SecaParams], Scenario]]] = {
     "cycles": ("8 cycles, mu 0.32 -> 0.25, kiss +0.06 mm", _cycles),
 }
 
+# `endurance` (issue 18): half an hour and more of a rig's duty, with the scenario
+# parameters of scenario/schedule.py: 190 cycles, holds 1-12 s and four of 65 s, open
+# 0.5 s over the first half then up to 10 s (a cool-down), the clutch cold at μ = 0.35
+# fading to about 0.24 as the engagements heat it and back as it cools (time constant
+# 1 min open), the kiss point +0.1 mm by wear.
+ENDURANCE_MU_COLD = 0.35
+ENDURANCE = {"cycles": 190, "hold_s": 1.0, "hold_max_s": 12.0, "long_hold_s": 65.0,
+             "long_hold_every": 45, "open_s": 0.5, "open_max_s": 10.0, "seed": 18,
+             "mu_hot": 0.24, "heat_per_engagement": 0.05, "cool_tau_s": 60.0,
+             "fade_width": 0.15, "kiss_drift": 1.0e-4}
+
+
+def _endurance(p: SecaParams) -> Scenario:
+    nominal = p.with_group("scenario", **ENDURANCE)
+    true = nominal.with_group("plant", mu=ENDURANCE_MU_COLD)
+    return described("endurance", _SPECIAL["endurance"][0], true, nominal)
+
+
+def described(name: str, description: str, true_params: SecaParams,
+              nominal: SecaParams) -> Scenario:
+    """The scenario with the long run its (true) scenario parameters describe
+    (scenario/schedule.py); today's single engagement when they are the defaults."""
+    # built here, not at import: the names above are all --help needs (see the top)
+    from seca_ros.scenario.profile import CycleProfile
+    from seca_ros.scenario.schedule import (
+        PlantCondition,
+        cycle_plan,
+        cycle_windows,
+        describes_a_long_run,
+        single_windows,
+    )
+
+    sc = true_params.scenario
+    if not describes_a_long_run(sc):
+        return Scenario(name, description, true_params, nominal)
+    if sc.cycles > 1:
+        plan = cycle_plan(sc)
+        profile = CycleProfile.design(nominal.plant, nominal.scenario, sc.cycles, plan)
+        condition = PlantCondition(true_params.plant, sc, cycle_windows(profile),
+                                   profile.duration)
+        return Scenario(name, description, true_params, nominal, cycles=sc.cycles,
+                        condition=condition, timings=plan)
+    condition = PlantCondition(true_params.plant, sc, single_windows(sc), sc.duration)
+    return Scenario(name, description, true_params, nominal, condition=condition)
+
+
+_SPECIAL["endurance"] = (
+    f"{ENDURANCE['cycles']} cycles over 30+ min, holds 1-65 s, open 0.5-10 s, mu "
+    f"{ENDURANCE_MU_COLD} -> ~0.24 -> back (heat), kiss +0.1 mm (wear)", _endurance)
+
 SCENARIO_NAMES: tuple[str, ...] = (*_BUILDERS, *_SPECIAL)
+# Runs of half an hour and more: each has its own benchmark (bench/bench_endurance.py),
+# not a place in every table and test that goes over all scenarios.
+LONG_RUNS: tuple[str, ...] = ("endurance",)
+SHORT_NAMES: tuple[str, ...] = tuple(n for n in SCENARIO_NAMES if n not in LONG_RUNS)
 
 
 def get_scenario(name: str, params: SecaParams) -> Scenario:
-    """The named scenario built on ``params`` (the nominal rig); ScenarioError if unknown."""
+    """The named scenario built on ``params`` (the nominal rig); ScenarioError if unknown.
+    The ``scenario`` parameters of a long run (cycles, holds, drift) apply to every
+    scenario but ``cycles`` and ``endurance``, which set their own."""
     if name in _SPECIAL:
         return _SPECIAL[name][1](params)
     if name not in _BUILDERS:
         raise ScenarioError(f"unknown scenario {name!r} (known: {', '.join(SCENARIO_NAMES)})")
     description, build = _BUILDERS[name]
     true_params, nominal = build(params)
-    return Scenario(name, description, true_params, nominal)
+    return described(name, description, true_params, nominal)

@@ -16,7 +16,7 @@ from seca_ros.params import load_params
 from seca_ros.report.fusion_metrics import fused_fields
 from seca_ros.report.metrics import EstimateSeries, ReportMeta, compute_metrics
 from seca_ros.scenario.rig import run_scenario
-from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
+from seca_ros.scenario.scenarios import SHORT_NAMES, get_scenario
 
 KISS_TOL = 2.0e-5       # m
 MU_TOL = 0.01
@@ -37,7 +37,7 @@ def _metrics(scenario, run, est):
 def runs():
     params = load_params()
     out = {}
-    for name in SCENARIO_NAMES:
+    for name in SHORT_NAMES:
         sc = get_scenario(name, params)
         run = run_scenario(sc)
         bank = EstimatorBank(sc.nominal_params)
@@ -46,7 +46,7 @@ def runs():
     return out
 
 
-@pytest.mark.parametrize("name", [n for n in SCENARIO_NAMES if n != "cycles"])
+@pytest.mark.parametrize("name", [n for n in SHORT_NAMES if n != "cycles"])
 def test_single_engagement_targets(runs, name):
     sc, run, est, bank = runs[name]
     m = _metrics(sc, run, est)
