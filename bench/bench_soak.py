@@ -6,9 +6,11 @@ subscriber (``test/nodes/seca_probe.py``) gets every sample of every stream
 t0 + k·Ts, and the observer's diagnostics show no drop, rejection or reset.
 Also printed: latency from sample stamp to estimate receipt (medians over the
 run's samples: p50, p99), the CPU of both nodes and the plant's largest
-catch-up burst (samples published in one late tick).
+catch-up burst (samples published in one late tick); and, to show a long soak is
+flat, per node its RSS at the start and at the end, and per minute of the run the
+CPU of each node and the latency p50/p99.
 
-    .venv/bin/python bench/bench_soak.py [--seconds 60]
+    .venv/bin/python bench/bench_soak.py [--seconds 600]
 """
 
 from __future__ import annotations
@@ -31,6 +33,14 @@ PROBE = REPO / "test" / "nodes" / "seca_probe.py"
 STREAMS = ("/seca/motor/state", "/seca/truth/load_torque", "/seca/truth/clutch",
            "/seca/rise/load_torque", "/seca/pi/load_torque", "/seca/rise/clutch",
            "/seca/pi/clutch")
+
+
+def rss_mb(pid: int) -> float:
+    """Resident set size of a live process [MB], from /proc."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
 
 
 def main() -> int:
@@ -66,8 +76,15 @@ def main() -> int:
             time.sleep(6.0)  # startup and matching, inside the plant's wait
             c_obs0, c_pl0, t0 = cpu_s(observer.pid), cpu_s(plant.pid), time.monotonic()
             c_obs1, c_pl1, t1 = c_obs0, c_pl0, t0
+            nodes = {"observer": observer.pid, "plant_sim": plant.pid}
+            rss0 = {k: rss_mb(p) for k, p in nodes.items()}
+            rss1 = dict(rss0)
+            minutes: list[tuple[float, float, float]] = []     # (t, cpu obs, cpu plant)
             while plant.poll() is None and time.monotonic() - t0 < args.seconds + 60:
                 c_obs1, c_pl1, t1 = cpu_s(observer.pid), cpu_s(plant.pid), time.monotonic()
+                rss1 = {k: rss_mb(p) for k, p in nodes.items()}
+                if t1 - t0 >= 60.0 * (len(minutes) + 1):
+                    minutes.append((t1, c_obs1, c_pl1))
                 time.sleep(0.5)
             assert plant.wait(30) == 0, "plant_sim failed"
             probe.wait(60)
@@ -96,6 +113,24 @@ def main() -> int:
           f"{100 * (c_obs1 - c_obs0) / dt:.1f} %, plant_sim {100 * (c_pl1 - c_pl0) / dt:.1f} %; "
           f"plant max burst {pl.get('max_burst')} samples, observer timer overruns "
           f"{obs.get('timer_overruns')}")
+    print("RSS start -> end [MB]: " + ", ".join(
+        f"{k} {rss0[k]:.1f} -> {rss1[k]:.1f}" for k in rss0))
+    # per minute of sample stamps: latency; per minute of wall time: CPU
+    by_min: dict[int, list[float]] = {}
+    for r, s0 in zip(est["recv"], est["stamp"], strict=True):
+        by_min.setdefault(int((s0 - est["stamp"][0]) // 60_000_000_000), []).append(
+            (r - s0) / 1e6)
+    prev = (t0, c_obs0, c_pl0)
+    for i in sorted(by_min):
+        v = sorted(by_min[i])
+        cpu = ""
+        if i < len(minutes):
+            tm, co, cp = minutes[i]
+            cpu = (f"; CPU observer {100 * (co - prev[1]) / (tm - prev[0]):.1f} %, "
+                   f"plant_sim {100 * (cp - prev[2]) / (tm - prev[0]):.1f} %")
+            prev = minutes[i]
+        print(f"minute {i + 1}: {len(v)} estimates, latency p50 {v[len(v) // 2]:.2f} ms, "
+              f"p99 {v[int(0.99 * (len(v) - 1))]:.2f} ms{cpu}")
     ok = lost == 0 and dropped == 0 and contiguous and same
     print("claim (0 lost, 0 dropped): " + ("met" if ok else "NOT met"))
     return 0 if ok else 1
