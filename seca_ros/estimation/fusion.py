@@ -60,10 +60,10 @@ FG_SIZE = 23
  F_ACCEPTED, F_REJECTED, F_LAST_KISS_FIT, F_YF, F_TAU_PREV, F_TWIST, F_SLOPE,
  F_RESTARTED, F_VAR_SAVED, F_WAS_OPEN, F_SLIDE_N,
  # hold mode (SECA_MODEL.md §8): encoder anchor, samples without a certain motion, the
- # hold flag, μ's least-squares sums over the slip, μ held, the plate friction held
- F_ANCHOR, F_HAS_ANCHOR, F_STILL_N, F_HOLD, F_MU_STF, F_MU_SFF, F_MU_N, F_MU_SLIP,
- F_TFA_HOLD) = range(41)
-F_SIZE = 41
+ # hold flag, μ's least-squares sums over the slip, the plate friction held
+ F_ANCHOR, F_HAS_ANCHOR, F_STILL_N, F_HOLD, F_MU_STF, F_MU_SFF, F_MU_N,
+ F_TFA_HOLD) = range(40)
+F_SIZE = 40
 
 # Outputs written by fusion_step: T̂c, F̂n, μ̂, x̂kiss, gate, fit event, then the fused
 # load τ̂L (in a hold the one implied by position, else the observer's) and the hold flag.
