@@ -271,6 +271,15 @@ class FusionParams:
                           unit="N", default=[0.0, 5000.0],
                           constraint="with pack_model table: non-decreasing, first segment "
                                      "rising")
+    # SECA_MODEL.md §9: 1σ tolerances propagated into σ(T̂c) (estimation/uncertainty.py).
+    pack_tolerance: float = _f(NONNEGATIVE, doc="relative 1-sigma uncertainty of the pack "
+                                                "force at a given travel (0.05: a data "
+                                                "sheet; seca calibrate: the fit's residual)",
+                               unit="-", hi=1.0, default=0.05)
+    link_tolerance: float = _f(NONNEGATIVE, doc="relative 1-sigma uncertainty of plant.ka, "
+                                                "the link stiffness (0 once a calibrated "
+                                                "pack table absorbs it)",
+                               unit="-", hi=1.0, default=0.02)
     state_file: str = _f(STRING, doc="where the observer node keeps the learned kiss point "
                                      "('' = no persistence)", default="")
 

@@ -13,6 +13,8 @@ FUSED_LOAD = "/seca/fused/load_torque"
 FUSED_CLUTCH = "/seca/fused/clutch"
 FUSED_KISS = "/seca/fused/kiss_point"
 TRUTH_KISS = "/seca/truth/kiss_point"
+FUSED_SIGMA = "/seca/fused/clutch_sigma"        # σ(T̂c), σ(F̂n): SECA_MODEL.md §9
+REFERENCE_CLUTCH = "/seca/reference/clutch"     # a measured Tc (a torque sensor)
 VOLTAGE_CMD = "/seca/motor/voltage_cmd"
 DIAGNOSTICS = "/diagnostics"
 CLOCK = "/clock"
@@ -29,7 +31,7 @@ MOTOR_FRAME = "seca_motor"
 CLUTCH_FRAME = "seca_clutch"
 
 ESTIMATE_TOPICS = (RISE_LOAD, PI_LOAD, RISE_CLUTCH, PI_CLUTCH)
-FUSED_TOPICS = (FUSED_LOAD, FUSED_CLUTCH)
+FUSED_TOPICS = (FUSED_LOAD, FUSED_CLUTCH, FUSED_SIGMA)
 TRUTH_TOPICS = (TRUTH_LOAD, TRUTH_CLUTCH)
 # Transient-local (latched) topics: published at start and whenever the value changes.
 KISS_TOPICS = (FUSED_KISS, TRUTH_KISS)

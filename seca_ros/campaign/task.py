@@ -30,6 +30,7 @@ CAMPAIGN_COLUMNS = (
     "bag", "status", "error", "start_time_ns", "samples", "duration_s", "contact_time_s",
     "engagements", "mu_hat", "kiss_hat",
     *(f"{e}_{q}_{w}_rms" for e in ESTIMATORS for q, _ in QUANTITIES for w in WINDOWS),
+    "fused_clutch_sigma_engaged_mean", "coverage_2sigma",
 )
 # engagements.csv: the estimate per engagement, then its truth (empty without truth).
 ENGAGEMENT_COLUMNS = ("bag", "index", "t_contact_s", "kiss_hat", "mu_hat", "tc_peak",
@@ -106,6 +107,8 @@ def campaign_row(bag: str, metrics: dict, start_time_ns: int, duration_s: float)
             for w in WINDOWS:
                 stats = windows.get(w)
                 row[f"{e}_{q}_{w}_rms"] = _num(stats.get("rms")) if stats else None
+    row["fused_clutch_sigma_engaged_mean"] = _num(fusion.get("sigma_engaged_mean"))
+    row["coverage_2sigma"] = _num(fusion.get("coverage_2sigma"))
     return row
 
 
@@ -156,7 +159,8 @@ def series_of(run, est, params):
                           est.pi_load, est.rise_clutch, est.pi_clutch, run.get("truth_load"),
                           run.get("truth_clutch"), run.get("truth_normal_force"),
                           **fused_fields(est, params, run.get("truth_clutch"),
-                                         run.get("truth_normal_force"), run.get("truth_kiss")))
+                                         run.get("truth_normal_force"), run.get("truth_kiss"),
+                                         run.get("reference_clutch")))
 
 
 def _summary_lines(run, est, topic: str) -> list[str]:

@@ -16,12 +16,15 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from seca_ros.estimation import uncertainty
 from seca_ros.estimation.fusion import (
     F_ACCEPTED,
     F_ENG,
     F_KISS,
+    F_KISS_SD,
     F_LEARNED,
     F_REJECTED,
+    FG_FLOOR,
     U_EVENT,
     U_FN,
     U_GATE,
@@ -45,6 +48,7 @@ from seca_ros.estimation.observers import (
     rise_step,
     static_friction,
 )
+from seca_ros.estimation.uncertainty import V_FN, V_SIZE, V_TC, sigma_step
 from seca_ros.params import ObserverParams, ParamError, SecaParams
 
 # Gains vector of the kernel.
@@ -58,13 +62,15 @@ STATUS_REASONS = {REJECT_NONFINITE: "nonfinite", REJECT_ORDER: "out_of_order"}
 O_RISE_LOAD, O_RISE_TC, O_RISE_FN, O_PI_LOAD, O_PI_TC, O_PI_FN = range(6)
 O_FU_LOAD = 6
 O_FU = 7                     # fusion_step's outputs start here (U_* offsets)
-N_OUT = O_FU + U_SIZE
+O_SG = O_FU + U_SIZE         # then σ(T̂c), σ(F̂n) of uncertainty.sigma_step (V_* offsets)
+N_OUT = O_SG + V_SIZE
 
 
 @njit(cache=True)
 def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns: np.ndarray,
               g: np.ndarray, m: np.ndarray, st_fu_rise: np.ndarray, st_fu_fr: np.ndarray,
               st_fu: np.ndarray, fg: np.ndarray, px: np.ndarray, pf: np.ndarray,
+              st_sg: np.ndarray, sg: np.ndarray,
               stamp_ns: int, theta: float, x2: float, u: float, out: np.ndarray) -> int:
     """One sample through all three estimators. Rejected samples leave every state as it was.
 
@@ -111,7 +117,8 @@ def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns
     d_fu = rise_step(st_fu_rise, g[G_KS], g[G_ALPHA], g[G_K1], 1.0, dt_fu, x2, u, tf_fu, m)
     tau_fu = -m[M_J] * d_fu
     out[O_FU_LOAD] = tau_fu
-    fusion_step(st_fu, fg, px, pf, dt_fu, theta, x2, tau_fu, out[O_FU:])
+    fusion_step(st_fu, fg, px, pf, dt_fu, theta, x2, tau_fu, out[O_FU:O_SG])
+    sigma_step(st_sg, sg, px, pf, st_fu, out[O_FU:O_SG], theta, x2, tau_fu, out[O_SG:])
     return status
 
 
@@ -119,14 +126,14 @@ def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns
 def bank_run(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns: np.ndarray,
              g: np.ndarray, m: np.ndarray, st_fu_rise: np.ndarray, st_fu_fr: np.ndarray,
              st_fu: np.ndarray, fg: np.ndarray, px: np.ndarray, pf: np.ndarray,
-             stamps_ns: np.ndarray, theta: np.ndarray, x2: np.ndarray, u: np.ndarray,
+             st_sg: np.ndarray, sg: np.ndarray, stamps_ns: np.ndarray, theta: np.ndarray, x2: np.ndarray, u: np.ndarray,
              out: np.ndarray, status: np.ndarray) -> None:
     """bank_step over arrays; ``out[i, k]`` is output i of sample k (one contiguous row
     per output: the columns need no copy), NaN for a rejected sample."""
     row = np.empty(out.shape[0])
     for k in range(len(stamps_ns)):
         s = bank_step(st_pi, st_rise, st_fr, last_ns, g, m, st_fu_rise, st_fu_fr, st_fu, fg,
-                      px, pf, stamps_ns[k], theta[k], x2[k], u[k], row)
+                      px, pf, st_sg, sg, stamps_ns[k], theta[k], x2[k], u[k], row)
         status[k] = s
         if s == OK or s == OK_AFTER_RESET:
             out[:, k] = row
@@ -153,6 +160,8 @@ class Estimates(NamedTuple):
     kiss_point: float = math.nan
     gate_open: bool = False
     kiss_changed: bool = False
+    fused_clutch_sigma: float = 0.0            # σ(T̂c) [N m], SECA_MODEL.md §9
+    fused_normal_force_sigma: float = 0.0      # σ(F̂n) [N]
 
 
 @dataclass
@@ -174,6 +183,8 @@ class BatchResult:
     kiss_hat: np.ndarray | None = None
     gate: np.ndarray | None = None
     fit_event: np.ndarray | None = None
+    fused_clutch_sigma: np.ndarray | None = None
+    fused_normal_force_sigma: np.ndarray | None = None
 
 
 GAIN_NAMES = ("gamma0", "rise_ks", "rise_alpha", "rise_k1", "gap_reset")
@@ -199,6 +210,8 @@ class EstimatorBank:
         self._st_fu_fr = np.zeros(1)
         self._fg, self._px, self._pf = pack_fusion(params)
         self._st_fu = initial_state(self._fg, kiss)
+        self._sg = uncertainty.pack_uncertainty(params, float(self._fg[FG_FLOOR]))
+        self._st_sg = uncertainty.initial_state()
         self._last = np.zeros(2, dtype=np.int64)
         self._row = np.zeros(N_OUT)
         self.samples = 0
@@ -237,6 +250,11 @@ class EstimatorBank:
         return bool(self._st_fu[F_LEARNED])
 
     @property
+    def kiss_spread(self) -> float:
+        """1σ of the kiss point in force [m] (its fit's spread; SECA_MODEL.md §9)."""
+        return float(self._st_fu[F_KISS_SD])
+
+    @property
     def engagements(self) -> int:
         """Contact-gate openings seen so far."""
         return int(self._st_fu[F_ENG])
@@ -256,6 +274,8 @@ class EstimatorBank:
         self._st_fu_rise[:] = 0.0
         self._st_fu_fr[:] = 0.0
         reset_dynamics(self._st_fu)
+        # the motor's friction memory is gone: in a hold τL is known to its static band
+        self._st_sg[uncertainty.S_HOLD] = 1.0
         self._last[:] = 0
 
     def update(self, stamp_ns: int, theta_m: float, omega_m: float,
@@ -268,7 +288,7 @@ class EstimatorBank:
         kiss_before = self._st_fu[F_KISS]
         s = bank_step(self._st_pi, self._st_rise, self._st_fr, self._last, self._g, self._m,
                       self._st_fu_rise, self._st_fu_fr, self._st_fu, self._fg, self._px,
-                      self._pf, int(stamp_ns), float(theta_m), float(omega_m), float(u_volts),
+                      self._pf, self._st_sg, self._sg, int(stamp_ns), float(theta_m), float(omega_m), float(u_volts),
                       self._row)
         if s == REJECT_NONFINITE or s == REJECT_ORDER:
             self.rejected[STATUS_REASONS[s]] += 1
@@ -280,7 +300,7 @@ class EstimatorBank:
         return Estimates(r[0], r[1], r[2], r[3], r[4], r[5], s == OK_AFTER_RESET,
                          r[O_FU_LOAD], r[O_FU + U_TC], r[O_FU + U_FN], r[O_FU + U_MU],
                          r[O_FU + U_KISS], r[O_FU + U_GATE] != 0.0,
-                         r[O_FU + U_KISS] != kiss_before)
+                         r[O_FU + U_KISS] != kiss_before, r[O_SG + V_TC], r[O_SG + V_FN])
 
     # -- offline -------------------------------------------------------------
     def run_batch(self, stamps_ns: np.ndarray, theta_m: np.ndarray, omega_m: np.ndarray,
@@ -294,7 +314,7 @@ class EstimatorBank:
         req = ("C", "W")
         bank_run(self._st_pi, self._st_rise, self._st_fr, self._last, self._g, self._m,
                  self._st_fu_rise, self._st_fu_fr, self._st_fu, self._fg, self._px, self._pf,
-                 np.require(stamps_ns, np.int64, req), np.require(theta_m, np.float64, req),
+                 self._st_sg, self._sg, np.require(stamps_ns, np.int64, req), np.require(theta_m, np.float64, req),
                  np.require(omega_m, np.float64, req), np.require(u_volts, np.float64, req),
                  out, status)
         counts = {reason: int(np.count_nonzero(status == code))
@@ -309,4 +329,4 @@ class EstimatorBank:
         return BatchResult(col[0], col[1], col[2], col[3], col[4], col[5], status, counts,
                            col[O_FU_LOAD], col[O_FU + U_TC], col[O_FU + U_FN],
                            col[O_FU + U_MU], col[O_FU + U_KISS], col[O_FU + U_GATE],
-                           col[O_FU + U_EVENT])
+                           col[O_FU + U_EVENT], col[O_SG + V_TC], col[O_SG + V_FN])

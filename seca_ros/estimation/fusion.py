@@ -59,7 +59,10 @@ FG_SIZE = 21
  F_NBELOW, F_WA, F_ZA, F_FIT, F_X0, F_SX, F_SY, F_SXX, F_SXY, F_N, F_ENG, F_THR,
  F_ACCEPTED, F_REJECTED, F_LAST_KISS_FIT, F_YF, F_TAU_PREV, F_TWIST, F_SLOPE,
  F_RESTARTED, F_VAR_SAVED, F_WAS_OPEN, F_SLIDE_N) = range(32)
-F_SIZE = 32
+# For σ (estimation/uncertainty.py): Σy² of the touch-point fit, and the 1σ spread of
+# the kiss point in force [m].
+F_SYY, F_KISS_SD = 32, 33
+F_SIZE = 34
 
 # Outputs written by fusion_step.
 U_TC, U_FN, U_MU, U_KISS, U_GATE, U_EVENT = range(6)
@@ -113,6 +116,9 @@ def initial_state(g: np.ndarray, kiss: float | None = None) -> np.ndarray:
     s[F_LEARNED] = 0.0 if kiss is None else 1.0
     s[F_VAR] = g[FG_FLOOR] ** 2
     s[F_VAR_SAVED] = s[F_VAR]
+    # Before any fit the kiss point in force (configured, or from a state file) is
+    # trusted to the distance a learned one may move unconfirmed.
+    s[F_KISS_SD] = g[FG_JUMP]
     # A start is a restart: the run may begin with the clutch already engaged.
     s[F_RESTARTED] = 1.0
     return s
@@ -167,6 +173,26 @@ def _threshold(s: np.ndarray, g: np.ndarray) -> float:
 
 
 @njit(cache=True)
+def kiss_spread(s: np.ndarray, slope: float, icpt: float, det: float) -> float:
+    """1σ of the fitted kiss point x̂kiss = x0 − c/s [m] from the least-squares sums.
+
+    Residual variance σr² = (Σy² − c Σy − s Σxy)/(n − 2); var c = σr² Σx²/det,
+    var s = σr² n/det, cov(c, s) = −σr² Σx/det (det = n Σx² − (Σx)²); first order:
+    var x̂kiss = var c/s² + c² var s/s⁴ − 2 c cov(c, s)/s³.
+    """
+    n = s[F_N]
+    if n <= 2.0:
+        return 0.0
+    ssr = max(s[F_SYY] - icpt * s[F_SY] - slope * s[F_SXY], 0.0)
+    vr = ssr / (n - 2.0)
+    var_c = vr * s[F_SXX] / det
+    var_s = vr * n / det
+    cov = -vr * s[F_SX] / det
+    var = var_c / slope**2 + icpt**2 * var_s / slope**4 - 2.0 * icpt * cov / slope**3
+    return math.sqrt(max(var, 0.0))
+
+
+@njit(cache=True)
 def _finish_fit(s: np.ndarray, g: np.ndarray) -> int:
     """Kiss point from the running least-squares sums; returns the event code."""
     s[F_FIT] = 0.0
@@ -183,9 +209,11 @@ def _finish_fit(s: np.ndarray, g: np.ndarray) -> int:
     icpt = (s[F_SY] - slope * s[F_SX]) / n
     kiss = s[F_X0] - icpt / slope          # x was centred on the opening point
     s[F_LAST_KISS_FIT] = kiss
+    sd = kiss_spread(s, slope, icpt, det)
     if s[F_LEARNED] == 0.0 or abs(kiss - s[F_KISS]) <= g[FG_JUMP] or (
             s[F_HAS_PENDING] != 0.0 and abs(kiss - s[F_PENDING]) <= g[FG_JUMP]):
         s[F_KISS] = kiss
+        s[F_KISS_SD] = sd
         s[F_LEARNED] = 1.0
         s[F_HAS_PENDING] = 0.0
         s[F_ACCEPTED] += 1.0
@@ -290,6 +318,7 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
             s[F_SY] = 0.0
             s[F_SXX] = 0.0
             s[F_SXY] = 0.0
+            s[F_SYY] = 0.0
             s[F_N] = 0.0
     if s[F_GATE] != 0.0:
         if s[F_FIT] != 0.0:
@@ -299,6 +328,7 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
             s[F_SY] += y
             s[F_SXX] += xc * xc
             s[F_SXY] += xc * y
+            s[F_SYY] += y * y
             s[F_N] += 1.0
             if xc >= g[FG_FIT_TRAVEL]:
                 event = _finish_fit(s, g)

@@ -35,6 +35,7 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
     from seca_ros.io.bag import BagWriter
 
     has_truth = getattr(run, "tau_load", None) is not None
+    reference = getattr(run, "reference_clutch", None)      # a torque sensor's Tc, if any
     truth_kiss = getattr(run, "kiss_point", None) if has_truth else None
     fused = est is not None and getattr(est, "fused_load", None) is not None
     with BagWriter(path, compression=compression) as bag:
@@ -44,12 +45,15 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
             bag.add_topic(T.TRUTH_CLUTCH, T.WRENCH_STAMPED)
         if truth_kiss is not None:
             bag.add_topic(T.TRUTH_KISS, T.POINT_STAMPED, LATCHED_QOS)
+        if reference is not None:
+            bag.add_topic(T.REFERENCE_CLUTCH, T.WRENCH_STAMPED)
         if est is not None:
             for topic in T.ESTIMATE_TOPICS:
                 bag.add_topic(topic, T.WRENCH_STAMPED)
         if fused:
             for topic in T.FUSED_TOPICS:
-                bag.add_topic(topic, T.WRENCH_STAMPED)
+                if topic != T.FUSED_SIGMA or est.fused_clutch_sigma is not None:
+                    bag.add_topic(topic, T.WRENCH_STAMPED)
             bag.add_topic(T.FUSED_KISS, T.POINT_STAMPED, LATCHED_QOS)
         last_kiss = {T.TRUTH_KISS: None, T.FUSED_KISS: None}
 
@@ -79,6 +83,10 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
                 n += 2
                 if truth_kiss is not None:
                     n += latch(T.TRUTH_KISS, float(truth_kiss[k]), stamp)
+            if reference is not None:
+                bag.write(T.REFERENCE_CLUTCH, ws(stamp, T.CLUTCH_FRAME,
+                                                 torque=(0.0, 0.0, float(reference[k]))), stamp)
+                n += 1
             if fused and np.isfinite(est.fused_load[k]):
                 bag.write(T.FUSED_LOAD, ws(stamp, T.MOTOR_FRAME,
                                            torque=(0.0, 0.0, float(est.fused_load[k]))), stamp)
@@ -87,6 +95,12 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
                                              torque=(0.0, 0.0, float(est.fused_clutch[k]))),
                           stamp)
                 n += 2 + latch(T.FUSED_KISS, float(est.kiss_hat[k]), stamp)
+                if est.fused_clutch_sigma is not None:
+                    bag.write(T.FUSED_SIGMA, ws(
+                        stamp, T.CLUTCH_FRAME,
+                        force=(0.0, 0.0, float(est.fused_normal_force_sigma[k])),
+                        torque=(0.0, 0.0, float(est.fused_clutch_sigma[k]))), stamp)
+                    n += 1
             if est is not None and np.isfinite(est.rise_load[k]):
                 for topic, tau, tc, fn in (
                         (T.RISE_LOAD, est.rise_load[k], None, None),
@@ -131,6 +145,8 @@ _WRENCH_FIELDS = {
     T.PI_CLUTCH: (("pi_clutch", "tz"), ("pi_normal_force", "fz")),
     T.FUSED_LOAD: (("fused_load", "tz"),),
     T.FUSED_CLUTCH: (("fused_clutch", "tz"), ("fused_normal_force", "fz")),
+    T.FUSED_SIGMA: (("fused_clutch_sigma", "tz"), ("fused_normal_force_sigma", "fz")),
+    T.REFERENCE_CLUTCH: (("reference_clutch", "tz"),),
 }
 # latched PointStamped topics -> key; their value holds from its stamp on
 _POINT_FIELDS = {T.TRUTH_KISS: "truth_kiss", T.FUSED_KISS: "kiss_hat"}

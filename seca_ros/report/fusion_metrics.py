@@ -140,7 +140,26 @@ def fusion_block(series, runs: Engagements, masks: dict[str, np.ndarray]) -> dic
         "per_engagement": per,
         "clutch_open_rms_before_contact": _rms(tc_hat[before]) if runs.from_truth else None,
         "clutch_open_rms_between": _rms(tc_hat[between]) if runs.from_truth else None,
+        **trust_block(series, engaged, err if runs.from_truth else None),
     }
+
+
+def trust_block(series, engaged: np.ndarray, err: np.ndarray | None) -> dict:
+    """SECA_MODEL.md §9 over the engaged window: ``coverage_2sigma`` (the fraction of
+    samples with |T̂c − Tc| ≤ 2 σ(T̂c); None without truth or σ) and ``sigma_engaged_mean``
+    [N m]; with truth also the error it stands for (``clutch_abs_error_engaged_mean``)."""
+    n = len(series.t)
+    sigma = _col(series.fused_clutch_sigma, n)
+    has = engaged & np.isfinite(sigma)
+    cover = None
+    abs_err = None
+    if err is not None:
+        ok = has & np.isfinite(err)
+        if ok.any():
+            cover = float(np.mean(np.abs(err[ok]) <= 2.0 * sigma[ok]))
+            abs_err = float(np.mean(np.abs(err[ok])))
+    return {"coverage_2sigma": cover, "sigma_engaged_mean": _mean(sigma[has]),
+            "clutch_abs_error_engaged_mean": abs_err}
 
 
 def truth_mu(truth_clutch: np.ndarray | None, truth_normal_force: np.ndarray | None,
@@ -157,15 +176,18 @@ def truth_mu(truth_clutch: np.ndarray | None, truth_normal_force: np.ndarray | N
 
 def fused_fields(est, params, truth_clutch: np.ndarray | None = None,
                  truth_normal_force: np.ndarray | None = None,
-                 truth_kiss: np.ndarray | None = None) -> dict:
-    """The fused columns of an EstimateSeries from a BatchResult (``est``) and truth."""
+                 truth_kiss: np.ndarray | None = None,
+                 reference_clutch: np.ndarray | None = None) -> dict:
+    """The fused columns of an EstimateSeries from a BatchResult (``est``) and truth
+    (and a measured clutch torque, ``reference_clutch``, if there is one)."""
     return {
         "fused_load": est.fused_load, "fused_clutch": est.fused_clutch,
         "fused_normal_force": est.fused_normal_force, "mu_hat": est.mu_hat,
         "kiss_hat": est.kiss_hat, "fused_gate": est.gate,
         "truth_mu": truth_mu(truth_clutch, truth_normal_force, params.plant.Rc,
                              params.fusion.mu_min_force),
-        "truth_kiss": truth_kiss,
+        "truth_kiss": truth_kiss, "fused_clutch_sigma": est.fused_clutch_sigma,
+        "reference_clutch": reference_clutch,
     }
 
 
@@ -186,4 +208,6 @@ def fused_fields_from_topics(data, params, gate: np.ndarray | None = None) -> di
         "truth_mu": truth_mu(data.get("truth_clutch"), data.get("truth_normal_force"),
                              params.plant.Rc, params.fusion.mu_min_force),
         "truth_kiss": data.get("truth_kiss"),
+        "fused_clutch_sigma": data.get("fused_clutch_sigma"),
+        "reference_clutch": data.get("reference_clutch"),
     }

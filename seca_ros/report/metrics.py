@@ -20,7 +20,7 @@ WINDOWS = ("free", "slip", "engaged")
 CSV_COLUMNS = ("t", "theta_m", "omega_m", "u", "rise_load", "pi_load", "rise_clutch",
                "pi_clutch", "truth_load", "truth_clutch", "fused_load", "fused_clutch",
                "fused_normal_force", "mu_hat", "kiss_hat", "truth_normal_force", "truth_mu",
-               "truth_kiss")
+               "truth_kiss", "fused_clutch_sigma", "reference_clutch")
 
 
 @dataclass
@@ -50,6 +50,9 @@ class EstimateSeries:
     truth_mu: np.ndarray | None = None
     truth_kiss: np.ndarray | None = None
     fused_gate: np.ndarray | None = None     # the fused estimator's contact gate (not in the CSV)
+    # σ(T̂c) [N m] (SECA_MODEL.md §9), and a measured clutch torque (/seca/reference/clutch)
+    fused_clutch_sigma: np.ndarray | None = None
+    reference_clutch: np.ndarray | None = None
 
     def column(self, name: str) -> np.ndarray:
         v = getattr(self, name)
