@@ -243,7 +243,7 @@ def run(args: argparse.Namespace) -> int:
         return 1
     data = read_run(out / "bag")
     live_keys = ("rise_load", "pi_load", "rise_clutch", "pi_clutch", "fused_load",
-                 "fused_clutch")
+                 "fused_clutch", "fused_clutch_sigma")
     missing = [k for k in live_keys if data.get(k) is None]
     if missing:
         print(f"seca: error: the bag has no live estimates ({', '.join(missing)})",

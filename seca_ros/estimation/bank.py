@@ -126,7 +126,8 @@ def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns
 def bank_run(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns: np.ndarray,
              g: np.ndarray, m: np.ndarray, st_fu_rise: np.ndarray, st_fu_fr: np.ndarray,
              st_fu: np.ndarray, fg: np.ndarray, px: np.ndarray, pf: np.ndarray,
-             st_sg: np.ndarray, sg: np.ndarray, stamps_ns: np.ndarray, theta: np.ndarray, x2: np.ndarray, u: np.ndarray,
+             st_sg: np.ndarray, sg: np.ndarray, stamps_ns: np.ndarray, theta: np.ndarray,
+             x2: np.ndarray, u: np.ndarray,
              out: np.ndarray, status: np.ndarray) -> None:
     """bank_step over arrays; ``out[i, k]`` is output i of sample k (one contiguous row
     per output: the columns need no copy), NaN for a rejected sample."""
@@ -288,8 +289,8 @@ class EstimatorBank:
         kiss_before = self._st_fu[F_KISS]
         s = bank_step(self._st_pi, self._st_rise, self._st_fr, self._last, self._g, self._m,
                       self._st_fu_rise, self._st_fu_fr, self._st_fu, self._fg, self._px,
-                      self._pf, self._st_sg, self._sg, int(stamp_ns), float(theta_m), float(omega_m), float(u_volts),
-                      self._row)
+                      self._pf, self._st_sg, self._sg, int(stamp_ns), float(theta_m),
+                      float(omega_m), float(u_volts), self._row)
         if s == REJECT_NONFINITE or s == REJECT_ORDER:
             self.rejected[STATUS_REASONS[s]] += 1
             return None
@@ -314,7 +315,8 @@ class EstimatorBank:
         req = ("C", "W")
         bank_run(self._st_pi, self._st_rise, self._st_fr, self._last, self._g, self._m,
                  self._st_fu_rise, self._st_fu_fr, self._st_fu, self._fg, self._px, self._pf,
-                 self._st_sg, self._sg, np.require(stamps_ns, np.int64, req), np.require(theta_m, np.float64, req),
+                 self._st_sg, self._sg, np.require(stamps_ns, np.int64, req),
+                 np.require(theta_m, np.float64, req),
                  np.require(omega_m, np.float64, req), np.require(u_volts, np.float64, req),
                  out, status)
         counts = {reason: int(np.count_nonzero(status == code))

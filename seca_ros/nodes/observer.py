@@ -61,6 +61,10 @@ class ObserverConfig:
                                         unit="s", lo=0.001, hi=3600.0, default=0.5)
     diagnostics_period_s: float = common.diagnostics_period_field()
     hardware_id: str = common.hardware_id_field()
+    # SECA_MODEL.md §9: an uncalibrated pack at the default tolerance sits just below 0.2
+    sigma_warn_fraction: float = rule_field(
+        doc="WARN on /diagnostics while engaged when 2 sigma(Tc-hat) exceeds this fraction "
+            "of Tc-hat", unit="-", lo=0.0, hi=10.0, default=0.20)
 
 
 RUNTIME_GAINS = {f"observer.{g}": g for g in GAIN_NAMES}
@@ -74,6 +78,7 @@ PUBLISHERS: dict[str, tuple[type, str, Any]] = {
     "fused_load": (WrenchStamped, common.TOPIC_FUSED_LOAD, common.ESTIMATE_QOS),
     "fused_clutch": (WrenchStamped, common.TOPIC_FUSED_CLUTCH, common.ESTIMATE_QOS),
     "fused_kiss": (PointStamped, common.TOPIC_FUSED_KISS, common.LATCHED_QOS),
+    "fused_sigma": (WrenchStamped, common.TOPIC_FUSED_SIGMA, common.ESTIMATE_QOS),
 }
 
 
@@ -118,6 +123,13 @@ class ObserverNode(common.SecaNode):
             self.get_logger().info(f"kiss point {kiss * 1e3:.4f} mm from {self.state_file}")
         self._started = time.monotonic()
         self._reset_pending = False
+        # trust (§9): engaged as the estimator sees it: the gate open, the motor holding
+        # (at most one encoder count a sample) and T̂c ≥ 90 % of the run's peak so far
+        sensor = self.params.sensor
+        self._count_speed = 2.0 * math.pi / sensor.encoder_counts / sensor.sample_period
+        self._tc_peak = 0.0
+        self._trust_ratio = 0.0      # largest 2σ/T̂c while engaged since the last report
+        self._trust_last = math.nan  # 2σ/T̂c of the last engaged sample
 
     # -- callbacks: hand the data to the core -------------------------------------------
     def on_state(self, data: bytes) -> None:
@@ -136,6 +148,7 @@ class ObserverNode(common.SecaNode):
         rise_load, pi_load = self.pubs["rise_load"], self.pubs["pi_load"]
         rise_clutch, pi_clutch = self.pubs["rise_clutch"], self.pubs["pi_clutch"]
         fused_load, fused_clutch = self.pubs["fused_load"], self.pubs["fused_clutch"]
+        fused_sigma = self.pubs["fused_sigma"]
         motor, clutch = common.FRAME_MOTOR, common.FRAME_CLUTCH
         if not q:
             self.diag.processed = bank.samples
@@ -162,11 +175,26 @@ class ObserverNode(common.SecaNode):
             fused_load.publish(wrench(stamp_ns, motor, est.fused_load))
             fused_clutch.publish(wrench(stamp_ns, clutch, est.fused_clutch,
                                         est.fused_normal_force))
+            fused_sigma.publish(wrench(stamp_ns, clutch, est.fused_clutch_sigma,
+                                       est.fused_normal_force_sigma))
+            self._trust(est.gate_open, omega, est.fused_clutch, est.fused_clutch_sigma)
             if est.mu_hat == est.mu_hat:      # not NaN
                 self.mu_hat = est.mu_hat
             if est.kiss_changed:
                 self._kiss_learned(stamp_ns, est.kiss_point)
         self.diag.processed = bank.samples
+
+    def _trust(self, gate_open: bool, omega: float, tc: float, sigma: float) -> None:
+        """Keep 2σ/T̂c of the engaged samples for the diagnostics' WARN."""
+        if not gate_open:
+            self._tc_peak = 0.0
+            return
+        self._tc_peak = max(self._tc_peak, tc)
+        holding = abs(omega) <= 1.5 * self._count_speed
+        if holding and tc > 0.0 and tc >= 0.9 * self._tc_peak:
+            ratio = 2.0 * sigma / tc
+            self._trust_last = ratio
+            self._trust_ratio = max(self._trust_ratio, ratio)
 
     def _kiss_learned(self, stamp_ns: int, kiss: float) -> None:
         """Publish (latched) and keep the new kiss point."""
@@ -215,6 +243,8 @@ class ObserverNode(common.SecaNode):
         values["kiss_fits_accepted"] = accepted
         values["kiss_fits_rejected"] = rejected
         values["state_file_errors"] = self.state_errors
+        values["clutch_2sigma_fraction"] = self._trust_last
+        values["kiss_point_sd_m"] = self.bank.kiss_spread
         return values
 
     def _diag_level(self, diag: common.NodeDiagnostics) -> None:
@@ -229,6 +259,11 @@ class ObserverNode(common.SecaNode):
             self._reset_pending = False
             diag.set_level(common.WARN,
                            f"observers restarted after a stamp gap ({self.resets} so far)")
+        elif self._trust_ratio > self.cfg.sigma_warn_fraction:
+            diag.set_level(common.WARN, f"clutch torque uncertain: 2 sigma up to "
+                                        f"{100 * self._trust_ratio:.0f} % of Tc-hat while "
+                                        f"engaged (> {100 * self.cfg.sigma_warn_fraction:.0f} "
+                                        f"%): calibrate the pack (seca calibrate)")
         elif self.state_errors:
             diag.set_level(common.WARN, f"estimating; fusion.state_file not writable "
                                         f"({self.state_errors} failed writes)")
@@ -236,6 +271,7 @@ class ObserverNode(common.SecaNode):
             diag.set_level(common.OK, "estimating; some samples rejected (see counts)")
         else:
             diag.set_level(common.OK, "estimating")
+        self._trust_ratio = 0.0      # each report says what happened since the last one
 
 
 def main(args: list[str] | None = None) -> int:

@@ -66,6 +66,8 @@ CONTRACT_TOPICS: dict[str, str] = {
     "fused/load_torque": "geometry_msgs/msg/WrenchStamped",
     "fused/clutch": "geometry_msgs/msg/WrenchStamped",
     "fused/kiss_point": "geometry_msgs/msg/PointStamped",
+    "fused/clutch_sigma": "geometry_msgs/msg/WrenchStamped",
+    "reference/clutch": "geometry_msgs/msg/WrenchStamped",
     "truth/kiss_point": "geometry_msgs/msg/PointStamped",
     "motor/voltage_cmd": "std_msgs/msg/Float64",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",

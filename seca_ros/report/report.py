@@ -94,6 +94,28 @@ def _envelope(tt: np.ndarray, yy: np.ndarray):
     return ti, yi
 
 
+def _band(t: np.ndarray, lo: np.ndarray, hi: np.ndarray, points: int = PLOT_POINTS):
+    """A band decimated to at most ``points`` x values: per bucket the lowest ``lo`` and
+    the highest ``hi`` (the band only widens), at the bucket's first and last time."""
+    n = len(t)
+    if n <= points:
+        return t, lo, hi
+    b = -(-n // (points // 2))
+    nb = -(-n // b)
+    pad = nb * b - n
+    lo_p = np.concatenate([lo, np.full(pad, np.nan)]).reshape(nb, b)
+    hi_p = np.concatenate([hi, np.full(pad, np.nan)]).reshape(nb, b)
+    starts = np.arange(nb) * b
+    ends = np.minimum(starts + b, n) - 1
+    with np.errstate(all="ignore"):      # a bucket all NaN (clutch open) stays NaN
+        blo = np.where(np.isnan(lo_p).all(axis=1), np.nan,
+                       np.nanmin(np.where(np.isnan(lo_p), np.inf, lo_p), axis=1))
+        bhi = np.where(np.isnan(hi_p).all(axis=1), np.nan,
+                       np.nanmax(np.where(np.isnan(hi_p), -np.inf, hi_p), axis=1))
+    tt = np.column_stack([t[starts], t[ends]]).ravel()
+    return tt, np.repeat(blo, 2), np.repeat(bhi, 2)
+
+
 def plot_data(series: EstimateSeries, meta: ReportMeta, title: str) -> dict:
     """What the figure draws, min/max decimated to what a screen shows: every line has at
     most PLOT_POINTS points, whatever the run's length (plain arrays: cheap to send to
@@ -117,6 +139,12 @@ def plot_data(series: EstimateSeries, meta: ReportMeta, title: str) -> dict:
             err = series.column(f"{est}_load") - series.column("truth_load")
             lines["error"].append((est, f"{label[est]} − truth", *_decimate(t, err)))
     limits: dict[str, tuple[float, float]] = {}
+    band = None
+    if fused and series.fused_clutch_sigma is not None:
+        # SECA_MODEL.md §9: T̂c ± 2σ(T̂c), drawn where the clutch is closed
+        tc, two = series.column("fused_clutch"), 2.0 * series.column("fused_clutch_sigma")
+        closed = two > 0.0
+        band = _band(t, np.where(closed, tc - two, np.nan), np.where(closed, tc + two, np.nan))
     if fused:
         if series.truth_mu is not None:
             lines["mu"].append(("truth", "true $\\mu$",
@@ -138,6 +166,7 @@ def plot_data(series: EstimateSeries, meta: ReportMeta, title: str) -> dict:
         if k.size:
             limits["kiss"] = (float(k.min()) - 0.05, float(k.max()) + 0.05)
     return {"title": title, "truth": truth, "fused": fused, "lines": lines, "limits": limits,
+            "band": band,
             "marks": [(x, name) for x, name in ((contact_time(series, meta), "contact"),
                                                 (meta.t_engaged, "engaged")) if x is not None]}
 
@@ -201,6 +230,10 @@ def render_plot(path: Path, data: dict, empty=None) -> None:
                 ax.plot(x, y, "--", color=colors["truth"], lw=1.4, label=name, zorder=5)
             else:
                 ax.plot(x, y, "-", color=colors[who], lw=1.0, label=name)
+    if data.get("band") is not None:
+        x, lo, hi = data["band"]
+        ax_clutch.fill_between(x, lo, hi, color=colors["fused"], alpha=0.2, lw=0,
+                               label="fused ±2σ (§9)")
     if data["truth"]:
         for who, name, x, y in data["lines"]["error"]:
             ax_err.plot(x, y, "-", color=colors[who], lw=0.9, label=name)

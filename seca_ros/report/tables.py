@@ -61,9 +61,25 @@ def fusion_line(metrics: dict) -> str | None:
         h = "—" if hat is None else f"{hat * scale:.{digits}f}"
         return h if true is None else f"{h} (true {true * scale:.{digits}f})"
 
-    return (f"fused: {fu['engagements']} engagement(s), mu-hat engaged "
+    line = (f"fused: {fu['engagements']} engagement(s), mu-hat engaged "
             f"{pair(fu['mu_hat_engaged_mean'], fu['mu_true'], 1.0, 4)}, kiss point "
             f"{pair(fu['kiss_point_m'], fu['kiss_point_true_m'], 1e3, 4)} mm")
+    return line + trust_text(fu)
+
+
+def trust_text(fu: dict) -> str:
+    """The ±2σ band of T̂c over the engaged window (SECA_MODEL.md §9), and with truth the
+    mean |error| it stands for and the share of samples it covers."""
+    sigma = fu.get("sigma_engaged_mean")
+    if sigma is None:
+        return ""
+    text = f"; Tc-hat band +/-2 sigma engaged {2.0 * sigma:.2f} N m"
+    if fu.get("clutch_abs_error_engaged_mean") is not None:
+        text += f" (mean |error| {fu['clutch_abs_error_engaged_mean']:.2f} N m"
+        if fu.get("coverage_2sigma") is not None:
+            text += f", covers {100.0 * fu['coverage_2sigma']:.1f} % of engaged samples"
+        text += ")"
+    return text
 
 
 def markdown_rows(metrics: dict) -> list[str]:
