@@ -40,9 +40,14 @@ def generate_launch_description() -> LaunchDescription:
             "start_delay_s": 1.0,
         }],
     )
+    # a `seca calibrate` fragment as the observer's second parameter file; without one
+    # the rig's file again (launch_ros takes no empty path), which changes nothing
+    calibration = PythonExpression(["'", LaunchConfiguration("calibration_file"), "' or '",
+                                    params_file, "'"])
     observer = Node(
         package="seca_ros", executable="observer", name="observer", namespace=namespace,
-        output="screen", parameters=[params_file, {"use_sim_time": use_sim_time}],
+        output="screen",
+        parameters=[params_file, calibration, {"use_sim_time": use_sim_time}],
     )
     recorder = Node(
         package="seca_ros", executable="recorder", name="recorder", namespace=namespace,
@@ -62,6 +67,9 @@ def generate_launch_description() -> LaunchDescription:
                               description="namespace of all nodes and topics"),
         DeclareLaunchArgument("use_sim_time", default_value="false",
                               description="true: the plant publishes /clock, the others use it"),
+        DeclareLaunchArgument("calibration_file", default_value="",
+                              description="a seca calibrate fragment for the observer, "
+                                          "on top of params_file ('' = none)"),
         DeclareLaunchArgument("params_file",
                               default_value=PathJoinSubstitution([
                                   FindPackageShare("seca_ros"), "config", "seca_params.yaml"]),

@@ -13,7 +13,7 @@ replay publishes /clock from the bag's log time.
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, RegisterEventHandler, Shutdown, TimerAction
 from launch.event_handlers import OnProcessExit
-from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
@@ -41,9 +41,14 @@ def generate_launch_description() -> LaunchDescription:
             "wait_for_subscribers_s": 10.0,
         }],
     )
+    # a `seca calibrate` fragment as the observer's second parameter file; without one
+    # the rig's file again (launch_ros takes no empty path), which changes nothing
+    calibration = PythonExpression(["'", LaunchConfiguration("calibration_file"), "' or '",
+                                    params_file, "'"])
     observer = Node(
         package="seca_ros", executable="observer", name="observer", namespace=namespace,
-        output="screen", parameters=[params_file, {"use_sim_time": use_sim_time}],
+        output="screen",
+        parameters=[params_file, calibration, {"use_sim_time": use_sim_time}],
     )
     recorder = Node(
         package="seca_ros", executable="recorder", name="recorder", namespace=namespace,
@@ -62,6 +67,9 @@ def generate_launch_description() -> LaunchDescription:
                               description="namespace of all nodes and replayed topics"),
         DeclareLaunchArgument("use_sim_time", default_value="false",
                               description="true: replay publishes /clock from the bag"),
+        DeclareLaunchArgument("calibration_file", default_value="",
+                              description="a seca calibrate fragment for the observer, "
+                                          "on top of params_file ('' = none)"),
         DeclareLaunchArgument("params_file",
                               default_value=PathJoinSubstitution([
                                   FindPackageShare("seca_ros"), "config", "seca_params.yaml"]),

@@ -7,7 +7,7 @@ Runs until Ctrl-C (SIGINT to every node; the recorder closes its bag).
 
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
-from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
@@ -26,9 +26,14 @@ def generate_launch_description() -> LaunchDescription:
             "channel": ParameterValue(LaunchConfiguration("channel"), value_type=str),
         }],
     )
+    # a `seca calibrate` fragment as the observer's second parameter file; without one
+    # the rig's file again (launch_ros takes no empty path), which changes nothing
+    calibration = PythonExpression(["'", LaunchConfiguration("calibration_file"), "' or '",
+                                    params_file, "'"])
     observer = Node(
         package="seca_ros", executable="observer", name="observer", namespace=namespace,
-        output="screen", parameters=[params_file, {"use_sim_time": use_sim_time}],
+        output="screen",
+        parameters=[params_file, calibration, {"use_sim_time": use_sim_time}],
     )
     recorder = Node(
         package="seca_ros", executable="recorder", name="recorder", namespace=namespace,
@@ -52,6 +57,9 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("use_sim_time", default_value="false",
                               description="observer and recorder on /clock (a rig has none: "
                                           "leave false)"),
+        DeclareLaunchArgument("calibration_file", default_value="",
+                              description="a seca calibrate fragment for the observer, "
+                                          "on top of params_file ('' = none)"),
         DeclareLaunchArgument("params_file",
                               default_value=PathJoinSubstitution([config, "seca_params.yaml"]),
                               description="parameter file of all nodes"),

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -174,6 +175,11 @@ class SensorParams:
     # numpy's SeedSequence takes non-negative integers only
     noise_seed: int = _f(INTEGER, doc="seed of the measurement noise", unit="1", lo=0,
                          hi=2**63 - 1)
+    # SECA_MODEL.md §9: a torque sensor for calibration (scenario/reference.py)
+    reference_clutch: bool = _f(BOOL, doc="simulated rig: publish/record a measured clutch "
+                                          "torque on reference/clutch", default=False)
+    reference_noise_rms: float = _f(NONNEGATIVE, doc="noise of that torque sensor",
+                                    unit="N m rms", hi=1e4, default=0.5)
 
 
 @dataclass(frozen=True)
@@ -578,13 +584,35 @@ def read_yaml_file(path: str | Path) -> Any:
         raise ParamError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
 
 
-def load_params(path: str | Path | None = None) -> SecaParams:
-    """Load ``path`` (default: the shipped ``config/seca_params.yaml``)."""
-    path = Path(path) if path is not None else default_params_file()
+def _ros_parameters(path: Path) -> Any:
     doc = read_yaml_file(path)
     if not isinstance(doc, dict) or "/**" not in doc:
         raise ParamError(f"{path}: no '/**' section (ROS 2 parameter-file format expected)")
     section = doc["/**"]
     if not isinstance(section, dict) or "ros__parameters" not in section:
         raise ParamError(f"{path}: '/**' has no 'ros__parameters'")
-    return params_from_dict(section["ros__parameters"])
+    return section["ros__parameters"]
+
+
+def load_params(path: str | Path | Sequence[str | Path] | None = None) -> SecaParams:
+    """Load ``path`` (default: the shipped ``config/seca_params.yaml``).
+
+    Several files (``--params`` given more than once): the first is the rig's file, each
+    later one overrides it key by key (``group.key``), as several ``--params-file`` do
+    for a ROS 2 node: a ``seca calibrate`` fragment goes on top of the rig's file."""
+    if path is None or isinstance(path, (str, Path)):
+        paths = [Path(path) if path is not None else default_params_file()]
+    else:
+        paths = [Path(p) for p in path] or [default_params_file()]
+    merged = _ros_parameters(paths[0])
+    for p in paths[1:]:
+        layer = _ros_parameters(p)
+        if not isinstance(layer, dict) or not isinstance(merged, dict):
+            raise ParamError(f"{p}: ros__parameters: expected a mapping, got {layer!r}")
+        merged = dict(merged)
+        for group, values in layer.items():
+            if isinstance(values, dict) and isinstance(merged.get(group), dict):
+                merged[group] = {**merged[group], **values}
+            else:
+                merged[group] = values
+    return params_from_dict(merged)

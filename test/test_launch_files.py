@@ -22,7 +22,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 LAUNCH = REPO / "launch"
-COMMON_ARGS = {"output", "namespace", "use_sim_time", "params_file"}
+COMMON_ARGS = {"output", "namespace", "use_sim_time", "params_file", "calibration_file"}
 EXPECTED = {
     "seca_hil.launch.py": (COMMON_ARGS | {"scenario"}, {"plant_sim", "observer", "recorder"},
                            "plant_sim"),

@@ -41,7 +41,7 @@ ENGAGEMENT_COLUMNS = ("bag", "index", "t_contact_s", "kiss_hat", "mu_hat", "tc_p
 class BagOptions:
     """What every bag of one ``seca analyze`` shares (plain data: sent to workers)."""
 
-    params_file: str | None = None
+    params_file: str | tuple[str, ...] | None = None      # several: layered in order
     topic: str = T.MOTOR_STATE
     scenario: str | None = None
     kiss_state: str | None = None

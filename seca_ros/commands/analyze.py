@@ -40,7 +40,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None,
                    help="report directory (default: <BAG>_analysis; a campaign: "
                         "<first BAG>_campaign)")
-    p.add_argument("--params", default=None, help="parameter file: gains and nominal model")
+    p.add_argument("--params", action="append", default=None, metavar="FILE",
+                   help="parameter file: gains and nominal model; repeatable: later files "
+                        "override earlier ones key by key")
     p.add_argument("--topic", default=T.MOTOR_STATE, help="motor-state topic (%(default)s)")
     p.add_argument("--scenario", default=None, choices=SCENARIO_NAMES,
                    help="scenario the bag was recorded on: its contact and engagement times "
@@ -67,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
         load_kiss_state(args.kiss_state)          # one line now, not once per bag
     if args.workers is not None and args.workers < 1:
         raise CampaignArgumentError(f"--workers {args.workers}: must be at least 1")
-    options = BagOptions(params_file=args.params, topic=args.topic, scenario=args.scenario,
+    options = BagOptions(params_file=tuple(args.params) if args.params else None,
+                         topic=args.topic, scenario=args.scenario,
                          kiss_state=args.kiss_state, fmt=args.fmt)
     bags = find_bags(args.bag)
     if len(bags) == 1:
@@ -166,7 +169,8 @@ def _campaign(bags: list[str], args: argparse.Namespace, options: BagOptions,
     outdir.prepare(out, args.overwrite)
     # workers (Dask ones on other machines) open these files: absolute paths
     options = replace(options, keep_going=True,
-                      params_file=_absolute(options.params_file),
+                      params_file=(tuple(os.path.abspath(p) for p in options.params_file)
+                                   if options.params_file else None),
                       kiss_state=_absolute(options.kiss_state))
     jobs = runner.make_jobs(bags, out, args.per_bag)
     workers = args.workers or os.cpu_count() or 1

@@ -44,7 +44,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="out/demo", help="report directory (default %(default)s)")
     p.add_argument("--scenario", default="nominal",
                    help=f"scenario name: {', '.join(SCENARIO_NAMES)} (default %(default)s)")
-    p.add_argument("--params", default=None, help="parameter file (default: the shipped one)")
+    p.add_argument("--params", action="append", default=None, metavar="FILE",
+                   help="parameter file (default: the shipped one); repeatable: later files "
+                        "override earlier ones key by key (each node gets them in order)")
     outdir.add_overwrite_argument(p)
 
 
@@ -157,7 +159,7 @@ def _wait(watch: DiagnosticsWatch, procs: Processes, cond, timeout: float, what:
             tick()
 
 
-def run_processes(out: Path, scenario_name: str, n_samples: int, params_file: Path,
+def run_processes(out: Path, scenario_name: str, n_samples: int, params_files: list[Path],
                   ns: str = "/seca") -> dict[str, int | None]:
     """Start, run and stop the three nodes; the bag ends up in ``out/bag``."""
     from rich import progress as rp
@@ -170,7 +172,9 @@ def run_processes(out: Path, scenario_name: str, n_samples: int, params_file: Pa
     log_dir.mkdir(parents=True, exist_ok=True)
     bag = out / "bag"     # run() cleared it (outdir.prepare), or refused
     # 4 Hz diagnostics: the demo waits on them (matching, progress, drained)
-    common = ["--params-file", str(params_file), "-p", "diagnostics_period_s:=0.25"]
+    # several --params-file: rcl layers them in order, as load_params does
+    common = [*(a for p in params_files for a in ("--params-file", str(p))),
+              "-p", "diagnostics_period_s:=0.25"]
     watch = DiagnosticsWatch()
     procs = Processes(log_dir, env)
     from seca_ros.nodes.common import status_name
@@ -231,13 +235,14 @@ def run(args: argparse.Namespace) -> int:
     from seca_ros.report.tables import print_summary
 
     t_start = time.perf_counter()
-    params_file = Path(args.params) if args.params else default_params_file()
-    params = load_params(params_file)                    # ParamError: one line, exit 2
+    params_files = [Path(p) for p in args.params] if args.params else [default_params_file()]
+    params = load_params(params_files)                   # ParamError: one line, exit 2
     scenario = get_scenario(args.scenario, params)       # ValueError if unknown
     out = Path(args.out)
     outdir.prepare(out, args.overwrite, writes_bag=True)
     try:
-        run_processes(out, scenario.name, scenario.n_samples, params_file.resolve())
+        run_processes(out, scenario.name, scenario.n_samples,
+                      [p.resolve() for p in params_files])
     except DemoError as exc:
         print(f"seca: error: {exc}", file=sys.stderr)
         return 1

@@ -22,12 +22,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="out/simulate", help="report directory (default %(default)s)")
     p.add_argument("--scenario", default="nominal",
                    help=f"scenario name: {', '.join(SCENARIO_NAMES)} (default %(default)s)")
-    p.add_argument("--params", default=None, help="parameter file (default: the shipped one)")
+    p.add_argument("--params", action="append", default=None, metavar="FILE",
+                   help="parameter file (default: the shipped one); repeatable: later files "
+                        "override earlier ones key by key")
     p.add_argument("--no-bag", action="store_true", help="do not write bag/")
     outdir.add_overwrite_argument(p)
 
 
-def simulate(scenario_name: str, params_file: str | None = None):
+def simulate(scenario_name: str, params_file: str | list[str] | None = None):
     """Run a scenario and the three estimators; returns (scenario, run, batch, series)."""
     from seca_ros.estimation.bank import EstimatorBank
     from seca_ros.params import load_params
@@ -40,11 +42,17 @@ def simulate(scenario_name: str, params_file: str | None = None):
     run = run_scenario(scenario)
     bank = EstimatorBank(scenario.nominal_params)
     est = bank.run_batch(run.stamps_ns, run.theta_m, run.omega_m, run.u_volts)
+    reference = None
+    if scenario.true_params.sensor.reference_clutch:       # a torque sensor (§9)
+        from seca_ros.scenario.reference import ReferenceSensor
+
+        reference = ReferenceSensor(scenario.true_params.sensor).measure_all(run.clutch_torque)
+        run.reference_clutch = reference
     series = EstimateSeries(run.t - run.t[0], run.theta_m, run.omega_m, run.u_volts,
                             est.rise_load, est.pi_load, est.rise_clutch, est.pi_clutch,
                             run.tau_load, run.clutch_torque, run.normal_force,
                             **fused_fields(est, scenario.nominal_params, run.clutch_torque,
-                                           run.normal_force, run.kiss_point))
+                                           run.normal_force, run.kiss_point, reference))
     return scenario, run, est, series
 
 

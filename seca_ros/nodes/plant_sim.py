@@ -56,6 +56,7 @@ from seca_ros.errors import CanConfigError, one_line
 from seca_ros.io import cdr
 from seca_ros.nodes import common
 from seca_ros.params import CHOICE, FINITE, INTEGER, NONNEGATIVE, STRING, rule_field
+from seca_ros.scenario.reference import ReferenceSensor
 from seca_ros.scenario.rig import RigSample, SimulatedRig
 from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
 
@@ -136,6 +137,13 @@ class PlantSimNode(common.SecaNode):
         self.pub_truth_clutch = self.pubs["truth_clutch"]
         self.streams = tuple(self.pubs.values())
         self.pub_truth_kiss = self.create_publisher(*KISS_PUBLISHER)
+        # a torque sensor (SECA_MODEL.md §9), with sensor.reference_clutch
+        self.reference = (ReferenceSensor(self.scenario.true_params.sensor)
+                          if self.scenario.true_params.sensor.reference_clutch else None)
+        self.pub_reference = (self.create_publisher(WrenchStamped,
+                                                    common.TOPIC_REFERENCE_CLUTCH,
+                                                    common.STREAM_QOS)
+                              if self.reference is not None else None)
         self._kiss: float | None = None
         self.pub_clock = (self.create_publisher(Clock, common.TOPIC_CLOCK, common.CLOCK_QOS)
                           if self.sim else None)
@@ -269,6 +277,9 @@ class PlantSimNode(common.SecaNode):
         self.pub_truth_load.publish(common.wrench(stamp, common.FRAME_MOTOR, s.tau_load))
         self.pub_truth_clutch.publish(common.wrench(stamp, common.FRAME_CLUTCH, s.clutch_torque,
                                                s.normal_force))
+        if self.pub_reference is not None:
+            self.pub_reference.publish(common.wrench(stamp, common.FRAME_CLUTCH,
+                                                     self.reference.measure(s.clutch_torque)))
         if s.kiss_point != self._kiss:
             self._kiss = s.kiss_point
             self.pub_truth_kiss.publish(common.point_raw(stamp_ns, s.kiss_point))

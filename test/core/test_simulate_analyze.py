@@ -80,7 +80,8 @@ def test_simulate_bag_read_by_rosbags(simulated):
                 first[conn.topic] = reader.deserialize(raw, conn.msgtype)
     expected = {"/seca/motor/state", "/seca/truth/load_torque", "/seca/truth/clutch",
                 "/seca/rise/load_torque", "/seca/pi/load_torque", "/seca/rise/clutch",
-                "/seca/pi/clutch", "/seca/fused/load_torque", "/seca/fused/clutch"}
+                "/seca/pi/clutch", "/seca/fused/load_torque", "/seca/fused/clutch",
+                "/seca/fused/clutch_sigma"}
     latched = {"/seca/truth/kiss_point", "/seca/fused/kiss_point"}
     assert set(counts) == expected | latched
     assert all(counts[t] == NOMINAL_SAMPLES for t in expected)

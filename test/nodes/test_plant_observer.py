@@ -83,6 +83,8 @@ def offline(stamps, values) -> dict[str, np.ndarray]:
         "fused_clutch": res.fused_clutch,
         "fused_fn": res.fused_normal_force,
         "kiss_hat": res.kiss_hat,
+        "fused_clutch_sigma": res.fused_clutch_sigma,
+        "fused_fn_sigma": res.fused_normal_force_sigma,
     }
 
 
@@ -228,6 +230,7 @@ def test_demo_nominal_bag_counts_and_live_equals_offline(ros_env, tmp_path):
         (T.PI_CLUTCH, "pi_clutch"),
         (T.FUSED_LOAD, "fused_load"),
         (T.FUSED_CLUTCH, "fused_clutch"),
+        (T.FUSED_SIGMA, "fused_clutch_sigma"),
     ):
         live = sorted(msgs[topic], key=lambda m: m.stamp_ns)
         assert [m.stamp_ns for m in live] == stamps, topic
@@ -235,6 +238,9 @@ def test_demo_nominal_bag_counts_and_live_equals_offline(ros_env, tmp_path):
         np.testing.assert_array_equal([m.torque[2] for m in live], ref[key], err_msg=topic)
     fused = sorted(msgs[T.FUSED_CLUTCH], key=lambda m: m.stamp_ns)
     np.testing.assert_array_equal([m.force[2] for m in fused], ref["fused_fn"])
+    sigma = sorted(msgs[T.FUSED_SIGMA], key=lambda m: m.stamp_ns)
+    np.testing.assert_array_equal([m.force[2] for m in sigma], ref["fused_fn_sigma"])
+    assert all(m.frame_id == "seca_clutch" for m in sigma)
     truth = sorted(msgs[T.TRUTH_CLUTCH], key=lambda m: m.stamp_ns)
     assert truth[-1].torque[2] > 150.0  # engaged: Tc near 200 N m
     assert all(m.frame_id == "seca_clutch" for m in truth)
