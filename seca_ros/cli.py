@@ -24,6 +24,7 @@ COMMANDS = {
     "analyze": "analyze",
     "reindex": "reindex",
     "can-decode": "can_decode",
+    "calibrate": "calibrate",
 }
 
 __all__ = ["COMMANDS", "CommandError", "build_parser", "main"]

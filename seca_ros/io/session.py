@@ -180,6 +180,25 @@ def _at_stamps(stamps: np.ndarray, msg_stamps: np.ndarray, values: np.ndarray,
     return out
 
 
+def read_wrench_torque(path: str | Path, topic: str, stamps_ns: np.ndarray) -> np.ndarray | None:
+    """``torque.z`` of a WrenchStamped topic of a bag at the motor stamps (NaN where no
+    message has that stamp); None if the bag has no such topic of that type."""
+    reader = BagReader(Path(path))
+    info = reader.topics.get(topic)
+    if info is None or info.msgtype != T.WRENCH_STAMPED:
+        return None
+    st, tz = [], []
+    for _topic, _type, data, _log, _pub in reader.messages([topic]):
+        try:
+            w = cdr.decode_wrench_stamped(data)
+        except cdr.CdrError:
+            continue
+        st.append(w.stamp_ns)
+        tz.append(w.torque[2])
+    return _at_stamps(np.asarray(stamps_ns, np.int64), np.array(st, dtype=np.int64),
+                      np.array(tz, float))
+
+
 def _exact_rows(reader: BagReader, topic: str):
     """Slow path: decode every message exactly; valid = has the joint with all three values."""
     stamps, pos, vel, eff, logs, valid = [], [], [], [], [], []
