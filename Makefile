@@ -11,7 +11,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo simulate test test-kilted lint bench results clean
+.PHONY: demo simulate test test-kilted lint bench results calibrate-example clean
 
 $(STAMP): requirements.txt requirements-dev.txt constraints.txt setup.py package.xml
 	$(PYTHON) -m venv $(VENV)
@@ -73,6 +73,21 @@ bench: $(STAMP)
 results: $(STAMP)
 	$(PY) $(BYTECODE)
 	$(PY) bench/results_table.py
+
+# SECA_MODEL.md §9: a rig whose pack is 5 % softer than configured, a day with a torque
+# sensor on the `slow` profile, then the `nominal` run analysed before and after
+CAL := out/calibrate-example
+calibrate-example: $(STAMP)
+	mkdir -p $(CAL)
+	sed -E '0,/^( +kp: *)[0-9.e+]+/s//\15263157.894736842/' config/seca_params.yaml > $(CAL)/rig.yaml
+	printf '/**:\n  ros__parameters:\n    sensor:\n      reference_clutch: true\n' > $(CAL)/sensor.yaml
+	$(VENV)/bin/seca simulate --scenario slow --params config/seca_params.yaml --params $(CAL)/sensor.yaml --out $(CAL)/day --overwrite > /dev/null
+	$(VENV)/bin/seca simulate --out $(CAL)/run --overwrite > /dev/null
+	$(VENV)/bin/seca calibrate $(CAL)/day/bag --params $(CAL)/rig.yaml --out $(CAL)/calibration.yaml --overwrite
+	@echo "--- before (the rig's file):"
+	@$(VENV)/bin/seca analyze $(CAL)/run/bag --params $(CAL)/rig.yaml --scenario nominal --out $(CAL)/before --overwrite | grep -E "FUSED .*Tc|band"
+	@echo "--- after (--params rig.yaml --params calibration.yaml):"
+	@$(VENV)/bin/seca analyze $(CAL)/run/bag --params $(CAL)/rig.yaml --params $(CAL)/calibration.yaml --scenario nominal --out $(CAL)/after --overwrite | grep -E "FUSED .*Tc|band"
 
 clean:
 	rm -rf $(VENV) $(KVENV) build install log out .pytest_cache
