@@ -71,8 +71,16 @@ def slip_points(path: str, params, reference_topic: str) -> tuple[np.ndarray, np
     pen = xp - est.kiss_hat
     tfa = est.fused_clutch - pl.beta * est.fused_normal_force + pl.Ng * tau
     count = 2.0 * math.pi / sensor.encoder_counts / sensor.sample_period
-    # slip: gate open, T̂c not clamped at 0 (T̂fa recoverable), the motor moving
-    ok = ((est.gate != 0.0) & (est.fused_clutch > 0.0) & (np.abs(run.omega_m) > 1.5 * count)
+    # slip: gate open, T̂c not clamped at 0 (T̂fa recoverable), the motor moving, and not
+    # in the last three time constants 1/rise_ks of the observer before the motor stops
+    # (its lag while the motion ends: τ̂L is good only where it has settled)
+    moving = np.abs(run.omega_m) > 1.5 * count
+    n_lag = int(math.ceil(3.0 / (params.observer.rise_ks * sensor.sample_period)))
+    settled = moving.copy()
+    stops = np.flatnonzero(moving[:-1] & ~moving[1:]) + 1
+    for k in stops.tolist():
+        settled[max(k - n_lag, 0):k] = False
+    ok = ((est.gate != 0.0) & (est.fused_clutch > 0.0) & settled
           & np.isfinite(ref) & np.isfinite(tau) & (pen > 0.0))
     fn = (ref + pl.Ng * tau - tfa) / pl.beta
     return pen[ok], fn[ok]

@@ -16,16 +16,18 @@ from seca_ros.cli import main
 from seca_ros.params import default_params_file, load_params
 
 KP_PLANT = 5.0e6
+PACKS = {"soft": 0.95, "stiff": 1.05}      # the plant's pack against the configured one
 
 
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory):
     d = tmp_path_factory.mktemp("cal")
     text = default_params_file().read_text()
-    soft, n = re.subn(r"(\n\s+kp:\s*)[0-9.e+]+", lambda m: m.group(1) + repr(KP_PLANT / 0.95),
-                      text, count=1)
-    assert n == 1
-    (d / "soft.yaml").write_text(soft)
+    for name, f in PACKS.items():
+        off, n = re.subn(r"(\n\s+kp:\s*)[0-9.e+]+", lambda m, f=f: m.group(1)
+                         + repr(KP_PLANT / f), text, count=1)
+        assert n == 1
+        (d / f"{name}.yaml").write_text(off)
     (d / "ref.yaml").write_text("/**:\n  ros__parameters:\n    sensor:\n"
                                 "      reference_clutch: true\n")
     base = str(default_params_file())
@@ -35,33 +37,34 @@ def rig(tmp_path_factory):
     return d
 
 
-def test_calibrate_then_analyze(rig, capsys):
+@pytest.mark.parametrize("pack", list(PACKS))
+def test_calibrate_then_analyze(rig, capsys, pack):
     d = rig
-    out = d / "cal.yaml"
-    assert main(["calibrate", str(d / "calrun" / "bag"), "--params", str(d / "soft.yaml"),
+    out = d / f"cal_{pack}.yaml"
+    rig_file = d / f"{pack}.yaml"
+    assert main(["calibrate", str(d / "calrun" / "bag"), "--params", str(rig_file),
                  "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     implied = float(re.search(r"implied kp ([0-9.e+]+)", printed).group(1))
     assert abs(implied / KP_PLANT - 1.0) < 0.01           # the plant's pack, not the file's
     frag = yaml.safe_load(out.read_text())["/**"]["ros__parameters"]["fusion"]
     assert frag["pack_model"] == "table" and 0.0 < frag["pack_tolerance"] < 0.02
-    layered = load_params([d / "soft.yaml", out])       # key by key on top of the rig's
-    assert layered.fusion.pack_model == "table" and layered.plant.kp == KP_PLANT / 0.95
+    layered = load_params([rig_file, out])               # key by key on top of the rig's
+    assert layered.fusion.pack_model == "table" and layered.plant.kp == KP_PLANT / PACKS[pack]
     metrics = {}
-    for name, params in (("before", [str(d / "soft.yaml")]),
-                         ("after", [str(d / "soft.yaml"), str(out)])):
-        args = ["analyze", str(d / "eval" / "bag"), "--out", str(d / name), "--scenario",
-                "nominal"]
+    for name, params in (("before", [str(rig_file)]), ("after", [str(rig_file), str(out)])):
+        args = ["analyze", str(d / "eval" / "bag"), "--out", str(d / f"{pack}_{name}"),
+                "--scenario", "nominal", "--overwrite"]
         for p in params:
             args += ["--params", p]
         assert main(args) == 0
-        metrics[name] = json.loads((d / name / "metrics.json").read_text())
+        metrics[name] = json.loads((d / f"{pack}_{name}" / "metrics.json").read_text())
     tc_final = 198.7
     rms = {k: m["estimators"]["fused"]["clutch_torque"]["engaged"]["rms"]
            for k, m in metrics.items()}
     sigma = {k: m["fusion"]["sigma_engaged_mean"] for k, m in metrics.items()}
-    assert rms["before"] > 0.08 * tc_final               # the 5 % pack error: ~9 %
-    assert rms["after"] < 0.03 * tc_final                 # issue target 2 %: measured 2.5 %
+    assert rms["before"] > 0.07 * tc_final               # the 5 % pack error: 8-9 %
+    assert rms["after"] <= 0.02 * tc_final                # the issue's target
     assert sigma["after"] <= 0.025 * tc_final < sigma["before"]
     assert metrics["after"]["fusion"]["coverage_2sigma"] >= 0.90
     assert metrics["before"]["fusion"]["coverage_2sigma"] >= 0.90
