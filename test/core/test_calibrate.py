@@ -84,3 +84,11 @@ def test_calibrate_refusals(rig, capsys):
     assert main(["calibrate", str(d / "calrun" / "bag"), "--out", str(d / "y.yaml"),
                  "--overwrite"]) == 0
     assert "pack_travel" in (d / "y.yaml").read_text()
+    # too little travel: the slip covers less than fusion.fit_travel asks for (here 5 cm)
+    (d / "far.yaml").write_text("/**:\n  ros__parameters:\n    fusion:\n"
+                                "      fit_travel: 0.05\n")
+    capsys.readouterr()
+    assert main(["calibrate", str(d / "calrun" / "bag"), "--params", str(default_params_file()),
+                 "--params", str(d / "far.yaml"), "--out", str(d / "z.yaml")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "too little pack travel" in err[0] and not (d / "z.yaml").exists()
