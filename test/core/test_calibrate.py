@@ -92,3 +92,29 @@ def test_calibrate_refusals(rig, capsys):
                  "--params", str(d / "far.yaml"), "--out", str(d / "z.yaml")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "too little pack travel" in err[0] and not (d / "z.yaml").exists()
+
+
+def test_analyze_reads_the_reference_column(rig):
+    """``reference_clutch``: torque.z of /seca/reference/clutch stamped like the sample
+    (truth plus the sensor's 0.5 N m rms), empty in a bag without it."""
+    import numpy as np
+
+    from seca_ros.report.metrics import CSV_COLUMNS
+
+    d = rig
+    col = CSV_COLUMNS.index("reference_clutch")
+    assert CSV_COLUMNS[-2:] == ("fused_clutch_sigma", "reference_clutch")
+    got = {}
+    for name in ("calrun", "eval"):
+        assert main(["analyze", str(d / name / "bag"), "--out", str(d / f"ref_{name}"),
+                     "--overwrite"]) == 0
+        got[name] = np.genfromtxt(d / f"ref_{name}" / "estimates.csv", delimiter=",",
+                                  skip_header=1)
+    ref = got["calrun"][:, col]
+    noise = ref - got["calrun"][:, CSV_COLUMNS.index("truth_clutch")]
+    assert np.all(np.isfinite(ref)) and 0.45 < float(np.std(noise)) < 0.55
+    assert np.all(np.isnan(got["eval"][:, col]))
+    # σ beside T̂c: 0 while open, positive while closed
+    sig = got["eval"][:, CSV_COLUMNS.index("fused_clutch_sigma")]
+    tc = got["eval"][:, CSV_COLUMNS.index("fused_clutch")]
+    assert np.all(sig[tc == 0.0] == 0.0) and np.all(sig[tc > 0.0] > 0.0)
