@@ -117,4 +117,5 @@ def test_analyze_reads_the_reference_column(rig):
     # σ beside T̂c: 0 while open, positive while closed
     sig = got["eval"][:, CSV_COLUMNS.index("fused_clutch_sigma")]
     tc = got["eval"][:, CSV_COLUMNS.index("fused_clutch")]
-    assert np.all(sig[tc == 0.0] == 0.0) and np.all(sig[tc > 0.0] > 0.0)
+    assert np.all(tc[sig == 0.0] == 0.0) and np.all(sig[tc > 0.0] > 0.0)
+    assert np.count_nonzero(sig == 0.0) > 600          # open before contact (0.7 s)
