@@ -22,7 +22,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 LAUNCH = REPO / "launch"
-COMMON_ARGS = {"output", "namespace", "use_sim_time", "params_file", "live_view", "live_port"}
+COMMON_ARGS = {"output", "namespace", "use_sim_time", "params_file", "live_view", "live_port",
+               "calibration_file"}
 EXPECTED = {
     "seca_hil.launch.py": (COMMON_ARGS | {"scenario"},
                            {"plant_sim", "observer", "recorder", "live_view"}, "plant_sim"),

@@ -39,6 +39,7 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
     from seca_ros.io.bag import BagWriter
 
     has_truth = getattr(run, "tau_load", None) is not None
+    reference = getattr(run, "reference_clutch", None)      # a torque sensor's Tc, if any
     truth_kiss = getattr(run, "kiss_point", None) if has_truth else None
     fused = est is not None and getattr(est, "fused_load", None) is not None
     with BagWriter(path, compression=compression) as bag:
@@ -48,12 +49,15 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
             bag.add_topic(T.TRUTH_CLUTCH, T.WRENCH_STAMPED)
         if truth_kiss is not None:
             bag.add_topic(T.TRUTH_KISS, T.POINT_STAMPED, LATCHED_QOS)
+        if reference is not None:
+            bag.add_topic(T.REFERENCE_CLUTCH, T.WRENCH_STAMPED)
         if est is not None:
             for topic in T.ESTIMATE_TOPICS:
                 bag.add_topic(topic, T.WRENCH_STAMPED)
         if fused:
             for topic in T.FUSED_TOPICS:
-                bag.add_topic(topic, T.WRENCH_STAMPED)
+                if topic != T.FUSED_SIGMA or est.fused_clutch_sigma is not None:
+                    bag.add_topic(topic, T.WRENCH_STAMPED)
             bag.add_topic(T.FUSED_KISS, T.POINT_STAMPED, LATCHED_QOS)
         last_kiss = {T.TRUTH_KISS: None, T.FUSED_KISS: None}
 
@@ -83,6 +87,10 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
                 n += 2
                 if truth_kiss is not None:
                     n += latch(T.TRUTH_KISS, float(truth_kiss[k]), stamp)
+            if reference is not None:
+                bag.write(T.REFERENCE_CLUTCH, ws(stamp, T.CLUTCH_FRAME,
+                                                 torque=(0.0, 0.0, float(reference[k]))), stamp)
+                n += 1
             if fused and np.isfinite(est.fused_load[k]):
                 bag.write(T.FUSED_LOAD, ws(stamp, T.MOTOR_FRAME,
                                            torque=(0.0, 0.0, float(est.fused_load[k]))), stamp)
@@ -91,6 +99,12 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
                                              torque=(0.0, 0.0, float(est.fused_clutch[k]))),
                           stamp)
                 n += 2 + latch(T.FUSED_KISS, float(est.kiss_hat[k]), stamp)
+                if est.fused_clutch_sigma is not None:
+                    bag.write(T.FUSED_SIGMA, ws(
+                        stamp, T.CLUTCH_FRAME,
+                        force=(0.0, 0.0, float(est.fused_normal_force_sigma[k])),
+                        torque=(0.0, 0.0, float(est.fused_clutch_sigma[k]))), stamp)
+                    n += 1
             if est is not None and np.isfinite(est.rise_load[k]):
                 for topic, tau, tc, fn in (
                         (T.RISE_LOAD, est.rise_load[k], None, None),
@@ -144,6 +158,8 @@ _WRENCH_FIELDS = {
     T.PI_CLUTCH: (("pi_clutch", "tz"), ("pi_normal_force", "fz")),
     T.FUSED_LOAD: (("fused_load", "tz"),),
     T.FUSED_CLUTCH: (("fused_clutch", "tz"), ("fused_normal_force", "fz")),
+    T.FUSED_SIGMA: (("fused_clutch_sigma", "tz"), ("fused_normal_force_sigma", "fz")),
+    T.REFERENCE_CLUTCH: (("reference_clutch", "tz"),),
 }
 # latched PointStamped topics -> key; their value holds from its stamp on
 _POINT_FIELDS = {T.TRUTH_KISS: (("truth_kiss", "x"),), T.FUSED_KISS: (("kiss_hat", "x"),)}
@@ -196,6 +212,17 @@ def _align_topics(run: RunData, alignment: dict, columns: dict) -> None:
         _type, hold, entries = alignment[topic]
         for j, (key, _index) in enumerate(entries):
             run.aligned[key] = _at_stamps(run.stamps_ns, stamps, values[:, j], hold=hold)
+
+
+def read_wrench_torque(path: str | Path, topic: str, stamps_ns: np.ndarray) -> np.ndarray | None:
+    """``torque.z`` of a WrenchStamped topic of a bag at the motor stamps (NaN where no
+    message has that stamp); None if the bag has no such topic of that type."""
+    reader = BagReader(Path(path))
+    info = reader.topics.get(topic)
+    if info is None or info.msgtype != T.WRENCH_STAMPED:
+        return None
+    st, values = reader.stamped({topic: [_VECTOR_INDEX[T.WRENCH_STAMPED]["tz"]]})[topic]
+    return _at_stamps(np.asarray(stamps_ns, np.int64), st, values[:, 0])
 
 
 def _exact_rows(reader: BagReader, topic: str, skipped: dict[str, int]):
