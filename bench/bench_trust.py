@@ -17,7 +17,7 @@ from seca_ros.params import load_params
 from seca_ros.report.fusion_metrics import fused_fields
 from seca_ros.report.metrics import EstimateSeries, ReportMeta, compute_metrics
 from seca_ros.scenario.rig import run_scenario
-from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
+from seca_ros.scenario.scenarios import SHORT_NAMES, get_scenario
 
 PACKS = (("as configured", 1.0), ("plant 5 % soft", 0.95), ("plant 5 % stiff", 1.05))
 
@@ -28,7 +28,7 @@ def main(names: list[str]) -> int:
           "| coverage ±2σ |")
     print("|---|---|---|---|---|---|")
     worst = 1.0
-    for name in names or SCENARIO_NAMES:
+    for name in names or SHORT_NAMES:
         sc = get_scenario(name, params)
         run = run_scenario(sc)
         for label, f in PACKS:
