@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import logging
 import os
 import sys
 
@@ -70,18 +69,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def entry() -> None:
-    """The console script: :func:`main`, then exit without the interpreter's teardown.
-
-    Tearing down numba's and llvmlite's modules costs 0.3-0.5 s after a run that loaded
-    the compiled kernels (measured), longer than a short ``seca simulate`` computes.
-    Every file is closed and every worker joined by then (commands use context
-    managers); only the standard streams and logging still hold buffers. A bug still
-    raises out of :func:`main` with its traceback and exit status 1."""
-    code = main()
-    logging.shutdown()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
+    """The console script: :func:`main`'s status as the process's exit status."""
+    sys.exit(main())
 
 
 if __name__ == "__main__":

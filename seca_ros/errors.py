@@ -11,15 +11,25 @@ here is one line.
 
     SecaError
     ├── ParamError         a parameter value, key or parameter file (ValueError too)
-    │   └── ScenarioError  an unknown scenario name
-    ├── BagError           an unusable bag or a bag that cannot be written
-    │   ├── BagWriteError, DiskFullError    (seca_ros.io.bag)
-    │   └── RunDataError   a readable bag without the data a run needs (seca_ros.io.session)
+    │   ├── ScenarioError  an unknown scenario name
+    │   └── KissStateError a kiss-point state file that cannot be used (estimation.kiss_state)
+    ├── BagError           an unusable bag or a bag that cannot be written (io.bag.errors)
+    │   ├── BagWriteError ── DiskFullError
+    │   └── RunDataError   a readable bag without the data a run needs (io.session)
+    ├── CdrError           a malformed or unsupported CDR payload (io.cdr; ValueError too)
+    ├── MessageDefinitionError  a .msg definition not found or unparsable (io.msgdefs;
+    │                      LookupError too)
     ├── CanLogError        a CAN log that cannot be read (ValueError too)
     ├── CanConfigError     a DBC file or CAN interface that cannot be used (ValueError too)
     ├── OutputDirError     an ``--out`` folder that is refused (exists, not writable, ...)
+    │   └── OutputExistsError   (report.outdir)
+    ├── ReportFormatError  an unknown report format (report.report)
+    ├── SchedulerError     a Dask scheduler that cannot be reached (campaign.runner; OSError too)
+    ├── DemoError          ``seca demo``'s processes failed (commands.demo: it exits 1)
     └── CommandError       any other bad command-line input
+        └── CampaignArgumentError   (commands.analyze)
 
+Code catches these classes, never a built-in exception standing for one of them.
 Classes that replace a former ``ValueError`` keep ``ValueError`` as a second
 base, so code that caught ``ValueError`` still works.
 """

@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import math
 import re
+import sys
 from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 import yaml
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
 from seca_ros.errors import ParamError
 
@@ -325,12 +327,8 @@ def default_config_dir() -> Path:
     if (here / "seca_params.yaml").is_file():
         return here
     try:
-        from ament_index_python.packages import get_package_share_directory
-
         return Path(get_package_share_directory("seca_ros")) / "config"
-    except Exception:  # noqa: BLE001 - no ament index: fall back to the prefix
-        import sys
-
+    except (PackageNotFoundError, OSError):  # not indexed, or no AMENT_PREFIX_PATH at all
         return Path(sys.prefix) / "share" / "seca_ros" / "config"
 
 

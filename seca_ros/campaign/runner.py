@@ -3,10 +3,10 @@ processes (``--workers N``, default all cores) or on a Dask distributed cluster
 (``--scheduler tcp://HOST:PORT``). Either way the task function and its inputs are the
 same, so the results are identical; only where it runs differs.
 
-Local workers come from a ``forkserver`` that has already imported the analysis and
-loaded the compiled kernels from numba's cache (:mod:`seca_ros.campaign.warm`): a
-worker starts in milliseconds instead of a second, and never imports rclpy (the
-server is a fresh interpreter, not a fork of this process).
+Local workers come from a ``forkserver`` that has already imported the analysis
+modules (:data:`WORKER_PRELOAD`): a worker starts without re-importing them, and never
+imports rclpy (the server is a fresh interpreter, not a fork of this process). Each
+worker loads the compiled kernels from numba's cache at its first bag.
 """
 
 from __future__ import annotations
@@ -21,6 +21,9 @@ from seca_ros.campaign.task import FAILED, BagOptions, BagResult, analyze_bag, f
 from seca_ros.errors import SecaError
 
 DASK_CONNECT_TIMEOUT_S = 20.0
+#: modules the local workers' forkserver imports before it forks any worker
+WORKER_PRELOAD = ["seca_ros.campaign.task", "seca_ros.estimation.bank", "seca_ros.io.session",
+                  "seca_ros.params", "seca_ros.report.metrics", "seca_ros.report.csv_format"]
 
 
 class SchedulerError(SecaError, OSError):
@@ -82,7 +85,7 @@ def run_local(jobs: list[Job], options: BagOptions, workers: int,
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["seca_ros.campaign.warm"])
+    ctx.set_forkserver_preload(WORKER_PRELOAD)
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
         futures = {pool.submit(run_job, job, options): job for job in jobs}
         if idle is not None:

@@ -107,11 +107,10 @@ def _single_run(bag: str, out: Path, args: argparse.Namespace, options: BagOptio
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from seca_ros.campaign.task import analyze_bag
-    from seca_ros.commands.startup import load_kernels, load_numba
+    from seca_ros.commands.startup import load_kernels
     from seca_ros.report.report import ESTIMATE_FILES
     from seca_ros.report.tables import print_summary
 
-    load_numba()
     err = Console(stderr=True)
     show = err.is_terminal
     progress = Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from seca_ros import topics as T
+from seca_ros.errors import SecaError
 from seca_ros.params import default_params_file, load_params
 from seca_ros.procs import stop_process
 from seca_ros.report import outdir
@@ -36,8 +37,9 @@ DRAIN_TIMEOUT_S = 15.0       # plant done -> recorder has every message
 STOP_TIMEOUT_S = 10.0        # SIGINT -> exit, before SIGTERM and SIGKILL
 
 
-class DemoError(Exception):
-    """One-line failure of the demo (a process died, a timeout)."""
+class DemoError(SecaError):
+    """One-line failure of the demo (a process died, a timeout): ``seca demo`` tells it
+    and exits with status 1, as the processes' own failure is not bad input."""
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

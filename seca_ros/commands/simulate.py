@@ -8,12 +8,18 @@ from pathlib import Path
 
 import numpy as np
 
+from seca_ros.estimation.bank import EstimatorBank
+from seca_ros.estimation.observers import theorem1_check
+from seca_ros.io.session import write_run_bag
+from seca_ros.params import load_params
 from seca_ros.report import outdir
+from seca_ros.report.background import BackgroundFigure
+from seca_ros.report.fusion_metrics import fused_fields
+from seca_ros.report.metrics import EstimateSeries, ReportMeta, ramp_lag
+from seca_ros.report.report import write_report
+from seca_ros.report.tables import print_summary
+from seca_ros.scenario.rig import run_scenario
 from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
-
-# The parameters (yaml), numba (plant, estimators, CSV) and matplotlib are imported
-# inside run(), after the figure's process has forked: it starts on matplotlib sooner,
-# and imports it while this one imports numba. numpy before the fork: both need it.
 
 HELP = "run a scenario on the embedded simulator without ROS and write the report files"
 
@@ -29,12 +35,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def simulate(scenario_name: str, params_file: str | None = None):
     """Run a scenario and the three estimators; returns (scenario, run, batch, series)."""
-    from seca_ros.estimation.bank import EstimatorBank
-    from seca_ros.params import load_params
-    from seca_ros.report.fusion_metrics import fused_fields
-    from seca_ros.report.metrics import EstimateSeries
-    from seca_ros.scenario.rig import run_scenario
-
     params = load_params(params_file)
     scenario = get_scenario(scenario_name, params)
     run = run_scenario(scenario)
@@ -51,30 +51,16 @@ def simulate(scenario_name: str, params_file: str | None = None):
 def run(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
     out = Path(args.out)
-    from seca_ros.report.background import BackgroundFigure
-
     figure = BackgroundFigure().start()         # first: it imports matplotlib meanwhile
     try:
-        from seca_ros.params import load_params
-
         # Checked before the run; with --overwrite a stale bag/ goes even with --no-bag, so
         # a report never sits beside the bag of another run.
         get_scenario(args.scenario, load_params(args.params))   # bad input: before any work
         outdir.prepare(out, args.overwrite, writes_bag=True)
-        from seca_ros.commands.startup import load_numba
-
-        load_numba()
-        from seca_ros.estimation.observers import theorem1_check
-        from seca_ros.report.metrics import ReportMeta, ramp_lag
-        from seca_ros.report.report import write_report
-        from seca_ros.report.tables import print_summary
-
         scenario, sim, est, series = simulate(args.scenario, args.params)
         meta = ReportMeta(scenario.name, scenario.t_contact, scenario.t_engaged)
         metrics = write_report(out, series, meta, figure=figure)
         if not args.no_bag:
-            from seca_ros.io.session import write_run_bag
-
             # Stamps t0 + k Ts on the wall clock, as plant_sim stamps them live.
             t0_ns = (time.time_ns() // 1_000_000) * 1_000_000
             write_run_bag(out / "bag", sim.stamps_ns + t0_ns, sim, est)

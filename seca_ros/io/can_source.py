@@ -21,6 +21,7 @@ ACK bits, no error frames), where python-can exposes that:
 
 from __future__ import annotations
 
+import io
 import re
 import struct
 import threading
@@ -32,7 +33,6 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 import can
-import can.io.blf
 
 from seca_ros.errors import CanLogError  # noqa: F401 - re-exported
 from seca_ros.io.can_codec import MotorFrameDecoder, MotorSample
@@ -199,9 +199,6 @@ class BusReader:
 #: What python-can's text readers raise on a line they cannot parse: ``split``
 #: unpacking, ``int``/``float`` of garbage, a too-short field (IndexError).
 TEXT_PARSE_ERRORS: tuple[type[Exception], ...] = (ValueError, IndexError)
-#: What python-can's BLF reader raises on damaged bytes.
-BLF_PARSE_ERRORS: tuple[type[Exception], ...] = (can.io.blf.BLFParseError, struct.error,
-                                                 zlib.error)
 MAX_WARNINGS = 20  # per log; the rest are counted, not printed
 
 
@@ -248,7 +245,8 @@ class _Lines:
     """The lines of a text log, numbered, bytes decoded leniently (a garbage byte
     makes its line a bad line, not the file unreadable). python-can's text readers
     iterate it like a file; after a bad line a new reader continues on the same
-    ``_Lines`` right after it."""
+    ``_Lines`` right after it. The lines before the first frame (the header) are kept
+    in ``head`` until :meth:`stop_recording`: a new ASC reader reads them again."""
 
     def __init__(self, f: BinaryIO, report: LogReport, watch_frames: bool = False) -> None:
         self._f = f
@@ -256,6 +254,8 @@ class _Lines:
         self._watch = watch_frames
         self.lineno = 0
         self.text = ""
+        self.head: list[str] = []
+        self._recording = True
         #: lines that look like frames (ASC: a Rx/Tx direction) not yet seen to yield one
         self.frame_like: dict[int, str] = {}
 
@@ -277,9 +277,40 @@ class _Lines:
                 continue
             if self._watch and _ASC_DIRECTION.search(self.text):
                 self.frame_like[self.lineno] = self.text
+            if self._recording:
+                self.head.append(self.text)
             return self.text
 
+    def stop_recording(self) -> None:
+        """The first frame or bad line was just read: the lines before it are the head."""
+        if self._recording:
+            self._recording = False
+            del self.head[-1:]
+
+    def resumed(self) -> _Lines | _Replay:
+        """The head once more, then the lines after the last one read (while the
+        head is still being read: just the lines)."""
+        return self if self._recording else _Replay(self.head, self)
+
     def close(self) -> None:  # python-can's reader closes "its file" at the end
+        pass
+
+
+class _Replay:
+    """``head`` lines, then ``rest``: a file-like line source for a python-can reader."""
+
+    def __init__(self, head: list[str], rest: _Lines) -> None:
+        self._head = iter(head)
+        self._rest = rest
+
+    def __iter__(self) -> _Replay:
+        return self
+
+    def __next__(self) -> str:
+        line = next(self._head, None)
+        return line if line is not None else next(self._rest)
+
+    def close(self) -> None:
         pass
 
 
@@ -289,24 +320,12 @@ class _Lines:
 _ASC_DIRECTION = re.compile(r"^\s*\S+\s+\S+\s+[0-9A-Fa-f]+x?\s+(?:Rx|Tx)\s", re.IGNORECASE)
 
 
-class _ResumedASCReader(can.ASCReader):
-    """An ASC reader that continues after a bad line: the header was read before."""
-
-    def _extract_header(self) -> None:
-        pass
-
-
-def _resume_text_reader(suffix: str, lines: _Lines, before: Any) -> Any:
+def _text_reader(suffix: str, lines: _Lines) -> Iterator[can.Message]:
+    """A python-can reader over ``lines``; after a bad line an ASC reader reads the
+    header lines again (base, timestamps, trigger block), then goes on after the bad line."""
     if suffix == ".log":
-        return can.CanutilsLogReader(lines)
-    if before is None:
-        return can.ASCReader(lines)
-    reader = _ResumedASCReader(lines, base=before.base,
-                               relative_timestamp=before.relative_timestamp)
-    reader.start_time, reader.date = before.start_time, before.date
-    reader.timestamps_format = before.timestamps_format
-    reader.internal_events_logged = before.internal_events_logged
-    return reader
+        return iter(can.CanutilsLogReader(lines))
+    return iter(can.ASCReader(lines.resumed()))
 
 
 def _text_messages(path: Path, report: LogReport) -> Iterator[can.Message]:
@@ -325,8 +344,7 @@ def _text_messages(path: Path, report: LogReport) -> Iterator[can.Message]:
 
     with path.open("rb") as f:
         lines = _Lines(f, report, watch_frames=suffix == ".asc")
-        reader = _resume_text_reader(suffix, lines, None)
-        it = iter(reader)
+        it = _text_reader(suffix, lines)
         while True:
             try:
                 msg = next(it)
@@ -334,95 +352,152 @@ def _text_messages(path: Path, report: LogReport) -> Iterator[can.Message]:
                 passed_over(lines.lineno + 1)
                 return
             except TEXT_PARSE_ERRORS as exc:
+                lines.stop_recording()
                 passed_over(lines.lineno)
                 report.bad_line(lines.lineno, exc, lines.text)
-                reader = _resume_text_reader(suffix, lines, reader)
-                it = iter(reader)
+                it = _text_reader(suffix, lines)
                 continue
+            lines.stop_recording()
             passed_over(lines.lineno)  # this line made ``msg``
             yield msg
 
 
-class _SalvagingBLFReader(can.BLFReader):
-    """python-can's BLF reader, with damage confined to where it is.
+# The BLF object framing (Vector's Binary Logging Format, as python-can's BLFWriter
+# writes it and its BLFReader reads it): a file header ("LOGG", its size, ..., the file
+# size at byte 16), then objects, each "LOBJ", header size, header version, object size,
+# object type; log containers (type 10) hold the frame objects, zlib-compressed or not.
+_FILE_HEADER = struct.Struct("<4sL8xQ")        # signature, header size, file size
+_FILE_HEADER_MIN = 72                          # the fixed part python-can unpacks
+_OBJ_HEADER = struct.Struct("<4sHHLL")
+_CONTAINER = struct.Struct("<H6xL4x")          # compression method, uncompressed size
+_LOG_CONTAINER = 10
+_NO_COMPRESSION, _ZLIB_DEFLATE = 0, 2
+_OBJ_SIGNATURE = b"LOBJ"
 
-    The container loop is python-can's (``BLFReader.__iter__``) with three changes:
-    a zlib stream damaged in the middle gives the frames decompressed before the
-    damage; a container whose inner objects cannot be parsed keeps the frames
-    before the bad object; an outer object without its ``LOBJ`` signature (garbage
-    bytes) is skipped up to the next signature. Each is reported to ``report``; a
-    file shorter than its header says (a logger that died) is reported too."""
 
-    def __init__(self, path: Path, report: LogReport) -> None:
-        super().__init__(str(path))
+class _BLFSalvage:
+    """The whole, readable objects of a possibly damaged ``.blf``, re-framed as a clean
+    BLF stream that python-can's public :class:`can.BLFReader` parses.
+
+    Damage is confined to where it is: a zlib stream damaged in the middle gives the
+    objects decompressed before the damage; an object inside a container whose framing
+    is broken is skipped up to the next object signature; an outer object without its
+    ``LOBJ`` signature (garbage bytes) is skipped up to the next signature; a file
+    shorter than its header says (a logger that died) is reported. Each goes to
+    ``report``. Objects straddle containers: a container's unfinished last object is
+    completed by the next one's first bytes, except after damage, where the next
+    container is read from its first signature."""
+
+    def __init__(self, f: BinaryIO, path: Path, report: LogReport) -> None:
+        self.f = f
         self.report = report
+        head = f.read(_FILE_HEADER_MIN)
+        if len(head) < _FILE_HEADER_MIN or head[:4] != b"LOGG":
+            raise CanLogError(f"{path}: not a readable BLF file (no BLF file header)")
+        _sig, header_size, self.file_size = _FILE_HEADER.unpack_from(head)
+        rest = f.read(max(0, header_size - _FILE_HEADER_MIN))
+        # a header cut short is padded: python-can then reads it whole, and no object
+        self.header = (head + rest).ljust(max(header_size, _FILE_HEADER_MIN), b"\0")
+        self._tail = b""
         self._after_damage = False
 
-    def __iter__(self) -> Iterator[can.Message]:
-        blf = can.io.blf
-        header = blf.OBJ_HEADER_BASE_STRUCT
-        f = self.file
+    def stream(self) -> BinaryIO:
+        """The clean BLF: the file header, then one uncompressed container per
+        container of the file, holding its whole objects."""
+        return io.BufferedReader(_ChunkStream(self._chunks()))
+
+    def _chunks(self) -> Iterator[bytes]:
+        yield self.header
+        for objects in self._containers():
+            if objects:
+                size = _OBJ_HEADER.size + _CONTAINER.size + len(objects)
+                yield b"".join((_OBJ_HEADER.pack(_OBJ_SIGNATURE, _OBJ_HEADER.size, 1, size,
+                                                 _LOG_CONTAINER),
+                                _CONTAINER.pack(_NO_COMPRESSION, len(objects)), objects,
+                                bytes(size % 4)))
+
+    def _containers(self) -> Iterator[bytes]:
+        f, report = self.f, self.report
         while True:
             offset = f.tell()
-            data = f.read(header.size)
+            data = f.read(_OBJ_HEADER.size)
             if not data:
-                break
-            if len(data) < header.size:
-                self.report.bad_block(offset, f"truncated object header ({len(data)} bytes)")
-                break
-            signature, _, _, obj_size, obj_type = header.unpack(data)
-            if signature != b"LOBJ":
+                return
+            if len(data) < _OBJ_HEADER.size:
+                report.bad_block(offset, f"truncated object header ({len(data)} bytes)")
+                return
+            signature, _, _, obj_size, obj_type = _OBJ_HEADER.unpack(data)
+            if signature != _OBJ_SIGNATURE:
                 self._after_damage = True
                 skipped = self._resync(offset + 1)
-                self.report.bad_block(offset, f"no object signature; {skipped} bytes skipped")
+                report.bad_block(offset, f"no object signature; {skipped} bytes skipped")
                 continue
-            body = f.read(max(0, obj_size - header.size))
+            want = max(0, obj_size - _OBJ_HEADER.size)
+            body = f.read(want)
             f.read(obj_size % 4)  # padding
-            if obj_type != blf.LOG_CONTAINER:
+            if obj_type != _LOG_CONTAINER:
                 continue
-            damaged = len(body) < obj_size - header.size
+            damaged = len(body) < want
             if damaged:
-                self.report.bad_block(offset, f"truncated container ({len(body)} of "
-                                      f"{obj_size - header.size} bytes): its readable "
-                                      f"frames kept")
-            if len(body) < blf.LOG_CONTAINER_STRUCT.size:
+                report.bad_block(offset, f"truncated container ({len(body)} of {want} "
+                                 f"bytes): its readable frames kept")
+            if len(body) < _CONTAINER.size:
                 continue
-            method, _ = blf.LOG_CONTAINER_STRUCT.unpack_from(body)
-            payload = body[blf.LOG_CONTAINER_STRUCT.size:]
-            if method == blf.NO_COMPRESSION:
+            method, _ = _CONTAINER.unpack_from(body)
+            payload = body[_CONTAINER.size:]
+            if method == _NO_COMPRESSION:
                 inner = payload
-            elif method == blf.ZLIB_DEFLATE:
+            elif method == _ZLIB_DEFLATE:
                 inner, salvaged = self._inflate(payload, offset)
                 damaged = damaged or salvaged
             else:
-                self.report.bad_block(offset, f"unknown compression method {method}; "
-                                      f"container skipped")
+                report.bad_block(offset, f"unknown compression method {method}; "
+                                 f"container skipped")
                 continue
-            yield from self._parse_guarded(inner, offset)
+            yield self._whole_objects(inner, offset)
             # what follows a damaged container may start inside an object it lost
             self._after_damage = self._after_damage or damaged
-        self.stop()
 
-    def _parse_guarded(self, inner: bytes, offset: int) -> Iterator[can.Message]:
-        """python-can's container parser; past a bad inner object, on at the next
-        object signature. After damage the first bytes may be the rest of an object
-        whose start was lost (objects straddle containers): parsing starts at the
-        first signature then."""
+    def _whole_objects(self, inner: bytes, offset: int) -> bytes:
+        """The whole objects of a container's data (with the unfinished object of the
+        container before); the unfinished last one is kept for the next container."""
         if self._after_damage:
             self._after_damage = False
             self._tail = b""
-            start = inner.find(b"LOBJ")
+            start = inner.find(_OBJ_SIGNATURE)
             inner = inner[start:] if start >= 0 else b""
         data, self._tail = self._tail + inner, b""
-        while data:
-            try:
-                yield from self._parse_container(data)
-                return
-            except can.io.blf.BLFParseError as exc:
-                self.report.bad_block(offset, f"damaged object in container "
-                                      f"({_one_line(exc)}): skipped to the next object")
-                nxt = data.find(b"LOBJ", self._pos + 1)
-                data, self._tail = (data[nxt:] if nxt >= 0 else b""), b""
+        out, pos, end = [], 0, len(data)
+        while True:
+            # an object starts within 8 bytes (its padding), as python-can looks for it
+            at = data.find(_OBJ_SIGNATURE, pos, pos + 8)
+            if at < 0:
+                if pos + 8 > end:
+                    break                     # the rest continues in the next container
+                nxt = data.find(_OBJ_SIGNATURE, pos + 1)
+                self.report.bad_block(offset, "damaged object in container (no object "
+                                      "signature): skipped to the next object")
+                if nxt < 0:
+                    pos = end
+                    break
+                pos = nxt
+                continue
+            if at + _OBJ_HEADER.size > end:
+                pos = at
+                break
+            obj_size = _OBJ_HEADER.unpack_from(data, at)[3]
+            if obj_size < _OBJ_HEADER.size:
+                self.report.bad_block(offset, f"damaged object in container (size "
+                                      f"{obj_size}): skipped to the next object")
+                pos = at + 1
+                continue
+            if at + obj_size > end:
+                pos = at
+                break
+            out.append(data[at:at + obj_size])
+            pos = at + obj_size
+        self._tail = data[pos:]
+        return b"".join(out)
 
     def _inflate(self, payload: bytes, offset: int) -> tuple[bytes, bool]:
         """The inflated container and whether it was damaged."""
@@ -435,14 +510,14 @@ class _SalvagingBLFReader(can.BLFReader):
                 for i in range(0, len(payload), step):
                     out.append(z.decompress(payload[i:i + step]))
             except zlib.error:
-                pass
+                pass                          # the damaged byte: what came before is kept
             self.report.bad_block(offset, f"damaged compressed container ({_one_line(exc)}):"
                                   f" {sum(map(len, out))} bytes inflated before the damage")
             return b"".join(out), True
 
     def _resync(self, start: int) -> int:
         """Seek to the next ``LOBJ`` signature at or after ``start``; bytes skipped."""
-        f = self.file
+        f = self.f
         f.seek(start)
         pos, carry = start, b""
         while True:
@@ -450,7 +525,7 @@ class _SalvagingBLFReader(can.BLFReader):
             if not chunk:
                 return pos - start + len(carry)
             buf = carry + chunk
-            i = buf.find(b"LOBJ")
+            i = buf.find(_OBJ_SIGNATURE)
             if i >= 0:
                 f.seek(pos - len(carry) + i)
                 return pos - len(carry) + i - start + 1
@@ -458,16 +533,36 @@ class _SalvagingBLFReader(can.BLFReader):
             pos += len(chunk)
 
 
+class _ChunkStream(io.RawIOBase):
+    """A readable binary stream over an iterator of byte strings."""
+
+    def __init__(self, chunks: Iterator[bytes]) -> None:
+        self._chunks = chunks
+        self._view = memoryview(b"")
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buffer: Any) -> int:
+        while not self._view:
+            chunk = next(self._chunks, None)
+            if chunk is None:
+                return 0
+            self._view = memoryview(chunk)
+        n = min(len(buffer), len(self._view))
+        buffer[:n] = self._view[:n]
+        self._view = self._view[n:]
+        return n
+
+
 def _blf_messages(path: Path, report: LogReport) -> Iterator[can.Message]:
-    try:
-        reader = _SalvagingBLFReader(path, report)
-    except BLF_PARSE_ERRORS as exc:
-        raise CanLogError(f"{path}: not a readable BLF file ({_one_line(exc)})") from None
-    size = path.stat().st_size
-    if reader.file_size and size < reader.file_size:
-        report.bad_block(size, f"file truncated: {reader.file_size - size} of "
-                         f"{reader.file_size} bytes missing")
-    yield from reader
+    with path.open("rb") as f:
+        salvage = _BLFSalvage(f, path, report)
+        size = path.stat().st_size
+        if salvage.file_size and size < salvage.file_size:
+            report.bad_block(size, f"file truncated: {salvage.file_size - size} of "
+                             f"{salvage.file_size} bytes missing")
+        yield from can.BLFReader(salvage.stream())
 
 
 def read_log(path: str | Path, decoder: MotorFrameDecoder,

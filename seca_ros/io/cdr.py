@@ -31,6 +31,8 @@ from typing import Protocol
 
 import numpy as np
 
+from seca_ros.errors import SecaError
+
 ENCAPSULATION = b"\x00\x01\x00\x00"
 _HEADER_LEN = 4  # alignment is counted from the end of the encapsulation header
 _NS = 1_000_000_000
@@ -44,7 +46,7 @@ _VEC6 = struct.Struct("<6d")
 _ZEROS = bytes(16)
 
 
-class CdrError(ValueError):
+class CdrError(SecaError, ValueError):
     """Malformed or unsupported CDR payload; ``str()`` is one line."""
 
 

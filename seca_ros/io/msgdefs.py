@@ -25,6 +25,10 @@ import re
 import sys
 from pathlib import Path
 
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+from seca_ros.errors import SecaError
+
 SEPARATOR = "=" * 80 + "\n"
 PRIMITIVE_TYPES = frozenset(
     {
@@ -38,7 +42,7 @@ _FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
 _MAX_DEPTH = 50
 
 
-class MessageDefinitionError(LookupError):
+class MessageDefinitionError(SecaError, LookupError):
     """A type whose ``.msg`` file cannot be found or parsed; one-line message."""
 
 
@@ -65,10 +69,8 @@ def _prefixes() -> list[Path]:
 def _share_dir(package: str) -> Path | None:
     if os.environ.get("AMENT_PREFIX_PATH"):
         try:
-            from ament_index_python.packages import get_package_share_directory
-
             return Path(get_package_share_directory(package))
-        except Exception:  # noqa: BLE001 - not indexed there: try the plain prefixes
+        except PackageNotFoundError:  # not indexed there: try the plain prefixes
             pass
     for prefix in _prefixes():
         share = prefix / "share" / package

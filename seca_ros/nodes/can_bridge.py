@@ -32,7 +32,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from seca_ros import topics as T
-from seca_ros.errors import ParamError
+from seca_ros.errors import CanConfigError, ParamError
 from seca_ros.io import can_diag
 from seca_ros.io.can_codec import MotorCodec, MotorFrameDecoder, MotorSample
 from seca_ros.io.can_source import BusReader, BusStatus, listen_only_supported, open_bus
@@ -113,7 +113,7 @@ class CanBridgeNode(common.SecaNode):
         self.config = cfg = self.cfg
         try:
             codec = MotorCodec(cfg.dbc_file or None)
-        except ValueError as exc:  # CanConfigError: name the parameter
+        except CanConfigError as exc:  # name the parameter
             raise ParamError(f"dbc_file: {exc}") from None
         self.decoder = MotorFrameDecoder(
             codec, counts_per_rev=cfg.encoder_counts, sample_period_s=cfg.sample_period,

@@ -61,7 +61,6 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
@@ -266,8 +265,27 @@ def check_ros_args(argv: list[str]) -> None:
             if not value.strip():
                 raise ParamError(f"{name.rsplit(':', 1)[-1]}: empty value in -p {arg} "
                                  f"(an empty text is -p \"{name}:=''\")")
+        elif flag in ("-r", "--remap"):
+            lhs, sep, rhs = arg.partition(":=")
+            if not sep or not lhs or not rhs:
+                raise ParamError(f"-r {arg}: expected from:=to")
         elif flag == "--params-file":
-            params_mod.read_yaml_file(arg)
+            check_params_file(arg)
+
+
+def check_params_file(path: str) -> None:
+    """A ``--params-file`` in the shape rcl's parser accepts (node name -> mapping with
+    ``ros__parameters``), else a :class:`ParamError` naming the file: checked before
+    rcl parses it, whose refusal has neither the file's name nor a public exception
+    type."""
+    doc = params_mod.read_yaml_file(path)
+    if not isinstance(doc, dict) or not doc:
+        raise ParamError(f"{path}: expected a ROS 2 parameter file (node name: "
+                         f"ros__parameters: ...)")
+    for node_name, section in doc.items():
+        if not isinstance(section, dict) or not isinstance(
+                section.get("ros__parameters"), dict):
+            raise ParamError(f"{path}: section {node_name!r} has no ros__parameters mapping")
 
 
 def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
@@ -297,11 +315,7 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     except ParamError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
-    try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except RCLError as exc:  # e.g. an unparsable --params-file or -p
-        print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
-        return 2
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = {"signal": None}
 
     def on_signal(signum: int, _frame: Any) -> None:
@@ -393,9 +407,25 @@ def descriptor(name: str, meta: Any, read_only: bool, core: bool = False) -> Par
     return d
 
 
+# rclpy's own parameters, declared by every Node (TimeSource, TypeDescriptionService)
+RCLPY_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+
+
+def take_overrides(node: Node) -> dict[str, Parameter]:
+    """The parameter overrides (params file, ``-p``, constructor) of a node built with
+    ``automatically_declare_parameters_from_overrides=True``, undeclared again so that
+    each can be checked and declared with its own descriptor (:func:`declare_field`);
+    rclpy's own parameters stay as rclpy declared them."""
+    names = [n for n in node.list_parameters([], 0).names if n not in RCLPY_PARAMETERS]
+    overrides = dict(zip(names, node.get_parameters(names), strict=True))
+    for name in names:
+        node.undeclare_parameter(name)
+    return overrides
+
+
 def _override(node: Node, name: str) -> tuple[bool, Any]:
     """``(present, value)`` of a parameter override (params file, -p, constructor)."""
-    overrides = getattr(node, "_parameter_overrides", {}) or {}
+    overrides = getattr(node, "overrides", {})
     if name not in overrides:
         return False, None
     p = overrides[name]
@@ -474,7 +504,7 @@ def check_unknown_overrides(node: Node) -> None:
     """A parameter override the node did not declare is an error (a misspelt
     ``-p scenarioo:=mu_high`` must not run the nominal scenario), except the keys of
     the core groups in the shared ``/**`` section, which every node is handed."""
-    for name, param in (getattr(node, "_parameter_overrides", {}) or {}).items():
+    for name, param in getattr(node, "overrides", {}).items():
         if node.has_parameter(name):
             continue
         group, _, key = name.partition(".")
@@ -569,7 +599,10 @@ class SecaNode(Node):
         cli = param_cli_args()
         if cli is not None and "cli_args" not in node_kwargs:
             node_kwargs["cli_args"] = cli
+        node_kwargs.setdefault("automatically_declare_parameters_from_overrides", True)
         super().__init__(name, **node_kwargs)
+        #: the overrides of the params file, ``-p`` and the constructor, by name
+        self.overrides = take_overrides(self)
         self.cfg = declare_config(self, self.Config, self.RUNTIME)
         self.params: SecaParams | None = (
             declare_core_params(self, runtime=self.RUNTIME) if core else None)

@@ -45,6 +45,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+import can
 from geometry_msgs.msg import PointStamped, WrenchStamped
 from rclpy.duration import Duration
 from rclpy.task import Future
@@ -54,6 +55,7 @@ from std_msgs.msg import Float64
 
 from seca_ros.errors import CanConfigError, one_line
 from seca_ros.io import cdr
+from seca_ros.io.can_emitter import CanEmitter
 from seca_ros.nodes import common
 from seca_ros.params import CHOICE, FINITE, INTEGER, NONNEGATIVE, STRING, rule_field
 from seca_ros.scenario.rig import RigSample, SimulatedRig
@@ -171,13 +173,9 @@ class PlantSimNode(common.SecaNode):
     def _open_can(self, interface: str, channel: str):
         if not interface:
             return None
-        import can
-
-        from seca_ros.io.can_emitter import CanEmitter
-
         try:
             bus = can.Bus(interface=interface, channel=channel or None)
-        except Exception as exc:  # noqa: BLE001 - any interface error is a bad parameter
+        except (can.CanError, ValueError, OSError) as exc:  # python-can's open errors
             raise CanConfigError(f"can_interface: cannot open {interface!r} channel "
                                  f"{channel!r}: {one_line(exc)}") from None
         self._can_bus = bus

@@ -217,9 +217,6 @@ def _child(r: int, prefetch=None, back: int | None = None, spool=None) -> None:
         # the child's whole point: matplotlib imported, and the empty figure's axes drawn
         # (ticks, fonts, mathtext: a third of a render), while the parent computes; the
         # data then only adds the lines. The head start stops when the data is there.
-        from seca_ros.commands.startup import load_matplotlib
-
-        load_matplotlib()
         from seca_ros.report.report import empty_figure, render_plot, warm_up
 
         empty = empty_figure(fused=True)

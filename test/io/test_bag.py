@@ -341,41 +341,6 @@ def test_seca_reindex_command_errors(tmp_path):
     assert proc.stderr.strip().count("\n") == 0 and "does not exist" in proc.stderr
 
 
-@pytest.mark.parametrize("compression", ["none", "zstd"])
-def test_fast_writer_writes_the_same_bytes_as_mcap(compression):
-    """The recorder's per-message fast path (:class:`FastWriter`) produces exactly the
-    file ``mcap.Writer`` produces: chunks, message indexes, statistics, summary."""
-    import io
-    import random
-
-    from mcap.writer import Writer
-
-    from seca_ros.io.bag import fast_writer, writer
-
-    assert fast_writer.WRITER_CLASS is fast_writer.FastWriter, "mcap changed: fast path disabled"
-    rng = random.Random(7)
-    msgs = []
-    for k in range(5000):
-        t = T0 + k * MS + rng.randrange(-3 * MS, 3 * MS)  # log times out of order
-        data = bytes(rng.randrange(256) for _ in range(rng.randrange(0, 120)))
-        msgs.append((rng.randrange(3), t, data, t - 5000, k & 0xFFFF))
-
-    def write(cls) -> bytes:
-        out = io.BytesIO()
-        w = cls(out, chunk_size=16_384, compression=writer.COMPRESSION[compression])
-        w.start("ros2", "test")
-        sid = w.register_schema(JS, "ros2msg", full_definition(JS).encode())
-        chans = [w.register_channel(f"/t{i}", "cdr", sid, {"k": str(i)}) for i in range(3)]
-        for i, (c, t, data, pub, seq) in enumerate(msgs):
-            w.add_message(chans[c], t, data, pub, seq)
-            if i == 2500:
-                w.flush()
-        w.finish()
-        return out.getvalue()
-
-    assert write(fast_writer.FastWriter) == write(Writer)
-
-
 @pytest.mark.parametrize(("folders", "expected"), [
     (["ros_kilted_rclpy-9.1.2.dist-info"], "kilted"),
     (["ROS_Kilted_rclpy-9.1.2.dist-info"], "kilted"),            # case-blind, as the names
@@ -384,9 +349,9 @@ def test_fast_writer_writes_the_same_bytes_as_mcap(compression):
 ])
 def test_ros_distro_by_the_first_rclpy_wheel_on_the_path(tmp_path, monkeypatch, folders,
                                                           expected):
-    """ROS_DISTRO unset: the ros_<distro>_rclpy folder found first on sys.path names the
-    distribution (a folder earlier on the path wins over the venv's own wheel); without
-    one, the installed distributions' metadata is read instead, as before."""
+    """ROS_DISTRO unset: the first distribution on sys.path whose metadata Name is
+    ros-<distro>-rclpy names the distribution (one earlier on the path wins over the
+    venv's own wheel); a name that is not a distribution's rclpy is passed over."""
     import contextlib
     import sys
 
@@ -411,7 +376,7 @@ def test_ros_distro_by_the_first_rclpy_wheel_on_the_path(tmp_path, monkeypatch, 
         found = metadata.ros_distro()
         if expected is not None:
             assert found == expected
-        else:     # the venv's own wheel, by the metadata route or by its own folder
+        else:     # the venv's own wheel
             from importlib import metadata as importlib_metadata
 
             names = set()

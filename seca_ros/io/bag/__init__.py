@@ -6,8 +6,8 @@ Foxglove and ``ros2 bag`` (Jazzy) read it too. One module per job:
 
 - :mod:`~seca_ros.io.bag.metadata`: ``metadata.yaml``, the MCAP ``rosbag2``
   record and QoS profiles, as rosbag2 Jazzy writes and reads them;
-- :mod:`~seca_ros.io.bag.writer`: :class:`BagWriter`; its per-message fast
-  path in :mod:`~seca_ros.io.bag.fast_writer`;
+- :mod:`~seca_ros.io.bag.writer`: :class:`BagWriter` over ``mcap``'s public
+  ``Writer``;
 - :mod:`~seca_ros.io.bag.layout`: what is one bag (:func:`find_bags`) and
   which files make it up;
 - :mod:`~seca_ros.io.bag.scan`: the record-level MCAP scan that recovers every

@@ -25,9 +25,9 @@ from __future__ import annotations
 import copy
 import functools
 import os
-import sys
 from collections.abc import Iterable
 from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -56,24 +56,9 @@ def ros_distro() -> str:
     env = os.environ.get("ROS_DISTRO", "").strip()
     if env:
         return env
-    # The wheel's folder by its name first (``ros_jazzy_rclpy-7.1.6.dist-info``, in the
-    # same order and case-blind as the metadata's names below): a listing of each path
-    # entry, where reading every installed distribution's metadata cost 0.05-0.09 s of
-    # the first bag a process writes.
-    for entry in sys.path:
-        if not isinstance(entry, (str, os.PathLike)):
-            continue                          # what the import system ignores too
-        try:
-            names = os.listdir(entry or ".")
-        except OSError:
-            continue
-        for folder in names:
-            parts = folder.split("-", 1)[0].lower().split("_")
-            if (folder.endswith((".dist-info", ".egg-info")) and len(parts) == 3
-                    and parts[0] == "ros" and parts[2] == "rclpy"):
-                return parts[1]
-    from importlib import metadata
-
+    # The first distribution on sys.path named ros-<distro>-rclpy, by its metadata's
+    # Name (case-blind, "_" as "-", as pip normalises names); reading the installed
+    # distributions' metadata costs 0.05-0.09 s, once per process (lru_cache).
     for dist in metadata.distributions():
         try:
             name = (dist.metadata.get("Name") or "").lower().replace("_", "-")

@@ -33,7 +33,6 @@ from mcap.writer import CompressionType, Writer
 from seca_ros import __version__
 from seca_ros.io.bag import metadata
 from seca_ros.io.bag.errors import BagError, BagWriteError, DiskFullError
-from seca_ros.io.bag.fast_writer import WRITER_CLASS
 from seca_ros.io.bag.metadata import DEFAULT_QOS, FileStats, TopicInfo
 from seca_ros.io.msgdefs import full_definition, normalize_type, type_description_hash
 
@@ -173,7 +172,7 @@ class BagWriter:
             raise self._record_failure(
                 BagWriteError(f"cannot create {file_path}: {exc.strerror or exc}")
             ) from exc
-        writer = WRITER_CLASS(
+        writer = Writer(
             stream, chunk_size=self.chunk_size, compression=COMPRESSION[self.compression]
         )
         stats = FileStats(name)
