@@ -10,6 +10,7 @@ traceback, exit status 1."""
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import os
 import sys
@@ -69,8 +70,19 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def entry() -> None:
-    """The console script: :func:`main`'s status as the process's exit status."""
-    sys.exit(main())
+    """The console script: :func:`main`'s status as the process's exit status.
+
+    Before the interpreter's exit, the objects alive now are moved out of the garbage
+    collector's reach (:func:`gc.freeze`): the exit's collections would otherwise walk
+    numba's type system, a large graph of reference cycles, which took 2-5 s of a loaded
+    2-core machine after a run that loaded the compiled kernels, 4× the time with the
+    objects frozen (bench/bench_ab.py measures the whole process). The exit itself is the
+    usual one: atexit handlers, module teardown, buffers flushed; only cyclic garbage
+    that would be freed a moment before the process ends is left to the OS. Every file
+    is closed and every worker joined by then (commands use context managers)."""
+    code = main()
+    gc.freeze()
+    sys.exit(code)
 
 
 if __name__ == "__main__":

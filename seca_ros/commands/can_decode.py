@@ -12,11 +12,13 @@ import sys
 from pathlib import Path
 
 from seca_ros import topics as T
-from seca_ros.cli import CommandError
-from seca_ros.errors import SecaError, one_line
+from seca_ros.errors import CommandError, SecaError, one_line
 from seca_ros.io import can_diag
+from seca_ros.io.bag import BagError, BagWriter
 from seca_ros.io.can_codec import MotorCodec, MotorFrameDecoder
 from seca_ros.io.can_source import LOG_SUFFIXES, CanLogError, LogReport, read_log
+from seca_ros.io.cdr import encode_diagnostic_array, encode_joint_state
+from seca_ros.params import load_params
 from seca_ros.report import outdir
 
 HELP = ("decode a CAN log (candump .log, Vector .asc, .blf) into a bag with "
@@ -45,10 +47,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from seca_ros.io.bag import BagError, BagWriter
-    from seca_ros.io.cdr import encode_diagnostic_array, encode_joint_state
-    from seca_ros.params import load_params
-
     log: Path = args.log
     if not log.is_file():
         raise CommandError(f"no such CAN log: {log}")

@@ -31,6 +31,7 @@ from typing import Any, NamedTuple
 import cantools
 
 from seca_ros.errors import CanConfigError
+from seca_ros.params import default_config_dir
 
 ENCODER_MESSAGE = "MOTOR_ENCODER"
 VOLTAGE_MESSAGE = "MOTOR_VOLTAGE"
@@ -98,7 +99,6 @@ def crc8_sae_j1850(data: bytes | bytearray | memoryview) -> int:
 
 def default_dbc_path() -> Path:
     """``seca_motor.dbc`` next to ``seca_params.yaml`` (source tree or install)."""
-    from seca_ros.params import default_config_dir
 
     return default_config_dir() / "seca_motor.dbc"
 

@@ -20,6 +20,7 @@ importable) and then ``sys.prefix``: the ROS 2 wheels install them there.
 from __future__ import annotations
 
 import functools
+import json
 import os
 import re
 import sys
@@ -132,7 +133,6 @@ def type_description_hash(msgtype: str) -> str:
     interface package declares it (``share/<pkg>/msg/<Type>.json``, written by
     rosidl since Iron: the value rosbag2 records from the publishers' endpoint
     info); empty when the package ships no such file (as rosbag2 then records)."""
-    import json
 
     try:
         pkg, ns, name = split_type(msgtype)

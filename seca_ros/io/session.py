@@ -12,7 +12,7 @@ import numpy as np
 
 from seca_ros import topics as T
 from seca_ros.io import cdr
-from seca_ros.io.bag import BagError, BagReader, qos_profile_yaml
+from seca_ros.io.bag import BagError, BagReader, BagWriter, qos_profile_yaml
 
 # The kiss-point topics are latched (transient-local, keep-last 1), as the nodes offer them.
 LATCHED_QOS = qos_profile_yaml(durability="transient_local", depth=1)
@@ -31,9 +31,6 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
     sample stamp (what a recorder on the same clock would see, without latency).
     Returns the number of messages written.
     """
-    # the writer's modules (mcap, lz4) only where a bag is written
-    from seca_ros.io.bag import BagWriter
-
     has_truth = getattr(run, "tau_load", None) is not None
     truth_kiss = getattr(run, "kiss_point", None) if has_truth else None
     fused = est is not None and getattr(est, "fused_load", None) is not None

@@ -60,14 +60,26 @@ import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 from sensor_msgs.msg import JointState
+
+try:
+    from rclpy.experimental import EventsExecutor
+except ImportError:         # an rclpy without it: the SingleThreadedExecutor
+    EventsExecutor = None
 
 from seca_ros import params as params_mod
 from seca_ros import topics as T
@@ -151,9 +163,7 @@ def make_executor(context: Any = None) -> Executor:
     the Jazzy wheels and ``spin_until_future_complete`` without a timeout does
     not return, so :func:`run_node` always spins in slices with a timeout.
     """
-    try:
-        from rclpy.experimental import EventsExecutor
-    except ImportError:
+    if EventsExecutor is None:
         return SingleThreadedExecutor(context=context)
     return EventsExecutor(context=context)
 
@@ -305,9 +315,6 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     until it needs the CPU again, or None when it has finished.
     """
     global _CLI_ARGS, _BUILDING
-    from rclpy.signals import SignalHandlerOptions
-    from rclpy.task import Future
-
     prog = prog or (sys.argv[0].rsplit("/", 1)[-1] if sys.argv else "node")
     cli_args = list(sys.argv if args is None else args)
     try:
@@ -904,7 +911,6 @@ def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:
 
 def set_parameters_result(successful: bool, reason: str = "") -> Any:
     """``SetParametersResult`` for an ``add_on_set_parameters_callback``."""
-    from rcl_interfaces.msg import SetParametersResult
 
     return SetParametersResult(successful=successful, reason=reason)
 

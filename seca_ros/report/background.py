@@ -29,6 +29,8 @@ import tempfile
 import threading
 from pathlib import Path
 
+from seca_ros.report.report import empty_figure, render_plot, warm_up
+
 _PIPE_BYTES = 1 << 20   # Linux's default limit for an unprivileged process (pipe-max-size)
 
 
@@ -173,8 +175,6 @@ class BackgroundFigure:
         self.pid = None
         pending, self._pending = self._pending, None
         if pending is not None and failed:
-            from seca_ros.report.report import render_plot
-
             render_plot(*pending)
 
 
@@ -217,8 +217,6 @@ def _child(r: int, prefetch=None, back: int | None = None, spool=None) -> None:
         # the child's whole point: matplotlib imported, and the empty figure's axes drawn
         # (ticks, fonts, mathtext: a third of a render), while the parent computes; the
         # data then only adds the lines. The head start stops when the data is there.
-        from seca_ros.report.report import empty_figure, render_plot, warm_up
-
         empty = empty_figure(fused=True)
         warm_up(empty, stop=lambda: bool(select.select([r], [], [], 0)[0]))
         with os.fdopen(r, "rb") as fh:

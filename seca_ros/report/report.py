@@ -3,6 +3,7 @@ metrics.json."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -38,15 +39,15 @@ def check_format(fmt: str) -> None:
     if fmt not in FORMATS:
         raise ReportFormatError(f"--format {fmt!r} is not one of {', '.join(FORMATS)}")
     if fmt == "parquet":
-        import importlib.util
-
         if importlib.util.find_spec("pyarrow") is None:
             raise ReportFormatError(PYARROW_HINT)
 
 
 def write_csv(path: Path, series: EstimateSeries) -> None:
     """One row per sample, 15 significant digits; empty fields where there is no truth."""
-    from seca_ros.report.csv_format import write_columns  # numba: only when a CSV is written
+    # numba's compiled formatter: not imported by the figure's child, which imports this
+    # module only to draw (numba's import is 0.3-0.5 s of CPU there)
+    from seca_ros.report.csv_format import write_columns
 
     # one contiguous row per column (a row-major stack would be written with strides)
     cols = np.empty((len(CSV_COLUMNS), len(series.t)))
@@ -58,7 +59,7 @@ def write_csv(path: Path, series: EstimateSeries) -> None:
 def write_parquet(path: Path, series: EstimateSeries) -> None:
     """The CSV's columns as float64 Parquet columns (NaN where the CSV field is empty),
     zstd-compressed: what pandas.read_parquet / polars.read_parquet load directly."""
-    try:
+    try:  # pyarrow: an optional dependency (requirements-dev), only for --format parquet
         import pyarrow as pa
         import pyarrow.parquet as pq
     except ImportError:
@@ -148,6 +149,7 @@ def empty_figure(fused: bool):
     panel). The figure's child builds and draws one while it waits for the data, so that
     matplotlib's first-draw work (ticks, fonts, mathtext) is done by then."""
     # Figure + Agg canvas, not pyplot: no figure manager, no backend switch, less to import.
+    # matplotlib (0.3-0.6 s to import) only in the process that draws: the figure's child.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

@@ -17,35 +17,22 @@ Foxglove and ``ros2 bag`` (Jazzy) read it too. One module per job:
 - :mod:`~seca_ros.io.bag.repair`: :func:`reindex`.
 """
 
-import importlib
-
-# Each name is imported from its module on first use (PEP 562): finding a bag
-# (``layout``) must not load the MCAP writer, the repair code and the reader.
-_WHERE = {
-    "BagError": "errors", "BagWriteError": "errors", "DiskFullError": "errors",
-    "BagFiles": "layout", "bag_files": "layout", "find_bags": "layout", "is_bag_dir": "layout",
-    "DEFAULT_QOS": "metadata", "METADATA_VERSION": "metadata", "TopicInfo": "metadata",
-    "parse_qos": "metadata", "qos_list_yaml": "metadata", "qos_profile": "metadata",
-    "qos_profile_yaml": "metadata", "ros_distro": "metadata",
-    "BagMessage": "reader", "BagReader": "reader",
-    "ReindexResult": "repair", "reindex": "repair",
-    "MCAP_MAGIC": "scan",
-    "LIBRARY": "writer", "PROFILE": "writer", "BagWriter": "writer",
-}
-
-
-def __getattr__(name: str):
-    where = _WHERE.get(name)
-    if where is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{where}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_WHERE))
-
+from seca_ros.io.bag.errors import BagError, BagWriteError, DiskFullError
+from seca_ros.io.bag.layout import BagFiles, bag_files, find_bags, is_bag_dir
+from seca_ros.io.bag.metadata import (
+    DEFAULT_QOS,
+    METADATA_VERSION,
+    TopicInfo,
+    parse_qos,
+    qos_list_yaml,
+    qos_profile,
+    qos_profile_yaml,
+    ros_distro,
+)
+from seca_ros.io.bag.reader import BagMessage, BagReader
+from seca_ros.io.bag.repair import ReindexResult, reindex
+from seca_ros.io.bag.scan import MCAP_MAGIC
+from seca_ros.io.bag.writer import LIBRARY, PROFILE, BagWriter
 
 __all__ = [
     "DEFAULT_QOS",

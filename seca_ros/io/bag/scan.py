@@ -28,7 +28,9 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import lz4.frame
 import numpy as np
+import zstandard
 
 from seca_ros.io.bag.errors import BagError
 from seca_ros.io.msgdefs import MessageDefinitionError, normalize_type
@@ -104,12 +106,8 @@ def decompress(kind: str, data: bytes | memoryview, size: int) -> bytes:
     if kind == "":
         return bytes(data)
     if kind == "zstd":
-        import zstandard
-
         return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=size)
     if kind == "lz4":
-        import lz4.frame
-
         return lz4.frame.decompress(bytes(data))
     raise ValueError(f"unknown chunk compression {kind!r}")
 
@@ -120,12 +118,8 @@ def decompress_prefix(kind: str, data: bytes | memoryview) -> bytes:
     if kind == "":
         return bytes(data)
     if kind == "zstd":
-        import zstandard
-
         dec = zstandard.ZstdDecompressor().decompressobj()
     elif kind == "lz4":
-        import lz4.frame
-
         dec = lz4.frame.LZ4FrameDecompressor()
     else:
         return b""
