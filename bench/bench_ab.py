@@ -42,6 +42,7 @@ from seca_ros.scenario.rig import run_scenario
 from seca_ros.scenario.scenarios import get_scenario
 
 REPO = Path(__file__).resolve().parent.parent
+WORKLOADS = ("simulate", "analyze", "campaign", "write")
 
 WRITE_CHILD = """
 import sys, time
@@ -133,6 +134,7 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--minutes", type=float, default=5.0, help="length of the analyzed bag")
     ap.add_argument("--bags", type=int, default=4, help="bags of the campaign")
+    ap.add_argument("--workloads", nargs="+", default=list(WORKLOADS), choices=WORKLOADS)
     ap.add_argument("--recorder", action="store_true")
     ap.add_argument("--recorder-rate", type=float, default=20000.0)
     args = ap.parse_args()
@@ -145,23 +147,27 @@ def main() -> None:
         sim = ("-m", "seca_ros.cli", "simulate", "--overwrite")
         for s in sides:                                   # numba's cache warm
             s.run(*sim, "--out", str(root / f"warm_{s.name}"))
-        compare("seca simulate nominal, fresh process", sides, args.runs,
-                lambda s, i: s.run(*sim, "--out", str(root / f"sim_{s.name}"))[:2])
+        if "simulate" in args.workloads:
+            compare("seca simulate nominal, fresh process", sides, args.runs,
+                    lambda s, i: s.run(*sim, "--out", str(root / f"sim_{s.name}"))[:2])
 
         bag = root / "bag"
         n = make_bag(bag, args.minutes)
-        compare(f"seca analyze of one {n:,}-sample bag", sides, args.runs,
-                lambda s, i: s.run("-m", "seca_ros.cli", "analyze", str(bag), "--out",
-                                   str(root / f"an_{s.name}"), "--overwrite")[:2])
+        if "analyze" in args.workloads:
+            compare(f"seca analyze of one {n:,}-sample bag", sides, args.runs,
+                    lambda s, i: s.run("-m", "seca_ros.cli", "analyze", str(bag), "--out",
+                                       str(root / f"an_{s.name}"), "--overwrite")[:2])
 
         bags = root / "campaign"
         for i in range(args.bags):
             shutil.copytree(bag, bags / f"bag_{i:02d}")
-        compare(f"campaign of {args.bags} such bags, 2 local workers", sides,
-                max(1, args.runs // 2),
-                lambda s, i: s.run("-m", "seca_ros.cli", "analyze", str(bags), "--out",
-                                   str(root / f"camp_{s.name}"), "--overwrite",
-                                   "--workers", "2")[:2])
+        if "campaign" in args.workloads:
+            compare(f"campaign of {args.bags} such bags, 2 local workers (CPU: the command's "
+                    f"process only, the forkserver's workers are not its children)", sides,
+                    max(1, args.runs // 2),
+                    lambda s, i: s.run("-m", "seca_ros.cli", "analyze", str(bags), "--out",
+                                       str(root / f"camp_{s.name}"), "--overwrite",
+                                       "--workers", "2")[:2])
 
         def write(s: Side, i: int) -> tuple[float, float]:
             out = root / f"w_{s.name}_{i}"
@@ -169,8 +175,9 @@ def main() -> None:
             shutil.rmtree(out)
             t = float(re.search(r"WRITE ([\d.]+)", text).group(1))
             return t, cpu
-        compare(f"bag writing, write_run_bag of {n:,} samples (wall: the write alone)", sides,
-                args.runs, write)
+        if "write" in args.workloads:
+            compare(f"bag writing, write_run_bag of {n:,} samples (wall: the write alone)",
+                    sides, args.runs, write)
 
     if args.recorder:
         for s in sides:
