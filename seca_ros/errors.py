@@ -16,6 +16,7 @@ here is one line.
     ├── BagError           an unusable bag or a bag that cannot be written (io.bag.errors)
     │   ├── BagWriteError ── DiskFullError
     │   └── RunDataError   a readable bag without the data a run needs (io.session)
+    │       └── NothingUsableError   no motor-state sample the estimator accepts
     ├── CdrError           a malformed or unsupported CDR payload (io.cdr; ValueError too)
     ├── MessageDefinitionError  a .msg definition not found or unparsable (io.msgdefs;
     │                      LookupError too)

@@ -791,6 +791,7 @@ DIAG_TASKS = {
     "recorder": "recording",
     "replay": "playback",
     "can_bridge": "CAN motor frames",
+    "live_view": "live view",
 }
 
 

@@ -167,14 +167,16 @@ def test_engagements_csv_has_every_engagement(singles, local_run):
 
 @pytest.fixture(scope="module")
 def dask_cluster(tmp_path_factory):
-    """A real `dask scheduler` and two `dask worker` processes on 127.0.0.1, no dashboard."""
+    """A real `dask scheduler` and two `dask worker` processes on 127.0.0.1, no dashboard
+    (`--no-dashboard` alone leaves their HTTP servers on all interfaces: the address too)."""
     base = tmp_path_factory.mktemp("dask")
     sched_file = base / "scheduler.json"
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")])
     bin_dir = Path(sys.executable).parent
     procs = [subprocess.Popen([str(bin_dir / "dask"), "scheduler", "--host", "127.0.0.1",
-                               "--port", "0", "--no-dashboard", "--scheduler-file",
+                               "--port", "0", "--no-dashboard", "--dashboard-address",
+                               "127.0.0.1:0", "--scheduler-file",
                                str(sched_file)], env=env, cwd=base, stdout=subprocess.DEVNULL,
                               stderr=open(base / "scheduler.log", "w"))]  # noqa: SIM115
     try:
@@ -188,7 +190,8 @@ def dask_cluster(tmp_path_factory):
         for i in range(2):
             procs.append(subprocess.Popen(
                 [str(bin_dir / "dask"), "worker", address, "--host", "127.0.0.1",
-                 "--no-dashboard", "--nthreads", "1", "--nworkers", "1", "--name", f"w{i}",
+                 "--no-dashboard", "--dashboard-address", "127.0.0.1:0", "--nthreads", "1",
+                 "--nworkers", "1", "--name", f"w{i}",
                  "--local-directory", str(base / f"w{i}"), "--death-timeout", "60"],
                 env=env, cwd=base, stdout=subprocess.DEVNULL,
                 stderr=open(base / f"worker{i}.log", "w")))  # noqa: SIM115
@@ -196,6 +199,13 @@ def dask_cluster(tmp_path_factory):
 
         with Client(address, timeout=30) as client:
             client.wait_for_workers(2, timeout=90)
+        # every socket they listen on (scheduler, nannies, workers, HTTP servers) is loopback
+        import psutil
+
+        listening = [c.laddr for p in procs
+                     for q in (psutil.Process(p.pid), *psutil.Process(p.pid).children(True))
+                     for c in q.net_connections(kind="inet") if c.status == psutil.CONN_LISTEN]
+        assert len(listening) >= 6 and {a.ip for a in listening} == {"127.0.0.1"}, listening
         yield address
     finally:
         for p in reversed(procs):
@@ -212,7 +222,8 @@ def test_dask_gives_the_rows_of_the_local_run(campaign_root, local_run, dask_clu
                                               tmp_path):
     local_out, _r = local_run
     out = tmp_path / "dask_out"
-    r = seca("analyze", str(campaign_root), "--out", str(out), "--scheduler", dask_cluster)
+    r = seca("analyze", str(campaign_root), "--out", str(out), "--scheduler", dask_cluster,
+             "--scheduler-timeout", "60")
     assert r.returncode == 2, r.stderr                       # the broken bag, again
     assert "Dask scheduler" in r.stdout
     for name in ("campaign.csv", "engagements.csv"):
@@ -283,14 +294,14 @@ def test_equal_or_duplicated_stamps_give_numbers_not_a_crash(t):
 
 
 def test_analyze_bag_with_all_equal_stamps(tmp_path):
+    """Header stamps that never increase: nothing usable (INTERFACES.md), one line."""
     _sc, sim, est, _series = simulate("nominal")
     stamps = np.full(len(sim.stamps_ns), 1_700_000_000 * 10**9, dtype=np.int64)
     write_run_bag(tmp_path / "same", stamps, sim, est)
     r = seca("analyze", str(tmp_path / "same"), "--out", str(tmp_path / "o"))
-    assert r.returncode == 0, r.stderr
-    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
-    assert m["rate_hz"] is None and m["samples"] == 2500
-    assert "2499 out-of-order/duplicate rejected" in r.stdout
+    assert r.returncode == 2, r.stderr
+    assert "nothing usable" in r.stderr and "2,499 with a header stamp not after" in r.stderr
+    assert not (tmp_path / "o" / "metrics.json").exists()
 
 
 def test_parquet_holds_the_csv_values(campaign_root, singles, tmp_path):
@@ -310,3 +321,45 @@ def test_parquet_holds_the_csv_values(campaign_root, singles, tmp_path):
     both = np.isfinite(csv_vals)
     assert np.array_equal(both, np.isfinite(pq_vals))
     assert np.allclose(pq_vals[both], csv_vals[both], rtol=1e-14, atol=1e-300)
+
+
+def test_sigint_on_dask_keeps_the_finished_rows(campaign_root, dask_cluster, tmp_path):
+    """Ctrl-C to a campaign on Dask: the bags not started are cancelled, the finished rows
+    kept, exit 130 at once; a per-bag folder under its final name is always whole."""
+    import shutil
+    import signal
+
+    root = tmp_path / "runs"
+    for i in range(12):
+        shutil.copytree(campaign_root / "zz_nominal", root / f"r{i:02d}")
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "seca_ros.cli", "analyze", str(root), "--out",
+                          str(out), "--per-bag", "--scheduler", dask_cluster],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t_sig = None
+    try:
+        for line in p.stderr:
+            if line.startswith("[1/"):
+                t_sig = time.monotonic()
+                p.send_signal(signal.SIGINT)
+                break
+        rest = p.stderr.read()
+        rc = p.wait(timeout=60)
+        t_exit = time.monotonic()
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert t_sig is not None and rc == 130, rest
+    assert t_exit - t_sig < 5.0, t_exit - t_sig
+    assert "Traceback" not in rest, rest
+    rows = _rows(out / "campaign.csv")
+    status = [r["status"] for r in rows]
+    assert len(rows) == 12 and set(status) <= {"ok", "interrupted"}, status
+    assert status.count("ok") >= 1 and status.count("interrupted") >= 1, status
+    ok = {Path(r["bag"]).name for r in rows if r["status"] == "ok"}
+    named = [d for d in (out / "bags").iterdir() if not d.name.startswith(".")]
+    assert {d.name.split("_", 1)[1] for d in named} == ok
+    for d in named:
+        assert sorted(f.name for f in d.iterdir()) == [
+            "estimates.csv", "estimates.png", "metrics.json"]
