@@ -10,8 +10,8 @@ traceback, exit status 1."""
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
-import logging
 import os
 import sys
 
@@ -71,18 +71,19 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def entry() -> None:
-    """The console script: :func:`main`, then exit without the interpreter's teardown.
+    """The console script: :func:`main`'s status as the process's exit status.
 
-    Tearing down numba's and llvmlite's modules costs 0.3-0.5 s after a run that loaded
-    the compiled kernels (measured), longer than a short ``seca simulate`` computes.
-    Every file is closed and every worker joined by then (commands use context
-    managers); only the standard streams and logging still hold buffers. A bug still
-    raises out of :func:`main` with its traceback and exit status 1."""
+    Before the interpreter's exit, the objects alive now are moved out of the garbage
+    collector's reach (:func:`gc.freeze`): the exit's collections would otherwise walk
+    numba's type system, a large graph of reference cycles, which took 2-5 s of a loaded
+    2-core machine after a run that loaded the compiled kernels, 4× the time with the
+    objects frozen (bench/bench_ab.py measures the whole process). The exit itself is the
+    usual one: atexit handlers, module teardown, buffers flushed; only cyclic garbage
+    that would be freed a moment before the process ends is left to the OS. Every file
+    is closed and every worker joined by then (commands use context managers)."""
     code = main()
-    logging.shutdown()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
+    gc.freeze()
+    sys.exit(code)
 
 
 if __name__ == "__main__":

@@ -3,10 +3,10 @@ processes (``--workers N``, default all cores) or on a Dask distributed cluster
 (``--scheduler tcp://HOST:PORT``). Either way the task function and its inputs are the
 same, so the results are identical; only where it runs differs.
 
-Local workers come from a ``forkserver`` that has already imported the analysis and
-loaded the compiled kernels from numba's cache (:mod:`seca_ros.campaign.warm`): a
-worker starts in milliseconds instead of a second, and never imports rclpy (the
-server is a fresh interpreter, not a fork of this process).
+Local workers come from a ``forkserver`` that has already imported the analysis
+modules (:data:`WORKER_PRELOAD`): a worker starts without re-importing them, and never
+imports rclpy (the server is a fresh interpreter, not a fork of this process). Each
+worker loads the compiled kernels from numba's cache at its first bag.
 """
 
 from __future__ import annotations
@@ -39,6 +39,9 @@ from seca_ros.report.outdir import publish_dir, remove_tree, staged_name
 DASK_CONNECT_TIMEOUT_S = 20.0          # --scheduler-timeout's default
 # INTERFACES.md's synopsis: tcp://HOST:PORT only (a name, an IPv4 or a bracketed IPv6).
 _SCHEDULER_ADDRESS = re.compile(r"tcp://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):([0-9]{1,5})")
+#: modules the local workers' forkserver imports before it forks any worker
+WORKER_PRELOAD = ["seca_ros.campaign.task", "seca_ros.estimation.bank", "seca_ros.io.session",
+                  "seca_ros.params", "seca_ros.report.metrics", "seca_ros.report.csv_format"]
 
 
 class SchedulerError(SecaError, OSError):
@@ -211,7 +214,7 @@ def _run_pool(jobs: list[Job], options: BagOptions, workers: int, collect: _Coll
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["seca_ros.campaign.warm"])
+    ctx.set_forkserver_preload(WORKER_PRELOAD)
     pids = ctx.SimpleQueue()
     pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx,
                                initializer=_worker_start, initargs=(pids,))

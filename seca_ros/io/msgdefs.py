@@ -20,10 +20,15 @@ importable) and then ``sys.prefix``: the ROS 2 wheels install them there.
 from __future__ import annotations
 
 import functools
+import json
 import os
 import re
 import sys
 from pathlib import Path
+
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+from seca_ros.errors import SecaError
 
 SEPARATOR = "=" * 80 + "\n"
 PRIMITIVE_TYPES = frozenset(
@@ -38,7 +43,7 @@ _FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
 _MAX_DEPTH = 50
 
 
-class MessageDefinitionError(LookupError):
+class MessageDefinitionError(SecaError, LookupError):
     """A type whose ``.msg`` file cannot be found or parsed; one-line message."""
 
 
@@ -65,10 +70,8 @@ def _prefixes() -> list[Path]:
 def _share_dir(package: str) -> Path | None:
     if os.environ.get("AMENT_PREFIX_PATH"):
         try:
-            from ament_index_python.packages import get_package_share_directory
-
             return Path(get_package_share_directory(package))
-        except Exception:  # noqa: BLE001 - not indexed there: try the plain prefixes
+        except PackageNotFoundError:  # not indexed there: try the plain prefixes
             pass
     for prefix in _prefixes():
         share = prefix / "share" / package
@@ -130,7 +133,6 @@ def type_description_hash(msgtype: str) -> str:
     interface package declares it (``share/<pkg>/msg/<Type>.json``, written by
     rosidl since Iron: the value rosbag2 records from the publishers' endpoint
     info); empty when the package ships no such file (as rosbag2 then records)."""
-    import json
 
     try:
         pkg, ns, name = split_type(msgtype)

@@ -61,15 +61,26 @@ import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy._rclpy_pybind11 import RCLError
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 from sensor_msgs.msg import JointState
+
+try:
+    from rclpy.experimental import EventsExecutor
+except ImportError:         # an rclpy without it: the SingleThreadedExecutor
+    EventsExecutor = None
 
 from seca_ros import params as params_mod
 from seca_ros import topics as T
@@ -155,9 +166,7 @@ def make_executor(context: Any = None) -> Executor:
     the Jazzy wheels and ``spin_until_future_complete`` without a timeout does
     not return, so :func:`run_node` always spins in slices with a timeout.
     """
-    try:
-        from rclpy.experimental import EventsExecutor
-    except ImportError:
+    if EventsExecutor is None:
         return SingleThreadedExecutor(context=context)
     return EventsExecutor(context=context)
 
@@ -269,8 +278,27 @@ def check_ros_args(argv: list[str]) -> None:
             if not value.strip():
                 raise ParamError(f"{name.rsplit(':', 1)[-1]}: empty value in -p {arg} "
                                  f"(an empty text is -p \"{name}:=''\")")
+        elif flag in ("-r", "--remap"):
+            lhs, sep, rhs = arg.partition(":=")
+            if not sep or not lhs or not rhs:
+                raise ParamError(f"-r {arg}: expected from:=to")
         elif flag == "--params-file":
-            params_mod.read_yaml_file(arg)
+            check_params_file(arg)
+
+
+def check_params_file(path: str) -> None:
+    """A ``--params-file`` in the shape rcl's parser accepts (node name -> mapping with
+    ``ros__parameters``), else a :class:`ParamError` naming the file: checked before
+    rcl parses it, whose refusal has neither the file's name nor a public exception
+    type."""
+    doc = params_mod.read_yaml_file(path)
+    if not isinstance(doc, dict) or not doc:
+        raise ParamError(f"{path}: expected a ROS 2 parameter file (node name: "
+                         f"ros__parameters: ...)")
+    for node_name, section in doc.items():
+        if not isinstance(section, dict) or not isinstance(
+                section.get("ros__parameters"), dict):
+            raise ParamError(f"{path}: section {node_name!r} has no ros__parameters mapping")
 
 
 def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
@@ -294,8 +322,6 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     ``step()`` method, called between executor slices: it returns the seconds
     until it needs the CPU again, or None when it has finished.
     """
-    from rclpy.signals import SignalHandlerOptions
-
     prog = prog or (sys.argv[0].rsplit("/", 1)[-1] if sys.argv else "node")
     cli_args = list(sys.argv if args is None else args)
     stop: dict[str, Any] = {"signal": None, "starting": True}
@@ -314,11 +340,8 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
         except ParamError as exc:
             print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
             return 2
-        try:
-            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-        except RCLError as exc:  # e.g. an unparsable --params-file or -p
-            print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
-            return 2
+        # argv and the params files were checked above, so rcl meets no bad input here
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         return _run_started(node_factory, prog, cli_args, stop)
     except StartInterrupted:
         return 0                  # stopped before it ran: nothing half-done to report
@@ -337,7 +360,6 @@ def _run_started(node_factory: Callable[[], Node], prog: str, cli_args: list[str
                  stop: dict[str, Any]) -> int:
     """The part of :func:`run_node` after ``rclpy.init``: construct, spin, tear down."""
     global _CLI_ARGS, _BUILDING
-    from rclpy.task import Future
 
     _CLI_ARGS = cli_args
     node: Node | None = None
@@ -426,9 +448,25 @@ def descriptor(name: str, meta: Any, read_only: bool, core: bool = False) -> Par
     return d
 
 
+# rclpy's own parameters, declared by every Node (TimeSource, TypeDescriptionService)
+RCLPY_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+
+
+def take_overrides(node: Node) -> dict[str, Parameter]:
+    """The parameter overrides (params file, ``-p``, constructor) of a node built with
+    ``automatically_declare_parameters_from_overrides=True``, undeclared again so that
+    each can be checked and declared with its own descriptor (:func:`declare_field`);
+    rclpy's own parameters stay as rclpy declared them."""
+    names = [n for n in node.list_parameters([], 0).names if n not in RCLPY_PARAMETERS]
+    overrides = dict(zip(names, node.get_parameters(names), strict=True))
+    for name in names:
+        node.undeclare_parameter(name)
+    return overrides
+
+
 def _override(node: Node, name: str) -> tuple[bool, Any]:
     """``(present, value)`` of a parameter override (params file, -p, constructor)."""
-    overrides = getattr(node, "_parameter_overrides", {}) or {}
+    overrides = getattr(node, "overrides", {})
     if name not in overrides:
         return False, None
     p = overrides[name]
@@ -507,7 +545,7 @@ def check_unknown_overrides(node: Node) -> None:
     """A parameter override the node did not declare is an error (a misspelt
     ``-p scenarioo:=mu_high`` must not run the nominal scenario), except the keys of
     the core groups in the shared ``/**`` section, which every node is handed."""
-    for name, param in (getattr(node, "_parameter_overrides", {}) or {}).items():
+    for name, param in getattr(node, "overrides", {}).items():
         if node.has_parameter(name):
             continue
         group, _, key = name.partition(".")
@@ -602,7 +640,10 @@ class SecaNode(Node):
         cli = param_cli_args()
         if cli is not None and "cli_args" not in node_kwargs:
             node_kwargs["cli_args"] = cli
+        node_kwargs.setdefault("automatically_declare_parameters_from_overrides", True)
         super().__init__(name, **node_kwargs)
+        #: the overrides of the params file, ``-p`` and the constructor, by name
+        self.overrides = take_overrides(self)
         self.cfg = declare_config(self, self.Config, self.RUNTIME)
         self.params: SecaParams | None = (
             declare_core_params(self, runtime=self.RUNTIME) if core else None)
@@ -905,7 +946,6 @@ def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:
 
 def set_parameters_result(successful: bool, reason: str = "") -> Any:
     """``SetParametersResult`` for an ``add_on_set_parameters_callback``."""
-    from rcl_interfaces.msg import SetParametersResult
 
     return SetParametersResult(successful=successful, reason=reason)
 
