@@ -22,13 +22,21 @@ here is one line.
     │                      LookupError too)
     ├── CanLogError        a CAN log that cannot be read (ValueError too)
     ├── CanConfigError     a DBC file or CAN interface that cannot be used (ValueError too)
+    ├── InputError         user input that is not a regular file, too large or a YAML bomb
+    │                      (inputs; the caller's own class where it has one)
     ├── OutputDirError     an ``--out`` folder that is refused (exists, not writable, ...)
-    │   └── OutputExistsError   (report.outdir)
+    │   ├── OutputExistsError   (report.outdir)
+    │   ├── OutputLinkError     a symbolic link where seca would write or remove
+    │   └── OutputWriteError    a write that failed: a full disk, no permission (OSError too)
     ├── ReportFormatError  an unknown report format (report.report)
     ├── SchedulerError     a Dask scheduler that cannot be reached (campaign.runner; OSError too)
     ├── DemoError          ``seca demo``'s processes failed (commands.demo: it exits 1)
     └── CommandError       any other bad command-line input
-        └── CampaignArgumentError   (commands.analyze)
+        ├── CampaignArgumentError   (commands.analyze)
+        └── CalibrationError        no reference, too little travel (commands.calibrate)
+
+Not an error: ``StartInterrupted`` (nodes.common) is SIGINT/SIGTERM while a node starts,
+a ``BaseException`` like ``KeyboardInterrupt`` so that no ``except Exception`` swallows it.
 
 Code catches these classes, never a built-in exception standing for one of them.
 Classes that replace a former ``ValueError`` keep ``ValueError`` as a second

@@ -39,6 +39,7 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
     reference = getattr(run, "reference_clutch", None)      # a torque sensor's Tc, if any
     truth_kiss = getattr(run, "kiss_point", None) if has_truth else None
     fused = est is not None and getattr(est, "fused_load", None) is not None
+    sigma = getattr(est, "fused_clutch_sigma", None) if fused else None   # σ(T̂c), if any
     with BagWriter(path, compression=compression) as bag:
         bag.add_topic(T.MOTOR_STATE, T.JOINT_STATE)
         if has_truth:
@@ -53,7 +54,7 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
                 bag.add_topic(topic, T.WRENCH_STAMPED)
         if fused:
             for topic in T.FUSED_TOPICS:
-                if topic != T.FUSED_SIGMA or est.fused_clutch_sigma is not None:
+                if topic != T.FUSED_SIGMA or sigma is not None:
                     bag.add_topic(topic, T.WRENCH_STAMPED)
             bag.add_topic(T.FUSED_KISS, T.POINT_STAMPED, LATCHED_QOS)
         last_kiss = {T.TRUTH_KISS: None, T.FUSED_KISS: None}
@@ -96,11 +97,11 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
                                              torque=(0.0, 0.0, float(est.fused_clutch[k]))),
                           stamp)
                 n += 2 + latch(T.FUSED_KISS, float(est.kiss_hat[k]), stamp)
-                if est.fused_clutch_sigma is not None:
+                if sigma is not None:
                     bag.write(T.FUSED_SIGMA, ws(
                         stamp, T.CLUTCH_FRAME,
                         force=(0.0, 0.0, float(est.fused_normal_force_sigma[k])),
-                        torque=(0.0, 0.0, float(est.fused_clutch_sigma[k]))), stamp)
+                        torque=(0.0, 0.0, float(sigma[k]))), stamp)
                     n += 1
             if est is not None and np.isfinite(est.rise_load[k]):
                 for topic, tau, tc, fn in (

@@ -295,10 +295,21 @@ def check_params_file(path: str) -> None:
     if not isinstance(doc, dict) or not doc:
         raise ParamError(f"{path}: expected a ROS 2 parameter file (node name: "
                          f"ros__parameters: ...)")
-    for node_name, section in doc.items():
-        if not isinstance(section, dict) or not isinstance(
-                section.get("ros__parameters"), dict):
-            raise ParamError(f"{path}: section {node_name!r} has no ros__parameters mapping")
+    _check_params_section(path, doc, "")
+
+
+def _check_params_section(path: str, doc: dict, above: str) -> None:
+    """Each key is a node name with ``ros__parameters``, or a namespace holding more
+    (``seca: observer: ros__parameters:``, as rcl reads nested namespaces)."""
+    for name, section in doc.items():
+        where = f"{above}/{name}" if above else str(name)
+        if not isinstance(section, dict) or not section:
+            raise ParamError(f"{path}: section {where!r} has no ros__parameters mapping")
+        if "ros__parameters" in section:
+            if not isinstance(section["ros__parameters"], dict):
+                raise ParamError(f"{path}: section {where!r} has no ros__parameters mapping")
+        else:
+            _check_params_section(path, section, where)
 
 
 def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
@@ -340,8 +351,14 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
         except ParamError as exc:
             print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
             return 2
-        # argv and the params files were checked above, so rcl meets no bad input here
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        except RuntimeError as exc:
+            # What check_ros_args does not know (a log level, an enclave, a remap rule's
+            # syntax) rcl refuses here; rclpy raises it as a RuntimeError (its RCLError has
+            # no public name), naming the argument: bad input, one line.
+            print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
+            return 2
         return _run_started(node_factory, prog, cli_args, stop)
     except StartInterrupted:
         return 0                  # stopped before it ran: nothing half-done to report

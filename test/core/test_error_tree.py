@@ -28,8 +28,13 @@ def test_every_exception_class_of_the_package_is_a_seca_error():
                 found[f"{name}.{cls_name}"] = cls
     # the classes the tree drawing in seca_ros/errors.py names, at least
     assert len(found) >= 18, sorted(found)
-    outside = sorted(k for k, cls in found.items() if not issubclass(cls, SecaError))
+    # a signal's control flow (StartInterrupted) is a BaseException like KeyboardInterrupt,
+    # not an error; every Exception of the package is one of ours
+    outside = sorted(k for k, cls in found.items()
+                     if issubclass(cls, Exception) and not issubclass(cls, SecaError))
     assert outside == []
+    signals = sorted(k for k, cls in found.items() if not issubclass(cls, Exception))
+    assert signals == ["seca_ros.nodes.common.StartInterrupted"]
 
 
 def test_the_tree_drawing_names_every_class():

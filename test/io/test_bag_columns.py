@@ -160,7 +160,8 @@ def exact_reference(reader: BagReader) -> dict[str, list[tuple[int, tuple[float,
 
 
 def assert_columns_equal(reader: BagReader, ref: dict) -> int:
-    fields = {t: list(range(6)) for t in WRENCHES} | {t: [0, 1, 2] for t in POINTS}
+    fields = {t: list(range(6)) for t in WRENCHES if t in reader.topics} | {
+        t: [0, 1, 2] for t in POINTS if t in reader.topics}
     got = reader.stamped(fields)
     total = 0
     for topic in fields:
@@ -230,6 +231,9 @@ def test_read_run_aligns_as_a_plain_python_reference(tmp_path, compression):
     for table, msgtype, hold in ((_WRENCH_FIELDS, T.WRENCH_STAMPED, False),
                                  (_POINT_FIELDS, T.POINT_STAMPED, True)):
         for topic, entries in table.items():
+            if topic not in BagReader(bag).topics:    # e.g. no torque sensor on this rig
+                assert all(key not in run.aligned for key, _fld in entries)
+                continue
             for key, fld in entries:
                 want = aligned_reference(run.stamps_ns, ref.get(topic, []),
                                          _VECTOR_INDEX[msgtype][fld], hold)
