@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from seca_ros import topics
 from seca_ros.io.msgdefs import PRIMITIVE_TYPES, message_text, split_type
 
 REPO = Path(__file__).resolve().parent.parent
@@ -30,6 +31,8 @@ CONTRACT = {
     "/seca/fused/clutch": "geometry_msgs/msg/WrenchStamped",
     "/seca/fused/kiss_point": "geometry_msgs/msg/PointStamped",
     "/seca/truth/kiss_point": "geometry_msgs/msg/PointStamped",
+    "/seca/fused/clutch_sigma": "geometry_msgs/msg/WrenchStamped",
+    "/seca/reference/clutch": "geometry_msgs/msg/WrenchStamped",
     "/seca/motor/voltage_cmd": "std_msgs/msg/Float64",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/clock": "rosgraph_msgs/msg/Clock",
@@ -152,3 +155,9 @@ def test_live_view_offers_every_layout_topic_with_the_contract_type():
     assert offered == set(T.CONTRACT_TYPES) - {"/clock"}
     for topic, msgtype in CONTRACT.items():
         assert T.CONTRACT_TYPES[topic] == msgtype, topic
+
+
+def test_the_package_topic_table_is_the_contract():
+    """seca_ros.topics.CONTRACT_TYPES (recorder, live view) against the table of
+    INTERFACES.md as transcribed here, independently of the package."""
+    assert topics.CONTRACT_TYPES == CONTRACT

@@ -22,9 +22,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
-import tempfile
-from pathlib import Path
 
 import numpy as np
 
@@ -122,9 +119,8 @@ def run(args: argparse.Namespace) -> int:
     from seca_ros.params import load_params, params_from_dict
 
     params = load_params(args.params)
-    out = Path(args.out)
-    if (out.exists() or out.is_symlink()) and not args.overwrite:
-        raise CalibrationError(f"{out} exists (--overwrite replaces it)")
+    # a link or a folder at --out is refused, an existing file unless --overwrite
+    out = outdir.check_output_file(args.out, args.overwrite)
     pens, fns = [], []
     for bag in args.bag:
         p, f = slip_points(bag, params, args.reference_topic)
@@ -157,7 +153,8 @@ def run(args: argparse.Namespace) -> int:
             "§9)\n# from " + ", ".join(str(b) for b in args.bag) + "\n"
             + yaml.safe_dump({"/**": {"ros__parameters": {"fusion": fusion}}},
                              sort_keys=False, default_flow_style=None))
-    write_atomic(out, text)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    outdir.write_file_atomically(out, text, overwrite=args.overwrite)
     kp_conf = params.plant.kp
     print(f"pack fit: {len(pen)} slip samples from {len(args.bag)} bag(s), penetration "
           f"0-{1e3 * float(pen.max()):.3f} mm, {len(travel)} table points")
@@ -175,16 +172,3 @@ def _as_dict(params) -> dict:
     from seca_ros.params import GROUPS
 
     return {g: asdict(getattr(params, g)) for g in GROUPS}
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """A temporary file in the same folder, then os.replace: never half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

@@ -193,7 +193,8 @@ class LiveViewNode(common.SecaNode):
         p = self.cfg
         self.jobs: collections.deque[tuple[Any, ...]] = collections.deque()
         self._use_sim_time = bool(self.get_parameter("use_sim_time").value)
-        self._wanted = {self.resolve_topic_name(t) for t in p.topics}
+        # /clock is the server's time, never a channel (INTERFACES.md), even if listed
+        self._wanted = {self.resolve_topic_name(t) for t in p.topics} - {T.CLOCK}
         self._channels: dict[str, foxglove.Channel] = {}   # topic -> channel
         self._types: dict[str, str] = {}                   # topic -> ROS type
         self._topic_of: dict[int, str] = {}                # channel id -> topic

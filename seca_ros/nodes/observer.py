@@ -46,7 +46,7 @@ from typing import Any
 from geometry_msgs.msg import PointStamped, WrenchStamped
 from sensor_msgs.msg import JointState
 
-from seca_ros.errors import ParamError
+from seca_ros.errors import ParamError, SecaError, one_line
 from seca_ros.estimation.bank import GAIN_NAMES, EstimatorBank
 from seca_ros.estimation.kiss_state import KissStateFile
 from seca_ros.nodes import common
@@ -213,10 +213,10 @@ class ObserverNode(common.SecaNode):
             return
         try:
             self.state.save(kiss, self.bank.engagements, stamp_ns)
-        except OSError as exc:
+        except (OSError, SecaError) as exc:   # a full disk, a link planted there since
             self.state_errors += 1
-            self.get_logger().warn(f"fusion.state_file {self.state_file}: cannot write "
-                                   f"({exc.strerror or exc})")
+            why = exc.strerror if isinstance(exc, OSError) and exc.strerror else one_line(exc)
+            self.get_logger().warn(f"fusion.state_file {self.state_file}: cannot write ({why})")
 
     def close(self) -> None:
         if self.state is not None:

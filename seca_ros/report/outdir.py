@@ -52,7 +52,8 @@ from seca_ros.errors import OutputDirError
 REPORT_FILES = ("estimates.csv", "estimates.parquet", "estimates.png", "metrics.json")
 CAMPAIGN_FILES = ("campaign.csv", "engagements.csv", "campaign.png")
 LOG_DIR = "logs"
-LOG_FILES = ("logs/plant_sim.log", "logs/observer.log", "logs/recorder.log")
+LOG_FILES = ("logs/plant_sim.log", "logs/observer.log", "logs/recorder.log",
+             "logs/live_view.log")
 BAG_DIR = "bag"
 PER_BAG_DIR = "bags"                     # campaign --per-bag: bags/<n>_<stem>/
 BAG_FILE_SUFFIX = ".mcap"
