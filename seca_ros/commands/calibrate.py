@@ -53,10 +53,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def slip_points(path: str, params, reference_topic: str) -> tuple[np.ndarray, np.ndarray]:
     """(penetration [m], normal force [N]) of one bag's slip samples, by (10)."""
     from seca_ros.estimation.bank import EstimatorBank
-    from seca_ros.io.session import read_run, read_wrench_torque
+    from seca_ros.io.session import read_run
 
-    run = read_run(path)
-    ref = read_wrench_torque(path, reference_topic, run.stamps_ns)
+    run = read_run(path, reference_topic=reference_topic)    # one pass over the bag
+    ref = run.get("reference_clutch")
     if ref is None or not np.isfinite(ref).any():
         raise CalibrationError(f"bag {path} has no {reference_topic} (a measured clutch "
                                f"torque): nothing to calibrate against")

@@ -189,11 +189,16 @@ def _at_stamps(stamps: np.ndarray, msg_stamps: np.ndarray, values: np.ndarray,
     return out
 
 
-def _alignment(reader: BagReader) -> dict[str, tuple[str, bool, list[tuple[str, int]]]]:
+def _alignment(reader: BagReader, reference_topic: str = T.REFERENCE_CLUTCH
+               ) -> dict[str, tuple[str, bool, list[tuple[str, int]]]]:
     """topic -> (type, hold, [(key, index among its doubles)]) of every topic of the
-    alignment tables that the bag has with the table's type."""
+    alignment tables that the bag has with the table's type; ``reference_clutch`` from
+    ``reference_topic`` (``seca calibrate --reference-topic``)."""
+    wrench = {t: e for t, e in _WRENCH_FIELDS.items() if t != T.REFERENCE_CLUTCH}
+    wrench[reference_topic] = (*wrench.get(reference_topic, ()),
+                               *_WRENCH_FIELDS[T.REFERENCE_CLUTCH])
     out = {}
-    for table, msgtype, hold in ((_WRENCH_FIELDS, T.WRENCH_STAMPED, False),
+    for table, msgtype, hold in ((wrench, T.WRENCH_STAMPED, False),
                                  (_POINT_FIELDS, T.POINT_STAMPED, True)):
         for topic, entries in table.items():
             info = reader.topics.get(topic)
@@ -210,17 +215,6 @@ def _align_topics(run: RunData, alignment: dict, columns: dict) -> None:
         _type, hold, entries = alignment[topic]
         for j, (key, _index) in enumerate(entries):
             run.aligned[key] = _at_stamps(run.stamps_ns, stamps, values[:, j], hold=hold)
-
-
-def read_wrench_torque(path: str | Path, topic: str, stamps_ns: np.ndarray) -> np.ndarray | None:
-    """``torque.z`` of a WrenchStamped topic of a bag at the motor stamps (NaN where no
-    message has that stamp); None if the bag has no such topic of that type."""
-    reader = BagReader(Path(path))
-    info = reader.topics.get(topic)
-    if info is None or info.msgtype != T.WRENCH_STAMPED:
-        return None
-    st, values = reader.stamped({topic: [_VECTOR_INDEX[T.WRENCH_STAMPED]["tz"]]})[topic]
-    return _at_stamps(np.asarray(stamps_ns, np.int64), st, values[:, 0])
 
 
 def _exact_rows(reader: BagReader, topic: str, skipped: dict[str, int]):
@@ -254,8 +248,9 @@ def _exact_rows(reader: BagReader, topic: str, skipped: dict[str, int]):
 
 
 def read_run(path: str | Path, motor_topic: str = T.MOTOR_STATE,
-             with_topics: bool = True) -> RunData:
-    """Read a seca bag; :class:`RunDataError`/:class:`BagError` with one line if it is not one."""
+             with_topics: bool = True, reference_topic: str = T.REFERENCE_CLUTCH) -> RunData:
+    """Read a seca bag; :class:`RunDataError`/:class:`BagError` with one line if it is not
+    one. ``reference_topic``: where the measured clutch torque (``reference_clutch``) is."""
     p = Path(path)
     if not p.exists():
         raise BagError(f"no such bag: {p}")
@@ -267,7 +262,7 @@ def read_run(path: str | Path, motor_topic: str = T.MOTOR_STATE,
     if info.msgtype != T.JOINT_STATE:
         raise RunDataError(f"{motor_topic} in {p} is {info.msgtype}, not {T.JOINT_STATE}")
     # every topic in one pass over the bag: motor state and the aligned topics' columns
-    alignment = _alignment(reader) if with_topics else {}
+    alignment = _alignment(reader, reference_topic) if with_topics else {}
     batch, log_ns, columns = reader.run_columns(
         motor_topic, T.MOTOR_JOINT, {t: [i for _k, i in a[2]] for t, a in alignment.items()})
     if len(batch) == 0:
