@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from campaign_sigint import interrupt_after_first_bag
 
 from seca_ros.campaign import runner
 from seca_ros.campaign.task import CAMPAIGN_COLUMNS, ENGAGEMENT_COLUMNS, BagOptions, find_bags
@@ -327,31 +328,17 @@ def test_sigint_on_dask_keeps_the_finished_rows(campaign_root, dask_cluster, tmp
     """Ctrl-C to a campaign on Dask: the bags not started are cancelled, the finished rows
     kept, exit 130 at once; a per-bag folder under its final name is always whole."""
     import shutil
-    import signal
 
     root = tmp_path / "runs"
     for i in range(12):
         shutil.copytree(campaign_root / "zz_nominal", root / f"r{i:02d}")
     out = tmp_path / "out"
-    p = subprocess.Popen([sys.executable, "-m", "seca_ros.cli", "analyze", str(root), "--out",
-                          str(out), "--per-bag", "--scheduler", dask_cluster],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    t_sig = None
-    try:
-        for line in p.stderr:
-            if line.startswith("[1/"):
-                t_sig = time.monotonic()
-                p.send_signal(signal.SIGINT)
-                break
-        rest = p.stderr.read()
-        rc = p.wait(timeout=60)
-        t_exit = time.monotonic()
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
-    assert t_sig is not None and rc == 130, rest
-    assert t_exit - t_sig < 5.0, t_exit - t_sig
+    res = interrupt_after_first_bag([sys.executable, "-m", "seca_ros.cli", "analyze", str(root),
+                                     "--out", str(out), "--per-bag", "--scheduler",
+                                     dask_cluster])
+    rest = res.rest
+    assert res.returncode == 130, res.seen + rest
+    assert res.seconds < 5.0, res.seconds
     assert "Traceback" not in rest, rest
     rows = _rows(out / "campaign.csv")
     status = [r["status"] for r in rows]

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import csv
 import shutil
-import signal
 import socket
 import subprocess
 import sys
@@ -15,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+from campaign_sigint import interrupt_after_first_bag
 
 BAGS = 12
 
@@ -161,28 +161,12 @@ def many_bags(tmp_path_factory) -> Path:
 
 def test_sigint_keeps_the_finished_rows(many_bags, tmp_path):
     out = tmp_path / "out"
-    p = subprocess.Popen(seca_cmd("analyze", str(many_bags), "--out", str(out), "--per-bag",
-                                  "--workers", "2"),
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    seen = []
-    t_sig = None
-    try:
-        for line in p.stderr:                       # one plain line per finished bag
-            seen.append(line)
-            if line.startswith("[1/"):
-                t_sig = time.monotonic()
-                p.send_signal(signal.SIGINT)
-                break
-        rest = p.stderr.read()
-        rc = p.wait(timeout=60)
-        t_exit = time.monotonic()
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
-    assert t_sig is not None, "".join(seen)
-    assert rc == 130, "".join(seen) + rest
-    assert t_exit - t_sig < 4.0, t_exit - t_sig      # workers stopped, not waited for
+    res = interrupt_after_first_bag(seca_cmd("analyze", str(many_bags), "--out", str(out),
+                                             "--per-bag", "--workers", "2"))
+    rest = res.rest
+    assert res.returncode is not None, res.seen
+    assert res.returncode == 130, res.seen + rest
+    assert res.seconds < 4.0, res.seconds          # workers stopped, not waited for
     assert "Traceback" not in rest and "leaked" not in rest, rest
     assert rest.strip().splitlines()[-1].startswith("seca: interrupted:"), rest
     with open(out / "campaign.csv", newline="") as fh:
