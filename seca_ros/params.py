@@ -186,6 +186,11 @@ class SensorParams:
     reference_noise_rms: float = _f(NONNEGATIVE, doc="noise of that torque sensor",
                                     unit="N m rms", hi=1e4, default=0.5)
 
+    @property
+    def count_speed(self) -> float:
+        """One encoder count in one sample as a difference velocity [rad/s] (§4)."""
+        return 2.0 * math.pi / self.encoder_counts / self.sample_period
+
 
 @dataclass(frozen=True)
 class ControllerParams:

@@ -67,7 +67,7 @@ def slip_points(path: str, params, reference_topic: str) -> tuple[np.ndarray, np
     xp = pl.beta * (run.theta_m / pl.Ng - pl.Ng * tau / pl.ka)
     pen = xp - est.kiss_hat
     tfa = est.fused_clutch - pl.beta * est.fused_normal_force + pl.Ng * tau
-    count = 2.0 * math.pi / sensor.encoder_counts / sensor.sample_period
+    count = sensor.count_speed
     # slip: gate open, T̂c not clamped at 0 (T̂fa recoverable), the motor moving, and not
     # in the last three time constants 1/rise_ks of the observer before the motor stops
     # (its lag while the motion ends: τ̂L is good only where it has settled)

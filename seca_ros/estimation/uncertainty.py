@@ -65,7 +65,7 @@ def pack_uncertainty(params: SecaParams, floor: float) -> np.ndarray:
     g[SG_FSA_SD] = pl.fsa / SQRT3       # uniform over ±fsa at standstill (§7)
     g[SG_WAS] = pl.omega_as
     # one encoder count in one sample, as a speed [rad/s] (the measurement model §4)
-    g[SG_COUNT] = 2.0 * math.pi / params.sensor.encoder_counts / params.sensor.sample_period
+    g[SG_COUNT] = params.sensor.count_speed
     g[SG_FLOOR] = floor
     return g
 

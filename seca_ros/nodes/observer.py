@@ -134,7 +134,7 @@ class ObserverNode(common.SecaNode):
         # trust (§9): engaged as the estimator sees it: the gate open, the motor holding
         # (at most one encoder count a sample) and T̂c ≥ 90 % of the run's peak so far
         sensor = self.params.sensor
-        self._count_speed = 2.0 * math.pi / sensor.encoder_counts / sensor.sample_period
+        self._count_speed = sensor.count_speed
         self._tc_peak = 0.0
         self._trust_ratio = 0.0      # largest 2σ/T̂c while engaged since the last report
         self._trust_last = math.nan  # 2σ/T̂c of the last engaged sample
