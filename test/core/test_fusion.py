@@ -34,12 +34,9 @@ def _metrics(scenario, run, est):
 
 
 @pytest.fixture(scope="module")
-def runs():
-    params = load_params()
+def runs(scenario_runs):
     out = {}
-    for name in SHORT_NAMES:
-        sc = get_scenario(name, params)
-        run = run_scenario(sc)
+    for name, (sc, run) in scenario_runs.items():
         bank = EstimatorBank(sc.nominal_params)
         est = bank.run_batch(run.stamps_ns, run.theta_m, run.omega_m, run.u_volts)
         out[name] = (sc, run, est, bank)

@@ -20,8 +20,7 @@ from seca_ros.estimation.fusion import F_KISS_SD, F_SIZE, F_VAR, F_WA, U_FN, U_G
 from seca_ros.params import load_params
 from seca_ros.report.fusion_metrics import fused_fields
 from seca_ros.report.metrics import EstimateSeries, ReportMeta, compute_metrics
-from seca_ros.scenario.rig import run_scenario
-from seca_ros.scenario.scenarios import SHORT_NAMES, get_scenario
+from seca_ros.scenario.scenarios import SHORT_NAMES
 
 PACKS = {"as_configured": 1.0, "plant_soft": 0.95, "plant_stiff": 1.05}
 COVERAGE = 0.90
@@ -36,16 +35,6 @@ def _metrics(sc, run, est, params):
     return compute_metrics(series, ReportMeta(sc.name, sc.t_contact, sc.t_engaged))
 
 
-@pytest.fixture(scope="module")
-def runs():
-    params = load_params()
-    out = {}
-    for name in SHORT_NAMES:
-        sc = get_scenario(name, params)
-        out[name] = (sc, run_scenario(sc))
-    return out
-
-
 def configured(sc, plant_factor: float):
     """The estimator's parameters when the plant's pack is ``plant_factor`` × configured."""
     nom = sc.nominal_params
@@ -54,8 +43,8 @@ def configured(sc, plant_factor: float):
 
 @pytest.mark.parametrize("pack", list(PACKS))
 @pytest.mark.parametrize("name", SHORT_NAMES)
-def test_two_sigma_band_covers_the_truth(runs, name, pack):
-    sc, run = runs[name]
+def test_two_sigma_band_covers_the_truth(scenario_runs, name, pack):
+    sc, run = scenario_runs[name]
     params = configured(sc, PACKS[pack])
     est = EstimatorBank(params).run_batch(run.stamps_ns, run.theta_m, run.omega_m,
                                           run.u_volts)
@@ -75,8 +64,8 @@ def test_two_sigma_band_covers_the_truth(runs, name, pack):
         assert 0.7 < ratio < 2.0, (name, pack, ratio)
 
 
-def test_band_zero_while_open_and_below_the_warn_fraction(runs):
-    sc, run = runs["nominal"]
+def test_band_zero_while_open_and_below_the_warn_fraction(scenario_runs):
+    sc, run = scenario_runs["nominal"]
     est = EstimatorBank(sc.nominal_params).run_batch(run.stamps_ns, run.theta_m,
                                                      run.omega_m, run.u_volts)
     assert np.all(est.fused_clutch_sigma[est.gate == 0.0] == 0.0)
@@ -90,8 +79,8 @@ def test_band_zero_while_open_and_below_the_warn_fraction(runs):
                   * (1 - 1e-12))
 
 
-def test_sigma_live_equals_batch_bit_for_bit(runs):
-    sc, run = runs["cycles"]
+def test_sigma_live_equals_batch_bit_for_bit(scenario_runs):
+    sc, run = scenario_runs["cycles"]
     est = EstimatorBank(sc.nominal_params).run_batch(run.stamps_ns, run.theta_m,
                                                      run.omega_m, run.u_volts)
     bank = EstimatorBank(sc.nominal_params)
@@ -103,9 +92,9 @@ def test_sigma_live_equals_batch_bit_for_bit(runs):
     np.testing.assert_array_equal(live[1], est.fused_normal_force_sigma)
 
 
-def test_pack_tolerance_scales_the_pack_term(runs):
+def test_pack_tolerance_scales_the_pack_term(scenario_runs):
     """With every other term zero σ(T̂c) is exactly β ρ F̂n: the first-order pack term."""
-    sc, run = runs["nominal"]
+    sc, run = scenario_runs["nominal"]
     p = sc.nominal_params.with_group("fusion", pack_tolerance=0.1, link_tolerance=0.0)
     est = EstimatorBank(p).run_batch(run.stamps_ns, run.theta_m, run.omega_m, run.u_volts)
     eng = run.t >= sc.t_engaged
