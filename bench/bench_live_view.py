@@ -58,7 +58,10 @@ SCENARIO = "cycles"
 SCENARIO_S = 26.6
 EXTRA_TOPIC = T.REFERENCE_CLUTCH
 STREAMS = (T.MOTOR_STATE, *T.TRUTH_TOPICS, *T.ESTIMATE_TOPICS, *T.FUSED_TOPICS)
+# the live view's subscriptions compared: as DDS delivers to a reliable reader, and best effort
+DEFAULT_CONFIGS = ["reliable:=true", "reliable:=false"]
 WINDOW_START_S = 6.0   # [s] after the plant's first sample: every subscription settled
+SUBSCRIBE_DELAY_S = 0.5  # [s] after an advertisement (see client())
 
 
 def ros_env() -> dict[str, str]:
@@ -106,60 +109,86 @@ def feed(rate: float, seconds: float) -> int:
 
 
 def client(port: int, seconds: float, out: str) -> int:
-    """A Foxglove client subscribed to every advertised channel; per topic it keeps the
-    header stamp, the log time, the receive time (and the feeder's index). asyncio's
-    client: about a third of the CPU per message of the threaded sync client, so the
-    measuring tool takes less of the 2 cores from the rig it measures."""
-    import asyncio
+    """A Foxglove client subscribed to every advertised channel, as cheap per message
+    as Python allows, so that the measuring tool takes little of the 2 cores from the
+    rig it measures: websockets' sans-I/O protocol on a blocking socket, one
+    ``recv`` per burst of frames, and per binary frame only ``(receive time, bytes)``
+    kept; headers are decoded after the run. (asyncio's client took 30-48 % of a core
+    at 11,000 msgs/s and fell seconds behind; this one 15-22 %.)"""
     import gc
+    import socket
 
-    from websockets.asyncio.client import connect
+    from websockets.client import ClientProtocol
+    from websockets.frames import Frame, Opcode
+    from websockets.uri import parse_uri
 
     gc.freeze()
     topic_of: dict[int, str] = {}
+    frames: list[tuple[int, bytes]] = []
+    pending: list[tuple[int, int]] = []  # (advertised at [ns], channel id)
+    keep = frames.append
+    proto = ClientProtocol(parse_uri(f"ws://127.0.0.1:{port}"),
+                           subprotocols=["foxglove.sdk.v1"], max_size=None)
+    sock = socket.create_connection(("127.0.0.1", port), timeout=30)
+    sock.settimeout(0.5)
+    proto.send_request(proto.connect())
+    end = time.monotonic() + seconds
+    stopping = False
+    while True:
+        for data in proto.data_to_send():
+            if data:
+                sock.sendall(data)
+        if not stopping and time.monotonic() >= end:
+            # keep the connection while the live view is stopped: it must exit with a
+            # client on it; the server closing the connection ends this
+            print("STOPPING", flush=True)
+            stopping = True
+            end += 10.0
+        elif stopping and time.monotonic() >= end:
+            break
+        try:
+            chunk = sock.recv(1 << 20)
+        except TimeoutError:
+            continue
+        except ConnectionResetError:  # the live view stopped: the end
+            break
+        if not chunk:
+            break
+        rx = time.time_ns()
+        proto.receive_data(chunk)
+        for event in proto.events_received():
+            if not isinstance(event, Frame):
+                continue
+            if event.opcode is Opcode.BINARY:
+                if not stopping:
+                    keep((rx, event.data))
+            elif event.opcode is Opcode.TEXT:
+                doc = json.loads(event.data)
+                if doc["op"] == "advertise":
+                    topic_of.update((ch["id"], ch["topic"]) for ch in doc["channels"])
+                    pending += [(rx, ch["id"]) for ch in doc["channels"]]
+        # foxglove-sdk 0.30 sends an advertisement before it enters the channel in its
+        # own map ("attempted to subscribe to unknown channel" for a subscription that
+        # comes first, dropped): subscribe SUBSCRIBE_DELAY_S after the advertisement
+        due = [cid for t, cid in pending if time.time_ns() - t > SUBSCRIBE_DELAY_S * 1e9]
+        if due:
+            pending = [(t, cid) for t, cid in pending if cid not in due]
+            proto.send_text(json.dumps({"op": "subscribe", "subscriptions": [
+                {"id": cid, "channelId": cid} for cid in due]}).encode())
+        sock.settimeout(SUBSCRIBE_DELAY_S if pending else 0.5)
+    sock.close()
     rows: dict[str, list[tuple[int, int, int, float]]] = {}
     unpack_head = struct.Struct("<IQ").unpack_from
     unpack_stamp = struct.Struct("<iI").unpack_from
     unpack_last = struct.Struct("<d").unpack_from  # torque.z: the last double of a wrench
-
-    async def run() -> None:
-        async with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"],
-                           max_size=None, open_timeout=30, max_queue=None) as ws:
-            next_id = 1
-            end = time.monotonic() + seconds
-            while (left := end - time.monotonic()) > 0:
-                try:
-                    msg = await asyncio.wait_for(ws.recv(), timeout=min(left, 0.5))
-                except TimeoutError:
-                    continue
-                if isinstance(msg, str):
-                    doc = json.loads(msg)
-                    if doc["op"] == "advertise":
-                        subs = []
-                        for ch in doc["channels"]:
-                            topic_of[next_id] = ch["topic"]
-                            subs.append({"id": next_id, "channelId": ch["id"]})
-                            next_id += 1
-                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-                    continue
-                if msg[0] != 1:
-                    continue
-                rx = time.time_ns()
-                sub_id, log_time = unpack_head(msg, 1)
-                sec, nsec = unpack_stamp(msg, 17)  # payload at 13, CDR header 4 bytes
-                topic = topic_of[sub_id]
-                index = unpack_last(msg, len(msg) - 8)[0] if topic == EXTRA_TOPIC else 0.0
-                rows.setdefault(topic, []).append((sec * 1_000_000_000 + nsec, log_time, rx,
-                                                   index))
-            print("STOPPING", flush=True)
-            # keep the connection while the live view is stopped: it must exit with a
-            # client on it; the server closing the connection ends this
-            try:
-                await asyncio.wait_for(ws.wait_closed(), timeout=10.0)
-            except TimeoutError:
-                pass
-
-    asyncio.run(run())
+    for rx, msg in frames:
+        if msg[0] != 1:  # opcode 1: message data
+            continue
+        sub_id, log_time = unpack_head(msg, 1)
+        sec, nsec = unpack_stamp(msg, 17)  # payload at 13, CDR header 4 bytes
+        topic = topic_of[sub_id]
+        index = unpack_last(msg, len(msg) - 8)[0] if topic == EXTRA_TOPIC else 0.0
+        rows.setdefault(topic, []).append((sec * 1_000_000_000 + nsec, log_time, rx, index))
     np.savez(out, **{key(t, "index"): np.asarray([r[3] for r in v], dtype=np.float64)
                      for t, v in rows.items()},
              **{key(t, "times"): np.asarray([r[:3] for r in v], dtype=np.int64)
@@ -191,19 +220,23 @@ def wait_port(log: Path, proc: subprocess.Popen, timeout: float = 60.0) -> int:
     raise SystemExit("live_view logged no port")
 
 
-def one_run(env: dict[str, str], tmp: Path, live: bool, extra_rate: float,
+def one_run(env: dict[str, str], tmp: Path, live_args: list[str] | None, extra_rate: float,
             window_s: float, nice: list[str]) -> dict:
+    """The rig once; with ``live_args`` (``-p`` overrides, [] = as shipped) also the live
+    view and the client. CPU of every process over the window, /proc."""
+    live = live_args is not None
     tag = f"{'live' if live else 'base'}_{time.monotonic_ns()}"
     procs: dict[str, subprocess.Popen] = {}
-    res: dict = {"live": live}
+    res: dict = {"live": live, "live_args": live_args, "load_before": os.getloadavg()[0]}
     try:
         procs["observer"] = subprocess.Popen(node_cmd("observer"), env=env,
                                              stdout=subprocess.DEVNULL,
                                              stderr=subprocess.DEVNULL)
         if live:
             lv_log = tmp / f"{tag}_live_view.log"
+            overrides = [a for arg in live_args for a in ("-p", arg)]
             procs["live_view"] = subprocess.Popen(
-                [*nice, *node_cmd("live_view", "-p", "port:=0")], env=env,
+                [*nice, *node_cmd("live_view", "-p", "port:=0", *overrides)], env=env,
                 stdout=lv_log.open("w"), stderr=subprocess.STDOUT)
             port = wait_port(lv_log, procs["live_view"])
             client_out = tmp / f"{tag}_client.npz"
@@ -225,17 +258,14 @@ def one_run(env: dict[str, str], tmp: Path, live: bool, extra_rate: float,
                      "-p", "min_subscribers:=1", "-p", "min_truth_subscribers:=0",
                      "-p", "start_delay_s:=1.0"),
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        # CPU of the relay over the window (the plant starts within a few seconds)
+        # CPU over the window (the plant starts within a few seconds)
         time.sleep(WINDOW_START_S + 2.0)
-        if live:
-            pid = procs["live_view"].pid
-            c0, t0 = cpu_seconds(pid), time.monotonic()
-            cpid = procs["client"].pid
-            k0 = cpu_seconds(cpid)
-            time.sleep(window_s)
-            dt = time.monotonic() - t0
-            res["relay_cpu_pct"] = 100.0 * (cpu_seconds(pid) - c0) / dt
-            res["client_cpu_pct"] = 100.0 * (cpu_seconds(cpid) - k0) / dt
+        c0, t0 = {k: cpu_seconds(p.pid) for k, p in procs.items()}, time.monotonic()
+        time.sleep(window_s)
+        dt = time.monotonic() - t0
+        res["cpu_pct"] = {k: round(100.0 * (cpu_seconds(p.pid) - c0[k]) / dt, 1)
+                          for k, p in procs.items()}
+        res["load_window"] = os.getloadavg()[0]
         procs["plant"].wait(SCENARIO_S + 60)
         procs["probe"].wait(60)
         res["feeder_sent"] = json.loads(procs["feeder"].stdout.readline())["sent"]
@@ -246,7 +276,7 @@ def one_run(env: dict[str, str], tmp: Path, live: bool, extra_rate: float,
             procs["live_view"].send_signal(signal.SIGINT)
             res["live_view_exit"] = procs["live_view"].wait(30)
             res["exit_s"] = time.monotonic() - t0
-            procs["client"].wait(30)
+            procs["client"].wait(60)
     finally:
         for p in reversed(list(procs.values())):
             stop(p)
@@ -259,6 +289,12 @@ def one_run(env: dict[str, str], tmp: Path, live: bool, extra_rate: float,
     res["observer_p50_ms"] = percentile(lat, 0.50)
     if live:
         res.update(relay_figures(np.load(client_out), window_s))
+        res["relay_cpu_pct"] = res["cpu_pct"]["live_view"]
+        res["client_cpu_pct"] = res["cpu_pct"]["client"]
+        # CPU time of the relay per message it relayed in the window [µs]
+        res["relay_us_per_msg"] = (1e4 * res["relay_cpu_pct"]
+                                   / max(res["window_msgs_per_s"], 1.0))
+    res["rig_cpu_pct"] = res["cpu_pct"]["plant"] + res["cpu_pct"]["observer"]
     return res
 
 
@@ -317,7 +353,10 @@ def relay_figures(data, window_s: float) -> dict:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--reps", type=int, default=2, help="repetitions of the pair of runs")
+    ap.add_argument("--reps", type=int, default=2, help="repetitions of the set of runs")
+    ap.add_argument("--config", action="append", default=None,
+                    help="live view parameter overrides, comma-separated (repeatable; "
+                         "'' = as shipped); default: " + " and ".join(DEFAULT_CONFIGS))
     ap.add_argument("--extra-rate", type=float, default=3000.0,
                     help="messages/s of the feeder on top of the rig's 9,000")
     ap.add_argument("--window", type=float, default=10.0, help="measurement window [s]")
@@ -334,44 +373,66 @@ def main() -> int:
         return client(args.client, args.seconds, args.out)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env = ros_env()
-    base, live = [], []
+    configs = args.config or DEFAULT_CONFIGS
+    nice = ["nice", "-n", str(args.nice)] if args.nice else []
+    base: list[dict] = []
+    live: dict[str, list[dict]] = {c: [] for c in configs}
+    load_start = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as td:
         for i in range(args.reps):
-            for runs, with_live in ((base, False), (live, True)):
-                r = one_run(env, Path(td), with_live, args.extra_rate, args.window,
-                            ["nice", "-n", str(args.nice)] if args.nice else [])
-                runs.append(r)
-                print(f"run {i + 1} {'with' if with_live else 'without'} live view: "
-                      f"{json.dumps(r)}", flush=True)
+            r = one_run(env, Path(td), None, args.extra_rate, args.window, nice)
+            base.append(r)
+            print(f"run {i + 1} without live view: {json.dumps(r)}", flush=True)
+            for c in configs:
+                r = one_run(env, Path(td), [a for a in c.split(",") if a],
+                            args.extra_rate, args.window, nice)
+                live[c].append(r)
+                print(f"run {i + 1} with live view {c or '(as shipped)'}: {json.dumps(r)}",
+                      flush=True)
+    load_end = os.getloadavg()[0]
 
     def med(runs: list[dict], key: str) -> float:
         return statistics.median(r[key] for r in runs)
 
-    ratio = med(live, "observer_p99_ms") / med(base, "observer_p99_ms")
-    extra_loss = sum(r["observer_lost"] for r in live) - sum(r["observer_lost"] for r in base)
-    print(f"live view, one client on every channel, {med(live, 'window_msgs_per_s'):,.0f} "
-          f"msgs/s relayed in the {args.window:g} s window ({args.reps} reps, medians):")
-    worst = max(r["missing_pct"] for r in live)
-    print(f"  missing {med(live, 'missing_pct'):.3f} % (worst {worst:.3f} %); "
-          f"publish -> client p50 {med(live, 'publish_to_client_p50_ms'):.2f} ms, "
-          f"p99 {med(live, 'publish_to_client_p99_ms'):.2f} ms; "
-          f"live view -> client p99 {med(live, 'relay_to_client_p99_ms'):.2f} ms")
-    print(f"  relay CPU {med(live, 'relay_cpu_pct'):.0f} % of one core (the test client "
-          f"{med(live, 'client_cpu_pct'):.0f} %); load average {os.getloadavg()[0]:.1f} "
-          f"on {os.cpu_count()} cores; "
-          f"exit after SIGINT {max(r['exit_s'] for r in live):.2f} s (worst), "
-          f"status {sorted({r['live_view_exit'] for r in live})}")
-    print(f"  observer p99 without {med(base, 'observer_p99_ms'):.2f} ms, with "
-          f"{med(live, 'observer_p99_ms'):.2f} ms (ratio {ratio:.2f}); lost without "
-          f"{sum(r['observer_lost'] for r in base)}, with {sum(r['observer_lost'] for r in live)}")
-    ok = {
-        "missing <= 0.5 %": max(r["missing_pct"] for r in live) <= 0.5,
-        "p99 <= 5 ms": med(live, "publish_to_client_p99_ms") <= 5.0,
-        "observer p99 ratio <= 1.10": ratio <= 1.10,
-        "no extra observer loss": extra_loss <= 0,
-        "exit <= 2 s": max(r["exit_s"] for r in live) <= 2.0,
-    }
-    print("targets: " + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in ok.items()))
+    print(f"{args.reps} reps, medians; 1-min load average {load_start:.1f} at the start, "
+          f"{load_end:.1f} at the end, median in the windows "
+          f"{statistics.median(r['load_window'] for r in base):.1f} on {os.cpu_count()} cores")
+    print(f"  without live view: observer p99 {med(base, 'observer_p99_ms'):.2f} ms "
+          f"(p50 {med(base, 'observer_p50_ms'):.2f}), lost "
+          f"{sum(r['observer_lost'] for r in base)}; rig CPU (plant + observer) "
+          f"{med(base, 'rig_cpu_pct'):.0f} %")
+    for c, runs in live.items():
+        ratio = med(runs, "observer_p99_ms") / med(base, "observer_p99_ms")
+        extra_loss = (sum(r["observer_lost"] for r in runs)
+                      - sum(r["observer_lost"] for r in base))
+        worst = max(r["missing_pct"] for r in runs)
+        print(f"  with live view {c or '(as shipped)'}, one client on every channel: "
+              f"relayed {med(runs, 'received'):,.0f} of {med(runs, 'expected'):,.0f} "
+              f"published in the {args.window:g} s window "
+              f"({med(runs, 'window_msgs_per_s'):,.0f} msgs/s)")
+        print(f"    missing {med(runs, 'missing_pct'):.3f} % (worst {worst:.3f} %); "
+              f"publish -> client p50 {med(runs, 'publish_to_client_p50_ms'):.2f} ms, "
+              f"p99 {med(runs, 'publish_to_client_p99_ms'):.2f} ms; live view -> client "
+              f"p99 {med(runs, 'relay_to_client_p99_ms'):.2f} ms")
+        print(f"    relay CPU {med(runs, 'relay_cpu_pct'):.0f} % of one core "
+              f"({med(runs, 'relay_us_per_msg'):.0f} µs a message), the test client "
+              f"{med(runs, 'client_cpu_pct'):.0f} %; rig CPU {med(runs, 'rig_cpu_pct'):.0f} % "
+              f"(without: {med(base, 'rig_cpu_pct'):.0f} %); exit after SIGINT "
+              f"{max(r['exit_s'] for r in runs):.2f} s (worst), status "
+              f"{sorted({r['live_view_exit'] for r in runs})}")
+        print(f"    observer p99 without {med(base, 'observer_p99_ms'):.2f} ms, with "
+              f"{med(runs, 'observer_p99_ms'):.2f} ms (ratio {ratio:.2f}); lost without "
+              f"{sum(r['observer_lost'] for r in base)}, with "
+              f"{sum(r['observer_lost'] for r in runs)}")
+        ok = {
+            "missing <= 0.5 %": worst <= 0.5,
+            "p99 <= 5 ms": med(runs, "publish_to_client_p99_ms") <= 5.0,
+            "observer p99 ratio <= 1.10": ratio <= 1.10,
+            "no extra observer loss": extra_loss <= 0,
+            "exit <= 2 s": max(r["exit_s"] for r in runs) <= 2.0,
+        }
+        print("    targets: " + ", ".join(f"{k} {'met' if v else 'NOT met'}"
+                                          for k, v in ok.items()))
     return 0
 
 

@@ -214,9 +214,13 @@ def run_processes(out: Path, scenario_name: str, n_samples: int, params_files: l
             if live_port is not None:
                 procs.start("live_view", "seca_ros.nodes.live_view",
                             [*common, "-p", f"port:={live_port}"], prefix=LIVE_NICE)
+                live_view = status_name("live_view")
+                # the port it listens on (--live 0: any free one) from its diagnostics
+                _wait(watch, procs, lambda: watch.get(live_view, "port") > 0,
+                      DISCOVERY_TIMEOUT_S, "the live view to listen")
                 progress.console.print(
-                    f"live view: connect Foxglove to ws://localhost:{live_port} and open "
-                    f"config/seca_foxglove_layout.json")
+                    f"live view: connect Foxglove to ws://localhost:"
+                    f"{watch.get(live_view, 'port')} and open config/seca_foxglove_layout.json")
             procs.start("recorder", "seca_ros.nodes.recorder",
                         [*common, "-p", f"output:={bag}"])
             procs.start("observer", "seca_ros.nodes.observer", common)

@@ -53,6 +53,7 @@ from typing import Any
 import foxglove
 from foxglove.websocket import Capability, ChannelView, Client, StatusLevel
 from rcl_interfaces.msg import Parameter as RosParameter
+from rcl_interfaces.msg import ParameterEvent
 from rcl_interfaces.msg import ParameterType as RosType
 from rcl_interfaces.msg import ParameterValue as RosValue
 from rcl_interfaces.srv import (
@@ -61,7 +62,13 @@ from rcl_interfaces.srv import (
     ListParameters,
     SetParametersAtomically,
 )
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_parameter_events,
+)
 
 from seca_ros import topics as T
 from seca_ros.errors import ParamError
@@ -80,6 +87,7 @@ PARAMETER_SERVICES = {
     "get": (GetParameters, "get_parameters"),
     "set": (SetParametersAtomically, "set_parameters_atomically"),  # all or none
 }
+PARAMETER_EVENTS = "/parameter_events"  # rclpy's: every node's parameter changes
 SCHEMA_ENCODING = "ros2msg"
 MESSAGE_ENCODING = "cdr"
 
@@ -143,19 +151,32 @@ def to_foxglove(name: str, value: RosValue) -> foxglove.Parameter | None:
     return None
 
 
-def to_ros(value: Any) -> RosValue | None:
-    """A Foxglove value as the ROS value ``ros2 param set`` would send: its own type."""
+def _number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def to_ros(value: Any, like: int = RosType.PARAMETER_NOT_SET) -> RosValue | None:
+    """A Foxglove value as the ROS value to send, for a parameter whose current type is
+    ``like``. Its own type, as ``ros2 param set`` sends it, except numbers for a
+    double or a double array: JSON has no float type (Foxglove sends ``1.0`` as ``1``),
+    so these go as doubles, and a list that mixes integers and floats is a double array."""
     if isinstance(value, bool):
         return RosValue(type=RosType.PARAMETER_BOOL, bool_value=value)
-    if isinstance(value, int):
+    if isinstance(value, int) and like != RosType.PARAMETER_DOUBLE:
         return RosValue(type=RosType.PARAMETER_INTEGER, integer_value=value)
-    if isinstance(value, float):
-        return RosValue(type=RosType.PARAMETER_DOUBLE, double_value=value)
+    if _number(value):
+        return RosValue(type=RosType.PARAMETER_DOUBLE, double_value=float(value))
     if isinstance(value, str):
         return RosValue(type=RosType.PARAMETER_STRING, string_value=value)
-    if isinstance(value, list) and value and all(isinstance(v, float) for v in value):
-        return RosValue(type=RosType.PARAMETER_DOUBLE_ARRAY, double_array_value=value)
-    if isinstance(value, list) and all(isinstance(v, str) for v in value):
+    if not isinstance(value, list):
+        return None
+    if value and all(isinstance(v, int) and not isinstance(v, bool) for v in value) \
+            and like != RosType.PARAMETER_DOUBLE_ARRAY:
+        return RosValue(type=RosType.PARAMETER_INTEGER_ARRAY, integer_array_value=value)
+    if value and all(_number(v) for v in value):
+        return RosValue(type=RosType.PARAMETER_DOUBLE_ARRAY,
+                        double_array_value=[float(v) for v in value])
+    if all(isinstance(v, str) for v in value):
         return RosValue(type=RosType.PARAMETER_STRING_ARRAY, string_array_value=value)
     return None
 
@@ -182,6 +203,12 @@ class Listener(foxglove.websocket.ServerListener):
         wanted = [(p.name, p.get_value()) for p in parameters]
         return self.node.wait_for(("set", wanted))
 
+    def on_parameters_subscribe(self, param_names: list[str]) -> None:
+        self.node.jobs.append(("watch_parameters", list(param_names)))
+
+    def on_parameters_unsubscribe(self, param_names: list[str]) -> None:
+        self.node.jobs.append(("unwatch_parameters", list(param_names)))
+
 
 class LiveViewNode(common.SecaNode):
     """Topics relayed to a Foxglove WebSocket server while a client watches them."""
@@ -205,6 +232,8 @@ class LiveViewNode(common.SecaNode):
         self._param_node = (self.resolve_topic_name(p.parameter_node)
                             if p.parameter_node else "")
         self._param_clients: dict[str, Any] = {}
+        self._param_watched: set[str] = set()  # Foxglove names some client subscribes to
+        self._param_events: Any = None         # /parameter_events while any are watched
         if self._param_node:
             self._param_clients = {
                 name: self.create_client(srv, f"{self._param_node}/{service}")
@@ -332,6 +361,10 @@ class LiveViewNode(common.SecaNode):
                 self._set_parameters(job[1], job[2])
             elif kind == "status":
                 self.server.publish_status(job[1], StatusLevel.Warning)
+            elif kind == "watch_parameters":
+                self._watch_parameters(set(job[1]), True)
+            elif kind == "unwatch_parameters":
+                self._watch_parameters(set(job[1]), False)
 
     def wait_for(self, request: tuple[str, Any]) -> list[foxglove.Parameter]:
         """Run a parameter request on the executor thread and wait for its answer
@@ -399,23 +432,64 @@ class LiveViewNode(common.SecaNode):
                         answer: concurrent.futures.Future) -> None:
         prefix = self._param_node + "."
         names = [n for n, _ in wanted]
-        ros: list[RosParameter] = []
-        for name, value in wanted:
-            ros_value = to_ros(value)
-            if not name.startswith(prefix) or ros_value is None:
-                self._refused(f"{name}: cannot set {value!r} (not a parameter of "
-                              f"{self._param_node} or an unsupported type)")
-                self._get_parameters(names, answer)
-                return
-            ros.append(RosParameter(name=name.removeprefix(prefix), value=ros_value))
+        foreign = [n for n in names if not n.startswith(prefix)]
+        if foreign:
+            self._refused(f"{', '.join(foreign)}: not a parameter of {self._param_node}")
+            self._get_parameters(names, answer)
+            return
+        ros_names = [n.removeprefix(prefix) for n in names]
 
-        def applied(resp: Any) -> None:
+        def typed(resp: Any) -> None:  # the current values: their types convert numbers
+            if len(resp.values) != len(wanted):
+                answer.set_result([])
+                return
+            ros: list[RosParameter] = []
+            for (name, value), current in zip(wanted, resp.values, strict=True):
+                ros_value = to_ros(value, current.type)
+                if ros_value is None:
+                    self._refused(f"{name}: cannot set {value!r} (an unsupported type)")
+                    self._get_parameters(names, answer)
+                    return
+                ros.append(RosParameter(name=name.removeprefix(prefix), value=ros_value))
+            self._call("set", SetParametersAtomically.Request(parameters=ros),
+                       lambda r: applied(ros, r), answer)
+
+        def applied(ros: list[RosParameter], resp: Any) -> None:
             if not resp.result.successful:
                 self._refused(f"{self._param_node}: {', '.join(p.name for p in ros)} "
                               f"refused: {resp.result.reason}")
             self._get_parameters(names, answer)
 
-        self._call("set", SetParametersAtomically.Request(parameters=ros), applied, answer)
+        self._call("get", GetParameters.Request(names=ros_names), typed, answer)
+
+    def _watch_parameters(self, names: set[str], watched: bool) -> None:
+        """Follow the parameter node's ``/parameter_events`` while a client subscribes to
+        some of its parameters, so that a change from elsewhere (``ros2 param set``)
+        reaches Foxglove too (the server itself forwards those set by a client)."""
+        prefix = self._param_node + "."
+        names = {n for n in names if self._param_node and n.startswith(prefix)}
+        if watched:
+            self._param_watched |= names
+        else:
+            self._param_watched -= names
+        if self._param_watched and self._param_events is None:
+            self._param_events = self.create_subscription(
+                ParameterEvent, PARAMETER_EVENTS, self._on_parameter_event,
+                qos_profile_parameter_events)
+        elif not self._param_watched and self._param_events is not None:
+            self.destroy_subscription(self._param_events)
+            self._param_events = None
+
+    def _on_parameter_event(self, event: ParameterEvent) -> None:
+        if event.node != self._param_node:
+            return
+        prefix = self._param_node + "."
+        values = [to_foxglove(prefix + p.name, p.value)
+                  for p in (*event.new_parameters, *event.changed_parameters)
+                  if prefix + p.name in self._param_watched]
+        values = [v for v in values if v is not None]
+        if values:
+            self.server.publish_parameter_values(values)
 
     def _refused(self, reason: str) -> None:
         self.get_logger().warning(f"parameter change refused: {reason}")

@@ -319,12 +319,53 @@ def test_parameters_reach_the_observer(ros_env, tmp_path):
         after = param_values(ros_env)
         assert after["observer.gamma0"][1] == 150.0
         assert after["observer.rise_ks"] == before["observer.rise_ks"]
+
+        # parametersSubscribe: a change made elsewhere (a ROS parameter client, as
+        # `ros2 param set`) is pushed to the subscribed client, unasked
+        client.send(op="subscribeParameterUpdates",
+                    parameterNames=["/seca/observer.observer.rise_ks"])
+        with ros_graph() as graph:  # the live view follows /parameter_events now
+            assert wait_until(lambda: graph.count_subscribers("/parameter_events") >= 1, 30)
+        r = subprocess.run([sys.executable, str(PARAM_CLIENT), "--set",
+                            "/seca/observer:observer.rise_ks=180.0"], env=ros_env,
+                           capture_output=True, text=True, timeout=90)
+        assert r.returncode == 0, r.stderr
+
+        def pushed() -> list[dict]:
+            return [p for d in client.text if d["op"] == "parameterValues" and "id" not in d
+                    for p in d["parameters"]]
+        assert client.pump(lambda: bool(pushed()), 20), client.text
+        assert pushed() == [{"name": "/seca/observer.observer.rise_ks", "type": "float64",
+                             "value": 180.0}]
     finally:
         stack.close()
         for p in (lv, obs):
             p.send_signal(signal.SIGINT)
         codes = [lv.wait(20), obs.wait(20)]
     assert codes == [0, 0], lv_log.read_text() + obs_log.read_text()
+
+
+def test_foxglove_values_as_ros_values():
+    """JSON has no float type: numbers for a double (array) parameter go as doubles;
+    otherwise each value keeps its own type, as ``ros2 param set`` sends it."""
+    from rcl_interfaces.msg import ParameterType as RosType
+
+    from seca_ros.nodes.live_view import to_ros
+
+    v = to_ros([1, 2], RosType.PARAMETER_DOUBLE_ARRAY)
+    assert (v.type, list(v.double_array_value)) == (RosType.PARAMETER_DOUBLE_ARRAY, [1.0, 2.0])
+    v = to_ros([1, 2.5])                               # mixed: a double array
+    assert (v.type, list(v.double_array_value)) == (RosType.PARAMETER_DOUBLE_ARRAY, [1.0, 2.5])
+    v = to_ros([1, 2])                                 # an integer array stays one
+    assert (v.type, list(v.integer_array_value)) == (RosType.PARAMETER_INTEGER_ARRAY, [1, 2])
+    v = to_ros(2, RosType.PARAMETER_DOUBLE)
+    assert (v.type, v.double_value) == (RosType.PARAMETER_DOUBLE, 2.0)
+    v = to_ros(2, RosType.PARAMETER_INTEGER)
+    assert (v.type, v.integer_value) == (RosType.PARAMETER_INTEGER, 2)
+    v = to_ros(True, RosType.PARAMETER_DOUBLE)          # a bool is no number
+    assert (v.type, v.bool_value) == (RosType.PARAMETER_BOOL, True)
+    assert to_ros([True, 1.0], RosType.PARAMETER_DOUBLE_ARRAY) is None
+    assert to_ros({"a": 1}) is None
 
 
 def test_simulated_time_is_the_server_time(ros_env, tmp_path):
@@ -361,12 +402,6 @@ def test_simulated_time_is_the_server_time(ros_env, tmp_path):
     assert code == 0, lv_log.read_text()
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 # A live view beside the demo's three nodes costs the rig samples on a loaded machine (the
 # recorder then misses some: docs/live_view.md, the cost is issue 20's open part): one rerun.
 @pytest.mark.flaky(reruns=1)
@@ -375,14 +410,20 @@ def test_demo_live_relays_the_bags_bytes(ros_env, tmp_path):
     the very bytes the recorder wrote to the bag, in order."""
     from seca_ros.io.bag import BagReader
 
-    port = free_port()
     out = tmp_path / "demo"
-    demo = subprocess.Popen([sys.executable, "-m", "seca_ros.cli", "demo", "--live", str(port),
+    err = tmp_path / "demo.stderr"
+    # --live 0: any free port, the one it listens on printed
+    demo = subprocess.Popen([sys.executable, "-m", "seca_ros.cli", "demo", "--live", "0",
                              "--out", str(out)], env=ros_env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=err.open("w"), text=True)
     watched: list[bytes] = []
     try:
         deadline = time.monotonic() + 90
+        while not (m := re.search(r"ws://localhost:(\d+)", err.read_text())):
+            assert time.monotonic() < deadline and demo.poll() is None, err.read_text()
+            time.sleep(0.2)
+        port = int(m.group(1))
+        assert port > 0
         while True:                       # the live view starts first; retry until it is up
             try:
                 with FoxgloveClient.connected(port) as client:
@@ -398,12 +439,12 @@ def test_demo_live_relays_the_bags_bytes(ros_env, tmp_path):
             except OSError:
                 assert time.monotonic() < deadline and demo.poll() is None, "no live view"
                 time.sleep(0.5)
-        stdout, stderr = demo.communicate(timeout=240)
+        demo.communicate(timeout=240)
     finally:
         if demo.poll() is None:
             stop_process(demo, 10.0, 5.0, 5.0)
+    stderr = err.read_text()
     assert demo.returncode == 0, stderr
-    assert f"ws://localhost:{port}" in stderr
     bag = [data for _t, _y, data, _l, _p in BagReader(out / "bag").messages(
         ["/seca/fused/clutch"])]
     assert len(bag) == 2500
