@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from seca_ros.commands.simulate import simulate
 from seca_ros.params import load_params
+from seca_ros.pipeline.simulate import simulate
 from seca_ros.report.metrics import ReportMeta, ramp_lag
 from seca_ros.report.report import write_report
 from seca_ros.scenario.scenarios import SHORT_NAMES, get_scenario

@@ -25,7 +25,7 @@ here is one line.
     ├── InputError         user input that is not a regular file, too large or a YAML bomb
     │                      (inputs; the caller's own class where it has one)
     ├── OutputDirError     an ``--out`` folder that is refused (exists, not writable, ...)
-    │   ├── OutputExistsError   (report.outdir)
+    │   ├── OutputExistsError   (outdir)
     │   ├── OutputLinkError     a symbolic link where seca would write or remove
     │   └── OutputWriteError    a write that failed: a full disk, no permission (OSError too)
     ├── ReportFormatError  an unknown report format (report.report)

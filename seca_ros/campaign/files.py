@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from seca_ros.campaign.task import CAMPAIGN_COLUMNS, ENGAGEMENT_COLUMNS, OK, BagResult
-from seca_ros.report.outdir import atomic_file, write_file_atomically
+from seca_ros.outdir import atomic_file, write_file_atomically
 
 
 def ordered(results: list[BagResult]) -> list[BagResult]:

@@ -34,7 +34,7 @@ from seca_ros.campaign.task import (
     interrupted_row,
 )
 from seca_ros.errors import SecaError, one_line
-from seca_ros.report.outdir import publish_dir, remove_tree, staged_name
+from seca_ros.outdir import publish_dir, remove_tree, staged_name
 
 DASK_CONNECT_TIMEOUT_S = 20.0          # --scheduler-timeout's default
 # INTERFACES.md's synopsis: tcp://HOST:PORT only (a name, an IPv4 or a bracketed IPv6).
@@ -115,7 +115,7 @@ class Job:
 
 def make_jobs(bags: list[str], out: Path, per_bag: bool) -> list[Job]:
     from seca_ros.campaign.task import report_dir_name
-    from seca_ros.report.outdir import PER_BAG_DIR
+    from seca_ros.outdir import PER_BAG_DIR
 
     jobs = []
     for i, bag in enumerate(bags):

@@ -13,13 +13,15 @@ from __future__ import annotations
 import math
 import os
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from seca_ros import topics as T
+from seca_ros.errors import SecaError
+from seca_ros.errors import one_line as line
+from seca_ros.io.bag.layout import is_bag_dir
+from seca_ros.pipeline.analyze import Analysis, BagOptions, analyze_run
 
 OK, FAILED, INTERRUPTED = "ok", "failed", "interrupted"
 ESTIMATORS = ("rise", "pi", "fused")
@@ -37,18 +39,6 @@ ENGAGEMENT_COLUMNS = ("bag", "index", "t_contact_s", "kiss_hat", "mu_hat", "tc_p
                       "tc_peak_true", "mu_true", "kiss_true", "fused_clutch_engaged_rms")
 
 
-@dataclass(frozen=True)
-class BagOptions:
-    """What every bag of one ``seca analyze`` shares (plain data: sent to workers)."""
-
-    params_file: str | tuple[str, ...] | None = None      # several: layered in order
-    topic: str = T.MOTOR_STATE
-    scenario: str | None = None
-    kiss_state: str | None = None
-    fmt: str = "csv"
-    keep_going: bool = False         # campaign: a failure becomes a failed row, not a raise
-
-
 @dataclass
 class BagResult:
     """The outcome of one bag: ``row`` is its ``campaign.csv`` row."""
@@ -64,14 +54,6 @@ class BagResult:
     timings: dict = field(default_factory=dict)
     report_dir: str | None = None
     worker: dict = field(default_factory=dict)   # pid, host, whether rclpy was loaded
-
-
-def load_kiss_state(path: str | Path) -> float:
-    """The kiss point [m] of a state file the observer node wrote (``fusion.state_file``);
-    :class:`~seca_ros.estimation.kiss_state.KissStateError` with one line otherwise."""
-    from seca_ros.estimation.kiss_state import load_kiss_state as load
-
-    return load(path, what="--kiss-state")
 
 
 def _bag_stem(path: Path) -> str:
@@ -156,40 +138,6 @@ def engagement_rows(bag: str, metrics: dict, t: np.ndarray,
     return rows
 
 
-def series_of(run, est, params):
-    """The report's columns of a bag's run data and re-estimates (all three estimators)."""
-    from seca_ros.report.fusion_metrics import fused_fields
-    from seca_ros.report.metrics import EstimateSeries
-
-    t_rel = (run.stamps_ns - run.stamps_ns[0]) * 1e-9
-    return EstimateSeries(t_rel, run.theta_m, run.omega_m, run.u_volts, est.rise_load,
-                          est.pi_load, est.rise_clutch, est.pi_clutch, run.get("truth_load"),
-                          run.get("truth_clutch"), run.get("truth_normal_force"),
-                          **fused_fields(est, params, run.get("truth_clutch"),
-                                         run.get("truth_normal_force"), run.get("truth_kiss"),
-                                         run.get("reference_clutch")))
-
-
-def _summary_lines(run, est, topic: str) -> list[str]:
-    counts = est.counts
-    lines = [
-        f"{len(run.stamps_ns)} samples from {topic}: {counts['nonfinite']} non-finite and "
-        f"{counts['out_of_order']} out-of-order/duplicate rejected, {counts['resets']} gap "
-        f"resets, {run.invalid} messages without a usable joint '{T.MOTOR_JOINT}'",
-    ]
-    for key in ("rise_load", "pi_load"):
-        rec = run.get(key)
-        if rec is None:
-            continue
-        mine = getattr(est, key)
-        both = np.isfinite(rec) & np.isfinite(mine)
-        if both.any():
-            lines.append(f"recorded live {key} vs re-estimated: max |diff| "
-                         f"{np.max(np.abs(rec[both] - mine[both])):.3g} over "
-                         f"{int(both.sum())} samples")
-    return lines
-
-
 def analyze_bag(path: str | Path, options: BagOptions, report_dir: str | Path | None = None,
                 title: str | None = None, label: str | None = None,
                 progress=None, figure=None, run=None) -> BagResult:
@@ -207,7 +155,8 @@ def analyze_bag(path: str | Path, options: BagOptions, report_dir: str | Path | 
     label = str(path) if label is None else label
     worker = {"pid": os.getpid(), "rclpy": "rclpy" in sys.modules}
     try:
-        result = _analyze(Path(path), options, report_dir, title, label, progress, figure, run)
+        result = _result(label, analyze_run(Path(path), options, report_dir, title, label,
+                                            progress, figure, run), report_dir)
     except Exception as exc:  # noqa: BLE001 - campaign: the bag's row says why, the rest goes on
         if not options.keep_going:
             raise
@@ -221,67 +170,16 @@ def analyze_bag(path: str | Path, options: BagOptions, report_dir: str | Path | 
 def one_line(exc: BaseException) -> str:
     """A failed bag's ``error`` cell: bad input (a SecaError, or an OSError reading the
     bag) as the CLI prints it; anything else is marked a bug, with its class."""
-    from seca_ros.errors import SecaError
-    from seca_ros.errors import one_line as line
-
     if isinstance(exc, (SecaError, OSError)):
         return line(exc)
     return f"internal error ({type(exc).__name__}): {line(exc)}"
 
 
-def _analyze(path: Path, options: BagOptions, report_dir, title, label, progress,
-             figure, run) -> BagResult:
-    from seca_ros.estimation.bank import EstimatorBank
-    from seca_ros.io.session import check_usable, read_run
-    from seca_ros.params import load_params
-    from seca_ros.report.metrics import ReportMeta, compute_metrics
-
-    tell = progress or (lambda _what: None)
-    timings: dict[str, float] = {}
-    params = load_params(options.params_file)
-    # The fused estimator starts from this state (None: from the configured x_kiss).
-    kiss = load_kiss_state(options.kiss_state) if options.kiss_state else None
-    t0 = time.perf_counter()
-    tell("reading bag")
-    if run is None:
-        run = read_run(path, options.topic)
-    timings["read_decode_s"] = time.perf_counter() - t0
-    n = len(run.stamps_ns)
-    tell(f"estimating {n} samples")
-    t1 = time.perf_counter()
-    est = EstimatorBank(params, kiss=kiss).run_batch(run.stamps_ns, run.theta_m, run.omega_m,
-                                                     run.u_volts)
-    timings["estimate_s"] = time.perf_counter() - t1
-    skipped = check_usable(run, est.counts, options.topic, label)   # nothing usable: raises
-    series = series_of(run, est, params)
-    t_c = t_e = name = None
-    if options.scenario:
-        from seca_ros.scenario.scenarios import get_scenario
-
-        sc = get_scenario(options.scenario, params)
-        name, t_c, t_e = sc.name, sc.t_contact, sc.t_engaged
-    elif series.has_truth:
-        # a bag with truth but no scenario named: the shipped timing
-        t_c, t_e = params.scenario.t_contact, params.scenario.t_engaged
-    meta = ReportMeta(name, t_c, t_e)
-    t2 = time.perf_counter()
-    if report_dir is not None:   # the metrics computed there, while the CSV is written
-        from seca_ros.report.report import write_report
-
-        tell("writing report")
-        metrics = write_report(report_dir, series, meta,
-                               title=title or f"seca analyze {path.name}", fmt=options.fmt,
-                               figure=figure)
-    else:
-        metrics = compute_metrics(series, meta)
-    timings["report_s"] = time.perf_counter() - t2
-    start = int(run.stamps_ns[0])
-    duration = (int(run.stamps_ns[-1]) - start) * 1e-9
+def _result(label: str, a: Analysis, report_dir) -> BagResult:
     return BagResult(
-        bag=label, status=OK, row=campaign_row(label, metrics, start, duration),
-        engagements=engagement_rows(label, metrics, series.t, series.fused_clutch),
-        metrics=metrics, lines=_summary_lines(run, est, options.topic),
-        warnings=[*run.warnings, *([skipped] if skipped else [])], timings=timings,
+        bag=label, status=OK, row=campaign_row(label, a.metrics, a.start_ns, a.duration_s),
+        engagements=engagement_rows(label, a.metrics, a.series.t, a.series.fused_clutch),
+        metrics=a.metrics, lines=a.lines, warnings=a.warnings, timings=a.timings,
         report_dir=None if report_dir is None else str(report_dir))
 
 
@@ -324,8 +222,6 @@ def _bag_key(bag: str) -> str:
 
 def _is_one_bag(d: Path) -> bool:
     """The one rule of INTERFACES.md "What is one bag", the bag package's."""
-    from seca_ros.io.bag.layout import is_bag_dir
-
     return is_bag_dir(d)
 
 

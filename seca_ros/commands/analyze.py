@@ -19,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+from seca_ros import outdir
 from seca_ros import topics as T
 from seca_ros.campaign.task import (
     INTERRUPTED,
@@ -26,11 +27,10 @@ from seca_ros.campaign.task import (
     BagOptions,
     BagResult,
     find_bags,
-    load_kiss_state,
 )
 from seca_ros.errors import CommandError
 from seca_ros.inputs import check_bag_path
-from seca_ros.report import outdir
+from seca_ros.pipeline.analyze import load_kiss_state
 from seca_ros.report.report import FORMATS, check_format
 from seca_ros.scenario.scenarios import SCENARIO_NAMES
 
@@ -131,7 +131,7 @@ def _single_run(bag: str, out: Path, args: argparse.Namespace, options: BagOptio
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from seca_ros.campaign.task import analyze_bag
-    from seca_ros.commands.startup import load_kernels
+    from seca_ros.pipeline.kernels import load_kernels
     from seca_ros.report.report import ESTIMATE_FILES
     from seca_ros.report.tables import print_summary
 
@@ -183,7 +183,7 @@ def _campaign(bags: list[str], args: argparse.Namespace, options: BagOptions,
     from rich.console import Console
 
     from seca_ros.campaign import runner
-    from seca_ros.report.tables import print_campaign
+    from seca_ros.campaign.summary import print_campaign
 
     out = Path(args.out) if args.out else Path(args.bag[0].rstrip("/") + "_campaign")
     # a scheduler that does not answer is told before --out is touched

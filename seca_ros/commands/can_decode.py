@@ -10,6 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from seca_ros import outdir
 from seca_ros import topics as T
 from seca_ros.errors import CommandError, SecaError, one_line
 from seca_ros.inputs import check_file
@@ -19,7 +20,6 @@ from seca_ros.io.can_codec import MotorCodec, MotorFrameDecoder
 from seca_ros.io.can_source import LOG_SUFFIXES, CanLogError, LogReport, read_log
 from seca_ros.io.cdr import encode_diagnostic_array, encode_joint_state
 from seca_ros.params import load_params
-from seca_ros.report import outdir
 
 HELP = ("decode a CAN log (candump .log, Vector .asc, .blf) into a bag with "
         "/seca/motor/state")

@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
+from seca_ros import outdir
 from seca_ros import topics as T
 from seca_ros.errors import SecaError
 from seca_ros.params import default_params_file, load_params
 from seca_ros.procs import stop_process
-from seca_ros.report import outdir
 from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
 
 HELP = "run plant_sim, observer and recorder as ROS processes and report the live estimates"

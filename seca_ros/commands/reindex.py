@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from seca_ros.cli import CommandError
+from seca_ros.errors import CommandError
 from seca_ros.io.bag import BagError, reindex
 
 HELP = "rebuild the MCAP summary and metadata.yaml of a bag whose recorder died"

@@ -8,17 +8,15 @@ from pathlib import Path
 
 import numpy as np
 
-from seca_ros.estimation.bank import EstimatorBank
+from seca_ros import outdir
 from seca_ros.estimation.observers import theorem1_check
 from seca_ros.io.session import write_run_bag
 from seca_ros.params import load_params
-from seca_ros.report import outdir
+from seca_ros.pipeline.simulate import simulate
 from seca_ros.report.background import BackgroundFigure
-from seca_ros.report.fusion_metrics import fused_fields
-from seca_ros.report.metrics import EstimateSeries, ReportMeta, ramp_lag
+from seca_ros.report.metrics import ReportMeta, ramp_lag
 from seca_ros.report.report import write_report
 from seca_ros.report.tables import print_summary
-from seca_ros.scenario.rig import run_scenario
 from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
 
 HELP = "run a scenario on the embedded simulator without ROS and write the report files"
@@ -33,27 +31,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "override earlier ones key by key")
     p.add_argument("--no-bag", action="store_true", help="do not write bag/")
     outdir.add_overwrite_argument(p)
-
-
-def simulate(scenario_name: str, params_file: str | list[str] | None = None):
-    """Run a scenario and the three estimators; returns (scenario, run, batch, series)."""
-    params = load_params(params_file)
-    scenario = get_scenario(scenario_name, params)
-    run = run_scenario(scenario)
-    bank = EstimatorBank(scenario.nominal_params)
-    est = bank.run_batch(run.stamps_ns, run.theta_m, run.omega_m, run.u_volts)
-    reference = None
-    if scenario.true_params.sensor.reference_clutch:       # a torque sensor (§9)
-        from seca_ros.scenario.reference import ReferenceSensor
-
-        reference = ReferenceSensor(scenario.true_params.sensor).measure_all(run.clutch_torque)
-        run.reference_clutch = reference
-    series = EstimateSeries(run.t - run.t[0], run.theta_m, run.omega_m, run.u_volts,
-                            est.rise_load, est.pi_load, est.rise_clutch, est.pi_clutch,
-                            run.tau_load, run.clutch_torque, run.normal_force,
-                            **fused_fields(est, scenario.nominal_params, run.clutch_torque,
-                                           run.normal_force, run.kiss_point, reference))
-    return scenario, run, est, series
 
 
 def run(args: argparse.Namespace) -> int:

@@ -11,7 +11,7 @@ Read as any user input (:mod:`seca_ros.inputs`: a regular file of at most 1 MiB,
 YAML limits), so a FIFO or a YAML bomb there is one line at start. Written whole or not
 at all: a unique temporary name in the same folder (``mkstemp``: exclusive create, so a
 link planted at any temporary name cannot redirect the write), fsync, ``os.replace``
-(:func:`seca_ros.report.outdir.write_file_atomically`); a node killed while writing
+(:func:`seca_ros.outdir.write_file_atomically`); a node killed while writing
 leaves the previous state.
 
 One writer per state file: :class:`KissStateFile` holds an advisory lock
@@ -34,8 +34,8 @@ from pathlib import Path
 import yaml
 
 from seca_ros import inputs
+from seca_ros.outdir import write_file_atomically
 from seca_ros.params import ParamError
-from seca_ros.report.outdir import write_file_atomically
 
 # A kiss point outside this is not one of a clutch [m]: it is a corrupt file.
 KISS_RANGE = (0.0, 0.1)

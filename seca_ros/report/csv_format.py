@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from seca_ros.report.outdir import atomic_file
+from seca_ros.outdir import atomic_file
 
 _DIGITS = 15                       # significant digits
 _WIDTH = _DIGITS + 26              # sign, up to 20 leading zeros or 'e-308', ','

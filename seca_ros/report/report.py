@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from seca_ros.errors import SecaError
+from seca_ros.outdir import atomic_file, write_file_atomically
 from seca_ros.report.metrics import (
     CSV_COLUMNS,
     EstimateSeries,
@@ -18,7 +19,6 @@ from seca_ros.report.metrics import (
     compute_metrics,
     contact_time,
 )
-from seca_ros.report.outdir import atomic_file, write_file_atomically
 
 PNG_DPI = 110
 # Points per line; longer runs are min/max decimated, so no spike is lost: a panel is

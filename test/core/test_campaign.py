@@ -20,8 +20,8 @@ from campaign_sigint import interrupt_after_first_bag
 
 from seca_ros.campaign import runner
 from seca_ros.campaign.task import CAMPAIGN_COLUMNS, ENGAGEMENT_COLUMNS, BagOptions, find_bags
-from seca_ros.commands.simulate import simulate
 from seca_ros.io.session import write_run_bag
+from seca_ros.pipeline.simulate import simulate
 from seca_ros.report.metrics import CSV_COLUMNS, EstimateSeries, ReportMeta, compute_metrics
 
 REPO = Path(__file__).resolve().parents[2]

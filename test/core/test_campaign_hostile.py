@@ -74,8 +74,8 @@ def _one_line_exit_2(r: subprocess.CompletedProcess) -> str:
 
 @pytest.fixture(scope="module")
 def two_bags(tmp_path_factory) -> list[str]:
-    from seca_ros.commands.simulate import simulate
     from seca_ros.io.session import write_run_bag
+    from seca_ros.pipeline.simulate import simulate
 
     root = tmp_path_factory.mktemp("two")
     _sc, sim, est, _series = simulate("nominal")

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from seca_ros.commands.simulate import simulate
 from seca_ros.estimation.bank import EstimatorBank
 from seca_ros.estimation.observers import PIObserver, RISEObserver, pack_model, theorem1_check
 from seca_ros.params import ParamError, load_params
+from seca_ros.pipeline.simulate import simulate
 
 BOUNDS = {"free": 0.010, "slip": 0.015, "engaged_mean": 0.04}
 

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from seca_ros import outdir
 from seca_ros.io.bag import BagReader
-from seca_ros.report import outdir
 
 NOTE = "the rig engineer's notes\n"
 

@@ -12,7 +12,7 @@ import pytest
 
 PROBE = """
 import json, sys
-from seca_ros.commands.startup import load_kernels
+from seca_ros.pipeline.kernels import load_kernels
 load_kernels()
 from seca_ros.estimation.bank import bank_run
 from seca_ros.report.csv_format import _format_block

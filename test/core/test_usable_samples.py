@@ -17,10 +17,10 @@ import pytest
 
 from seca_ros import topics as T
 from seca_ros.campaign.task import find_bags
-from seca_ros.commands.simulate import simulate
 from seca_ros.io import cdr
 from seca_ros.io.bag import BagWriter
 from seca_ros.io.session import write_run_bag
+from seca_ros.pipeline.simulate import simulate
 
 T0 = 1_700_000_000 * 10**9
 N = 2500                      # samples of the nominal scenario (2.5 s at 1 kHz)

@@ -34,7 +34,7 @@ from typing import Any
 import yaml
 
 from seca_ros import inputs
-from seca_ros.report.outdir import write_file_atomically
+from seca_ros.outdir import write_file_atomically
 
 METADATA_VERSION = 9
 STORAGE_IDENTIFIER = "mcap"
@@ -250,7 +250,7 @@ def dump(info: dict[str, Any]) -> str:
 
 def write_metadata_yaml(directory: Path, info: dict[str, Any]) -> None:
     """Atomically replace ``metadata.yaml``: a crash or a full disk never leaves half a
-    file, nor a temporary one (:func:`seca_ros.report.outdir.write_file_atomically`;
+    file, nor a temporary one (:func:`seca_ros.outdir.write_file_atomically`;
     an :class:`OSError` if it cannot be written)."""
     write_file_atomically(directory / METADATA_FILE,
                           dump({"rosbag2_bagfile_information": info}), fsync=False)

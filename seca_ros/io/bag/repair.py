@@ -25,7 +25,7 @@ from seca_ros.io.bag.metadata import FileStats, TopicInfo
 from seca_ros.io.bag.reader import foreign_warnings
 from seca_ros.io.bag.scan import McapFile, chunk_messages
 from seca_ros.io.bag.writer import COMPRESSION, LIBRARY, PROFILE
-from seca_ros.report.outdir import atomic_file
+from seca_ros.outdir import atomic_file
 
 
 @dataclass
