@@ -61,7 +61,7 @@ STREAMS = (T.MOTOR_STATE, *T.TRUTH_TOPICS, *T.ESTIMATE_TOPICS, *T.FUSED_TOPICS)
 # the live view's subscriptions compared: as DDS delivers to a reliable reader, and best effort
 DEFAULT_CONFIGS = ["reliable:=true", "reliable:=false"]
 WINDOW_START_S = 6.0   # [s] after the plant's first sample: every subscription settled
-SUBSCRIBE_DELAY_S = 0.5  # [s] after an advertisement (see client())
+SUBSCRIBE_DELAY_S = 0.1  # [s] after an advertisement (see client())
 
 
 def ros_env() -> dict[str, str]:
@@ -135,6 +135,16 @@ def client(port: int, seconds: float, out: str) -> int:
     end = time.monotonic() + seconds
     stopping = False
     while True:
+        # foxglove-sdk 0.30.3 sends an advertisement before it enters the channel in its
+        # own map (connected_client.rs, advertise_channels): a subscription that comes
+        # first is dropped ("attempted to subscribe to unknown channel"), as it was for
+        # one channel in some runs; subscribe SUBSCRIBE_DELAY_S after the advertisement
+        due = [cid for t, cid in pending if time.time_ns() - t > SUBSCRIBE_DELAY_S * 1e9]
+        if due:
+            pending = [(t, cid) for t, cid in pending if cid not in due]
+            proto.send_text(json.dumps({"op": "subscribe", "subscriptions": [
+                {"id": cid, "channelId": cid} for cid in due]}).encode())
+        sock.settimeout(SUBSCRIBE_DELAY_S / 2 if pending else 0.5)
         for data in proto.data_to_send():
             if data:
                 sock.sendall(data)
@@ -167,15 +177,6 @@ def client(port: int, seconds: float, out: str) -> int:
                 if doc["op"] == "advertise":
                     topic_of.update((ch["id"], ch["topic"]) for ch in doc["channels"])
                     pending += [(rx, ch["id"]) for ch in doc["channels"]]
-        # foxglove-sdk 0.30 sends an advertisement before it enters the channel in its
-        # own map ("attempted to subscribe to unknown channel" for a subscription that
-        # comes first, dropped): subscribe SUBSCRIBE_DELAY_S after the advertisement
-        due = [cid for t, cid in pending if time.time_ns() - t > SUBSCRIBE_DELAY_S * 1e9]
-        if due:
-            pending = [(t, cid) for t, cid in pending if cid not in due]
-            proto.send_text(json.dumps({"op": "subscribe", "subscriptions": [
-                {"id": cid, "channelId": cid} for cid in due]}).encode())
-        sock.settimeout(SUBSCRIBE_DELAY_S if pending else 0.5)
     sock.close()
     rows: dict[str, list[tuple[int, int, int, float]]] = {}
     unpack_head = struct.Struct("<IQ").unpack_from
@@ -355,8 +356,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=2, help="repetitions of the set of runs")
     ap.add_argument("--config", action="append", default=None,
-                    help="live view parameter overrides, comma-separated (repeatable; "
-                         "'' = as shipped); default: " + " and ".join(DEFAULT_CONFIGS))
+                    help="live view parameter overrides, comma-separated, and nice=N for "
+                         "its niceness (repeatable; '' = as shipped); default: "
+                         + " and ".join(DEFAULT_CONFIGS))
     ap.add_argument("--extra-rate", type=float, default=3000.0,
                     help="messages/s of the feeder on top of the rig's 9,000")
     ap.add_argument("--window", type=float, default=10.0, help="measurement window [s]")
@@ -384,8 +386,11 @@ def main() -> int:
             base.append(r)
             print(f"run {i + 1} without live view: {json.dumps(r)}", flush=True)
             for c in configs:
-                r = one_run(env, Path(td), [a for a in c.split(",") if a],
-                            args.extra_rate, args.window, nice)
+                items = [a for a in c.split(",") if a]
+                own = [a.partition("=")[2] for a in items if a.startswith("nice=")]
+                r = one_run(env, Path(td), [a for a in items if not a.startswith("nice=")],
+                            args.extra_rate, args.window,
+                            ["nice", "-n", own[0]] if own else nice)
                 live[c].append(r)
                 print(f"run {i + 1} with live view {c or '(as shipped)'}: {json.dumps(r)}",
                       flush=True)
