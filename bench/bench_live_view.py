@@ -7,24 +7,27 @@ Processes on localhost DDS: ``plant_sim`` (the ``cycles`` scenario, 26.6 s at
 publish time (default 3,000: 12,000 messages/s in total, the contract's bound);
 an independent probe (``test/nodes/seca_probe.py``) on ``rise/load_torque`` for
 the observer's own latency (stamp -> estimate) and loss. Each repetition runs the
-rig twice, without and with ``live_view`` plus one WebSocket client (this script,
-``--client``, a separate process) subscribed to every channel it advertises. The live
-view runs at ``nice 10`` as the launch files and ``seca demo --live`` start it; so does
-the client, which stands in for Foxglove (on a rig: another machine, or a desktop app
-that must not delay the estimator either).
+rig without the live view, then once per ``--config`` (live view parameter overrides,
+``nice=N``; default: reliable and best effort) with ``live_view`` plus one WebSocket
+client (this script, ``--client``, a separate process) subscribed to every channel it
+advertises. The live view runs at ``nice 10`` as the launch files and ``seca demo
+--live`` start it; so does the client, which stands in for Foxglove (on a rig: another
+machine, or a desktop app that must not delay the estimator either).
 
 Figures, over a 10 s window of the run (``--window``, by receive time):
 - relayed / published: per stream topic, messages received by the client against
   the sequence it spans (1 ms stamps; the feeder's running index): missing %;
 - latency publish -> client (the feeder's topic: stamp = publish time) p50/p99,
   and live view -> client (log time -> receive) over every message;
-- CPU of the relay (live_view's user+system time over the window, /proc);
+- CPU of the relay (live_view's user+system time over the window, /proc) and per
+  message relayed; CPU of the client and of the rig (plant + observer), with the load;
 - the observer's p99 (probe) and loss (whole run), without and with, and the ratio;
 - seconds from SIGINT to the live view's exit with the client still streaming.
 Targets: <= 0.5 % missing, p99 <= 5 ms, observer p99 ratio <= 1.10 and no extra
 loss, exit <= 2 s.
 
-    .venv/bin/python bench/bench_live_view.py [--reps 2] [--extra-rate 3000]
+    .venv/bin/python bench/bench_live_view.py [--reps 2] [--extra-rate 3000] \
+        [--config reliable:=true --config reliable:=true,nice=0 ...]
 
 Medians over the repetitions; every process is bounded in time.
 """

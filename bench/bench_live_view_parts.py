@@ -7,6 +7,8 @@ topics (stamp = publish time, torque.z = its index per topic), with the rig's st
 - ``alone``: the publisher with no subscriber (its own cost);
 - ``rclpy``: raw subscriptions (``raw=True``) on the EventsExecutor, reliable, nothing else;
 - ``rclpy best effort``: the same subscriptions best effort;
+- ``rclpy, thread niced``: ``rclpy`` with the process at nice 0 and only its executor
+  thread at ``--nice`` (DDS's receiving threads keep 0);
 - ``rclpy + log``: reliable, and each message logged to a foxglove-sdk ``Channel`` of a
   context without a server;
 - ``live_view + client``: the real node (``topics:=`` the 11) and this script's
@@ -35,6 +37,7 @@ import struct
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -55,6 +58,7 @@ WINDOW_S = 10.0     # [s] of sending measured, after 2 s of sending
 PARTS = {  # name -> (relay kind, best effort, stall)
     "alone": (None, False, False),
     "rclpy": ("rclpy", False, False),
+    "rclpy, thread niced": ("rclpy-thread", False, False),
     "rclpy best effort": ("rclpy", True, False),
     "rclpy + log": ("log", False, False),
     "live_view + client": ("live_view", False, False),
@@ -117,7 +121,7 @@ def publish(rate: float, seconds: float) -> int:
     return 0
 
 
-def relay(kind: str, best_effort: bool) -> int:
+def relay(kind: str, best_effort: bool, thread_nice: int) -> int:
     """Raw subscriptions on TOPICS (EventsExecutor as the nodes use it); with ``log``
     each message also goes to a foxglove-sdk channel. Ends on SIGINT, prints counts."""
     import gc
@@ -131,6 +135,8 @@ def relay(kind: str, best_effort: bool) -> int:
 
     rclpy.init()
     node = rclpy.create_node("bench_parts_relay")
+    if thread_nice:  # this thread only: DDS's own threads keep the process's niceness
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), thread_nice)
     executor = make_executor()
     executor.add_node(node)
     qos = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
@@ -191,7 +197,13 @@ def one_part(name: str, rate: float, stall_s: float, nice: list[str], tmp: Path)
     res: dict = {"part": name}
     client_out = tmp / f"client_{time.monotonic_ns()}.npz"
     try:
-        if kind in ("rclpy", "log"):
+        if kind == "rclpy-thread":  # the process at 0, its executor thread at nice
+            procs["relay"] = subprocess.Popen(
+                [sys.executable, __file__, "--relay", kind, "--thread-nice",
+                 nice[-1] if nice else "0", *(["--best-effort"] if best_effort else [])],
+                env=env, stdout=subprocess.PIPE, text=True)
+            assert procs["relay"].stdout.readline().strip() == "READY"
+        elif kind in ("rclpy", "log"):
             procs["relay"] = subprocess.Popen(
                 [*nice, sys.executable, __file__, "--relay", kind,
                  *(["--best-effort"] if best_effort else [])],
@@ -228,7 +240,7 @@ def one_part(name: str, rate: float, stall_s: float, nice: list[str], tmp: Path)
         res.update(json.loads(procs["publisher"].stdout.readline()))
         procs["publisher"].wait(30)
         time.sleep(1.0)
-        if kind in ("rclpy", "log"):
+        if kind in ("rclpy", "rclpy-thread", "log"):
             procs["relay"].send_signal(signal.SIGINT)
             res.update(json.loads(procs["relay"].communicate(timeout=60)[0].splitlines()[-1]))
         elif kind == "live_view":
@@ -262,11 +274,12 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=0.0, help=argparse.SUPPRESS)
     ap.add_argument("--relay", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--best-effort", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--thread-nice", type=int, default=0, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.publish is not None:
         return publish(args.publish, args.seconds)
     if args.relay is not None:
-        return relay(args.relay, args.best_effort)
+        return relay(args.relay, args.best_effort, args.thread_nice)
     nice = ["nice", "-n", str(args.nice)] if args.nice else []
     runs: dict[str, list[dict]] = {p: [] for p in (args.part or PARTS)}
     load_start = os.getloadavg()[0]

@@ -107,8 +107,9 @@ class LiveViewConfig:
                                          "(relative names follow __ns); empty: none")
     reliable: bool = rule_field(BOOL, default=True,
                                 doc="subscribe the per-sample streams reliable (every message "
-                                    "relayed); false: best effort, a lagging viewer then "
-                                    "loses messages instead of asking for them again")
+                                    "relayed); false: best effort, cheaper for the "
+                                    "publishers, but a lagging relay then loses most "
+                                    "messages (docs/live_view.md)")
     queue_depth: int = rule_field(INTEGER, unit="messages", lo=1, hi=1_000_000, default=10000,
                                   doc="keep-last depth of each ROS subscription")
     client_backlog: int = rule_field(INTEGER, unit="messages", lo=16, hi=10_000_000,
