@@ -9,8 +9,9 @@ every payload deserialized with rclpy equal to what the publisher sent (count,
 order, values), log times = receive times, the channel unadvertised when its
 publisher is gone, the listening socket on 127.0.0.1 only, exit 0 within 2 s of
 SIGINT; a parameter set from the client reaches the observer (read back by a ROS
-parameter client), a refused one is reported and applies nothing; simulated time
-broadcast as the server's time.
+parameter client), a refused one is reported and applies nothing, a change made by a
+ROS parameter client is pushed to a client subscribed to it; simulated time
+broadcast as the server's time; ``seca demo --live 0`` prints the port it listens on.
 """
 
 from __future__ import annotations
