@@ -14,12 +14,14 @@ from __future__ import annotations
 import asyncio
 import gc
 import math
+import multiprocessing
 import os
 import re
 import signal
 import socket
 import time
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,9 +34,10 @@ from seca_ros.campaign.task import (
     analyze_bag,
     failed_row,
     interrupted_row,
+    report_dir_name,
 )
 from seca_ros.errors import SecaError, one_line
-from seca_ros.outdir import publish_dir, remove_tree, staged_name
+from seca_ros.outdir import PER_BAG_DIR, publish_dir, remove_tree, staged_name
 
 DASK_CONNECT_TIMEOUT_S = 20.0          # --scheduler-timeout's default
 # INTERFACES.md's synopsis: tcp://HOST:PORT only (a name, an IPv4 or a bracketed IPv6).
@@ -114,9 +117,6 @@ class Job:
 
 
 def make_jobs(bags: list[str], out: Path, per_bag: bool) -> list[Job]:
-    from seca_ros.campaign.task import report_dir_name
-    from seca_ros.outdir import PER_BAG_DIR
-
     jobs = []
     for i, bag in enumerate(bags):
         rdir = partial = None
@@ -210,9 +210,6 @@ def _worker_start(pids) -> None:
 def _run_pool(jobs: list[Job], options: BagOptions, workers: int, collect: _Collect,
               idle: Callable[[], None] | None) -> bool:
     """The jobs on a pool of ``workers``; True if Ctrl-C stopped it."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(WORKER_PRELOAD)
     pids = ctx.SimpleQueue()
@@ -277,7 +274,7 @@ def run_dask(jobs: list[Job], options: BagOptions, scheduler,
     """The same jobs on a Dask distributed cluster (``scheduler``: a client of
     :func:`connect_dask`, closed here, or its address); workers need seca_ros installed
     and the bags (and, with ``--per-bag``, the output folder) on a shared file system."""
-    from distributed import as_completed
+    import distributed  # an optional dependency, present once connect_dask has run
 
     client = connect_dask(scheduler) if isinstance(scheduler, str) else scheduler
     collect = _Collect(jobs, done)
@@ -289,7 +286,7 @@ def run_dask(jobs: list[Job], options: BagOptions, scheduler,
             futures[fut] = job
         if idle is not None:
             idle()
-        for fut in as_completed(list(futures), loop=client.loop):
+        for fut in distributed.as_completed(list(futures), loop=client.loop):
             job = futures[fut]
             try:
                 res = fut.result()

@@ -17,21 +17,42 @@ import argparse
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
+
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 
 from seca_ros import outdir
 from seca_ros import topics as T
+from seca_ros.campaign import runner
+from seca_ros.campaign.files import write_campaign_files
+from seca_ros.campaign.runner import DASK_CONNECT_TIMEOUT_S, check_scheduler
+from seca_ros.campaign.summary import print_campaign
 from seca_ros.campaign.task import (
     INTERRUPTED,
     OK,
     BagOptions,
     BagResult,
+    analyze_bag,
     find_bags,
 )
 from seca_ros.errors import CommandError
 from seca_ros.inputs import check_bag_path
+from seca_ros.io.bag.errors import BagError
+from seca_ros.io.session import read_run
 from seca_ros.pipeline.analyze import load_kiss_state
-from seca_ros.report.report import FORMATS, check_format
+from seca_ros.pipeline.kernels import load_kernels
+from seca_ros.report.background import BackgroundFigure
+from seca_ros.report.report import ESTIMATE_FILES, FORMATS, check_format
+from seca_ros.report.tables import print_summary
 from seca_ros.scenario.scenarios import SCENARIO_NAMES
 
 HELP = "re-run the observers over the motor-state messages of one bag or a campaign of bags"
@@ -84,8 +105,6 @@ def run(args: argparse.Namespace) -> int:
     if args.scheduler is None and args.scheduler_timeout is not None:
         raise CampaignArgumentError("--scheduler-timeout needs --scheduler")
     if args.scheduler is not None:           # a bad address: refused before anything else
-        from seca_ros.campaign.runner import DASK_CONNECT_TIMEOUT_S, check_scheduler
-
         if args.scheduler_timeout is None:
             args.scheduler_timeout = DASK_CONNECT_TIMEOUT_S
         check_scheduler(args.scheduler, args.scheduler_timeout)
@@ -99,17 +118,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: float) -> int:
-    from seca_ros.io.bag.errors import BagError
-    from seca_ros.report.background import BackgroundFigure
-
-    if not Path(bag).exists():    # a mistyped path: told before numba starts (as read_run says)
+    if not Path(bag).exists():    # a mistyped path: told before any work (as read_run says)
         raise BagError(f"no such bag: {bag}")
     check_bag_path(bag, "bag", BagError)      # a FIFO or a device: told now, unopened
     out = Path(args.out) if args.out else Path(bag.rstrip("/") + "_analysis")
 
-    def read():      # in the child, while this process imports numba
-        from seca_ros.io.session import read_run
-
+    def read():      # in the child, while this process loads the compiled kernels
         return read_run(bag, options.topic)
 
     # A child forked before any thread (the progress bar's starts below): it reads the bag,
@@ -127,14 +141,6 @@ def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: fl
 
 def _single_run(bag: str, out: Path, args: argparse.Namespace, options: BagOptions,
                 t_start: float, figure) -> int:
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from seca_ros.campaign.task import analyze_bag
-    from seca_ros.pipeline.kernels import load_kernels
-    from seca_ros.report.report import ESTIMATE_FILES
-    from seca_ros.report.tables import print_summary
-
     err = Console(stderr=True)
     show = err.is_terminal
     progress = Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
@@ -178,13 +184,6 @@ def _single_run(bag: str, out: Path, args: argparse.Namespace, options: BagOptio
 
 def _campaign(bags: list[str], args: argparse.Namespace, options: BagOptions,
               t_start: float) -> int:
-    from dataclasses import replace
-
-    from rich.console import Console
-
-    from seca_ros.campaign import runner
-    from seca_ros.campaign.summary import print_campaign
-
     out = Path(args.out) if args.out else Path(args.bag[0].rstrip("/") + "_campaign")
     # a scheduler that does not answer is told before --out is touched
     client = (runner.connect_dask(args.scheduler, args.scheduler_timeout) if args.scheduler
@@ -216,8 +215,6 @@ def _campaign(bags: list[str], args: argparse.Namespace, options: BagOptions,
         stopped = [r for r in results if r.status == INTERRUPTED]
         progress.status("writing campaign.csv, engagements.csv"
                         + ("" if stopped else ", campaign.png"))
-        from seca_ros.campaign.files import write_campaign_files
-
         write_campaign_files(out, results, f"seca analyze: campaign of {len(results)} bags",
                              plot=not stopped)
     if stopped:      # Ctrl-C: the finished bags' rows are kept, nothing more is said
@@ -255,15 +252,6 @@ class _CampaignProgress:
     """A rich progress bar on stderr when it is a terminal; else one plain line per bag."""
 
     def __init__(self, console, total: int, where: str) -> None:
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
-
         self.console, self.total, self.count = console, total, 0
         self.live = console.is_terminal
         self.progress = Progress(TextColumn("{task.description}"), BarColumn(),

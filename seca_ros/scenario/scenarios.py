@@ -7,15 +7,17 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from seca_ros.errors import ScenarioError
-
-# The names are what a command's --help lists before anything else runs: this module
-# imports neither the parameters (yaml) nor the profiles (numpy) until a scenario is built.
-if TYPE_CHECKING:
-    from seca_ros.params import SecaParams
-    from seca_ros.scenario.profile import CycleProfile, CycleTiming, ReferenceProfile
+from seca_ros.params import SecaParams
+from seca_ros.scenario.profile import CycleProfile, CycleTiming, ReferenceProfile
+from seca_ros.scenario.schedule import (
+    PlantCondition,
+    cycle_plan,
+    cycle_windows,
+    describes_a_long_run,
+    single_windows,
+)
 
 # A plant condition over time: t [s] -> (μ, x_kiss [m]). None: constant.
 Condition = Callable[[float], tuple[float, float]]
@@ -47,8 +49,6 @@ class Scenario:
 
     def profile(self) -> ReferenceProfile | CycleProfile:
         """The reference of the run, designed from the nominal parameters."""
-        from seca_ros.scenario.profile import CycleProfile, CycleTiming, ReferenceProfile
-
         nom = self.nominal_params
         if self.cycles > 1:
             return CycleProfile.design(nom.plant, nom.scenario, self.cycles,
@@ -98,8 +98,6 @@ CYCLES_WEAR = 6.0e-5                # kiss point +0.06 mm over the run, a step p
 
 
 def _cycles(p: SecaParams) -> Scenario:
-    from seca_ros.scenario.profile import CycleTiming
-
     timing = CycleTiming()
     first = p.scenario.t_contact + timing.period - timing.approach
     duration = first + (CYCLES - 1) * timing.period
@@ -151,16 +149,6 @@ def described(name: str, description: str, true_params: SecaParams,
               nominal: SecaParams) -> Scenario:
     """The scenario with the long run its (true) scenario parameters describe
     (scenario/schedule.py); today's single engagement when they are the defaults."""
-    # built here, not at import: the names above are all --help needs (see the top)
-    from seca_ros.scenario.profile import CycleProfile
-    from seca_ros.scenario.schedule import (
-        PlantCondition,
-        cycle_plan,
-        cycle_windows,
-        describes_a_long_run,
-        single_windows,
-    )
-
     sc = true_params.scenario
     if not describes_a_long_run(sc):
         return Scenario(name, description, true_params, nominal)
