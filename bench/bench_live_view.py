@@ -84,7 +84,7 @@ def feed(rate: float, seconds: float) -> int:
     from geometry_msgs.msg import WrenchStamped
 
     from seca_ros.io.cdr import encode_wrench_stamped
-    from seca_ros.nodes.common import STREAM_QOS
+    from seca_ros.nodes.qos import STREAM_QOS
 
     rclpy.init()
     node = rclpy.create_node("bench_feeder")

@@ -25,7 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from seca_ros.nodes.common import status_name
+from seca_ros.nodes.diagnostics import status_name
 from seca_ros.procs import cpu_seconds as cpu_s
 from seca_ros.procs import stop_process as stop
 
@@ -51,7 +51,7 @@ def feed(rate: float, seconds: float) -> int:
     from sensor_msgs.msg import JointState
 
     from seca_ros.io.cdr import encode_joint_state
-    from seca_ros.nodes.common import MOTOR_STATE_QOS
+    from seca_ros.nodes.qos import MOTOR_STATE_QOS
 
     rclpy.init()
     node = rclpy.create_node("bench_feeder")

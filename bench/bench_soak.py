@@ -24,7 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from seca_ros.nodes.common import status_name
+from seca_ros.nodes.diagnostics import status_name
 from seca_ros.procs import cpu_seconds as cpu_s
 from seca_ros.procs import stop_process as stop
 

@@ -35,7 +35,7 @@ here is one line.
         ├── CampaignArgumentError   (commands.analyze)
         └── CalibrationError        no reference, too little travel (commands.calibrate)
 
-Not an error: ``StartInterrupted`` (nodes.common) is SIGINT/SIGTERM while a node starts,
+Not an error: ``StartInterrupted`` (nodes.runtime) is SIGINT/SIGTERM while a node starts,
 a ``BaseException`` like ``KeyboardInterrupt`` so that no ``except Exception`` swallows it.
 
 Code catches these classes, never a built-in exception standing for one of them.

@@ -634,6 +634,12 @@ def read_yaml_file(path: str | Path) -> Any:
     return inputs.read_yaml(path, "", inputs.PARAM_FILE_MAX, ParamError, _RosYamlLoader)
 
 
+def read_yaml_value(text: str, where: str) -> Any:
+    """One ``-p name:=value`` value as rcl types it (YAML, ROS 2's numbers); a
+    :class:`ParamError` naming ``where`` if it is not YAML."""
+    return inputs.load_yaml(text, where, ParamError, _RosYamlLoader)
+
+
 def _ros_parameters(path: Path) -> Any:
     doc = read_yaml_file(path)
     if not isinstance(doc, dict) or "/**" not in doc:

@@ -14,7 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from seca_ros.nodes.common import status_name
+from seca_ros.nodes.diagnostics import status_name
 
 REPO = Path(__file__).resolve().parent.parent
 PROBE = REPO / "test" / "nodes" / "seca_probe.py"

@@ -131,7 +131,8 @@ class DiagnosticsWatch:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
 
-        from seca_ros.nodes import common as c
+        from seca_ros.nodes.diagnostics import diagnostic_values, level_of
+        from seca_ros.nodes.qos import DIAGNOSTICS_QOS
 
         self._rclpy = rclpy
         self.context = rclpy.Context()
@@ -142,10 +143,10 @@ class DiagnosticsWatch:
 
         def on_diag(msg: DiagnosticArray) -> None:
             for st in msg.status:
-                self.values[st.name] = c.diagnostic_values(st)
-                self.levels[st.name] = (c.level_of(st), st.message)
+                self.values[st.name] = diagnostic_values(st)
+                self.levels[st.name] = (level_of(st), st.message)
 
-        self.node.create_subscription(DiagnosticArray, T.DIAGNOSTICS, on_diag, c.DIAGNOSTICS_QOS)
+        self.node.create_subscription(DiagnosticArray, T.DIAGNOSTICS, on_diag, DIAGNOSTICS_QOS)
         # Diagnostics are 1 Hz: the plain executor is cheap enough here.
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -201,7 +202,7 @@ def run_processes(out: Path, scenario_name: str, n_samples: int, params_files: l
               "-p", "diagnostics_period_s:=0.25"]
     watch = DiagnosticsWatch()
     procs = Processes(log_dir, env)
-    from seca_ros.nodes.common import status_name
+    from seca_ros.nodes.diagnostics import status_name
 
     plant, observer, recorder = (status_name(n) for n in ("plant_sim", "observer", "recorder"))
     progress = rp.Progress(rp.TextColumn("{task.description}"), rp.BarColumn(),

@@ -28,20 +28,19 @@ from dataclasses import dataclass
 from typing import Any
 
 import can
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from seca_ros import topics as T
 from seca_ros.errors import CanConfigError, ParamError
 from seca_ros.io import can_diag
 from seca_ros.io.can_codec import MotorCodec, MotorFrameDecoder, MotorSample
 from seca_ros.io.can_source import BusReader, BusStatus, listen_only_supported, open_bus
-from seca_ros.nodes import common
+from seca_ros.nodes.base import SecaNode
+from seca_ros.nodes.diagnostics import DIAG_TASKS, ERROR, OK, WARN, NodeDiagnostics
+from seca_ros.nodes.messages import joint_state, ns_to_stamp
+from seca_ros.nodes.parameters import NodeSettings, diagnostics_period_field, hardware_id_field
+from seca_ros.nodes.qos import TOPIC_MOTOR_STATE, stream_qos
+from seca_ros.nodes.runtime import run_node
 from seca_ros.params import BOOL, INTEGER, STRING, rule_field
-
-MOTOR_STATE_TOPIC = common.TOPIC_MOTOR_STATE
-MOTOR_JOINT = T.MOTOR_JOINT
-MOTOR_FRAME = T.MOTOR_FRAME
 
 
 def _ros(name: str, f: Any) -> Any:
@@ -77,14 +76,14 @@ class BridgeConfig:
                                   doc="samples a frame waits for its partner")
     qos_depth: int = rule_field(INTEGER, unit="messages", lo=1, hi=1_000_000, default=1000,
                                 doc="keep-last depth of motor/state")
-    diagnostics_period: float = common.diagnostics_period_field()
+    diagnostics_period: float = diagnostics_period_field()
     stale_timeout: float = rule_field(unit="s", lo=0.001, hi=3600.0, default=0.5,
                                       doc="no frames for longer than this is a WARN")
     reconnect_min: float = rule_field(unit="s", lo=0.001, hi=3600.0, default=0.1,
                                       doc="first reconnection delay")
     reconnect_max: float = rule_field(unit="s", lo=0.001, hi=3600.0, default=2.0,
                                       doc="longest reconnection delay")
-    hardware_id: str = common.hardware_id_field()
+    hardware_id: str = hardware_id_field()
 
     def check(self) -> None:
         if not self.interface:
@@ -97,7 +96,7 @@ class BridgeConfig:
                              f"reconnect_min {self.reconnect_min!r}")
 
 
-class CanBridgeNode(common.SecaNode):
+class CanBridgeNode(SecaNode):
     """Publishes the motor controller's samples from a CAN bus.
 
     ``bus_factory`` replaces :func:`open_bus` (it receives the config); the tests
@@ -105,28 +104,29 @@ class CanBridgeNode(common.SecaNode):
     production.
     """
 
+    NAME = "can_bridge"
     Config = BridgeConfig
 
-    def __init__(self, *, bus_factory: Callable[[BridgeConfig], can.BusABC] | None = None,
+    def __init__(self, settings: NodeSettings, *,
+                 bus_factory: Callable[[BridgeConfig], can.BusABC] | None = None,
                  **node_kwargs: Any) -> None:
-        super().__init__("can_bridge", **node_kwargs)
-        self.config = cfg = self.cfg
-        try:
-            codec = MotorCodec(cfg.dbc_file or None)
+        try:  # before the node exists: a bad DBC is one line, exit 2
+            codec = MotorCodec(settings.config.dbc_file or None)
         except CanConfigError as exc:  # name the parameter
             raise ParamError(f"dbc_file: {exc}") from None
+        super().__init__(settings, **node_kwargs)
+        self.config = cfg = self.cfg
         self.decoder = MotorFrameDecoder(
             codec, counts_per_rev=cfg.encoder_counts, sample_period_s=cfg.sample_period,
             reanchor_threshold_s=cfg.reanchor_threshold, reanchor_frames=cfg.reanchor_frames,
             pair_window=cfg.pair_window)
         # reliable and deep: a 1 s backlog at 1 kHz survives a subscriber's GC pause
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=cfg.qos_depth,
-                         reliability=ReliabilityPolicy.RELIABLE)
-        self.state_pub = self.create_publisher(JointState, MOTOR_STATE_TOPIC, qos)
+        self.state_pub = self.create_publisher(JointState, TOPIC_MOTOR_STATE,
+                                               stream_qos(cfg.qos_depth))
         self._bus_name = f"{cfg.interface}:{cfg.channel}"
         self._last_diag = (time.monotonic(), 0)  # (time, rejected) at the last report
-        self.diag = common.NodeDiagnostics(
-            self, common.DIAG_TASKS["can_bridge"], cfg.diagnostics_period,
+        self.diag = NodeDiagnostics(
+            self, DIAG_TASKS["can_bridge"], cfg.diagnostics_period,
             values_hook=self._diag_values, level_hook=self._diag_level)
         factory = bus_factory or (lambda c: open_bus(c.interface, c.channel, c.bitrate,
                                                      c.listen_only))
@@ -143,16 +143,8 @@ class CanBridgeNode(common.SecaNode):
     # -- receive thread -------------------------------------------------------------
     def _publish_samples(self, samples: list[MotorSample]) -> None:
         for s in samples:
-            msg = JointState()
-            sec, nsec = divmod(s.stamp_ns, 1_000_000_000)
-            msg.header.stamp.sec = sec
-            msg.header.stamp.nanosec = nsec
-            msg.header.frame_id = MOTOR_FRAME
-            msg.name = [MOTOR_JOINT]
-            msg.position = [s.position_rad]
-            msg.velocity = [s.velocity_rad_s]
-            msg.effort = [s.voltage_v]
-            self.state_pub.publish(msg)
+            self.state_pub.publish(joint_state(ns_to_stamp(s.stamp_ns), s.position_rad,
+                                               s.velocity_rad_s, s.voltage_v))
         self.diag.note_input(len(samples))
         self.diag.processed += len(samples)
 
@@ -170,7 +162,7 @@ class CanBridgeNode(common.SecaNode):
             last_rx = self.decoder.last_receive_time_s
         return counts, last_rx, self.reader.status()
 
-    def _diag_level(self, diag: common.NodeDiagnostics) -> None:
+    def _diag_level(self, diag: NodeDiagnostics) -> None:
         """ERROR when the bus is down, WARN when no frames arrive or frames were
         rejected since the last report, else OK."""
         counts, last_rx, bus = self._snapshot()
@@ -182,13 +174,13 @@ class CanBridgeNode(common.SecaNode):
         age = max(0.0, time.time() - last_rx) if last_rx is not None else None
         if not bus.connected:
             down = now - bus.down_since_s if bus.down_since_s is not None else 0.0
-            diag.set_level(common.ERROR, f"bus down for {down:.1f} s: {bus.last_error}")
+            diag.set_level(ERROR, f"bus down for {down:.1f} s: {bus.last_error}")
         elif age is None or age > self.config.stale_timeout:
-            diag.set_level(common.WARN, "no motor frames")
+            diag.set_level(WARN, "no motor frames")
         elif rejected > rejected_prev:
-            diag.set_level(common.WARN, f"{rejected - rejected_prev} frames rejected")
+            diag.set_level(WARN, f"{rejected - rejected_prev} frames rejected")
         else:
-            diag.set_level(common.OK, "ok")
+            diag.set_level(OK, "ok")
 
     def _diag_values(self) -> list[tuple[str, str]]:
         counts, _last_rx, bus = self._snapshot()
@@ -209,7 +201,7 @@ class CanBridgeNode(common.SecaNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    return common.run_node(CanBridgeNode, args, prog="can_bridge")
+    return run_node(CanBridgeNode, args, prog="can_bridge")
 
 
 if __name__ == "__main__":

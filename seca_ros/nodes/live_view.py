@@ -66,12 +66,16 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from seca_ros import topics as T
 from seca_ros.errors import ParamError
 from seca_ros.io import msgdefs
-from seca_ros.nodes import common
+from seca_ros.nodes.base import SecaNode, steady_clock
+from seca_ros.nodes.diagnostics import DIAG_TASKS, NodeDiagnostics
+from seca_ros.nodes.parameters import NodeSettings, diagnostics_period_field, hardware_id_field
+from seca_ros.nodes.qos import relative
 from seca_ros.nodes.recorder import message_class
+from seca_ros.nodes.runtime import run_node
 from seca_ros.params import BOOL, INTEGER, STRING, STRINGS, rule_field
 
 # Relative names of every contract topic (INTERFACES.md, seca_ros/topics.py) but /clock.
-DEFAULT_TOPICS = [common.relative(t) for t in T.CONTRACT_TYPES if t != T.CLOCK]
+DEFAULT_TOPICS = [relative(t) for t in T.CONTRACT_TYPES if t != T.CLOCK]
 JOB_PERIOD_S = 0.02  # [s] longest wait of a client's request for the executor thread
 # the parameter node's services (rcl_interfaces), as `ros2 param` calls them
 PARAMETER_SERVICES = {
@@ -113,8 +117,8 @@ class LiveViewConfig:
     parameter_timeout_s: float = rule_field(unit="s", lo=0.01, hi=60.0, default=2.0,
                                             doc="longest wait for the parameter node's "
                                                 "services")
-    diagnostics_period_s: float = common.diagnostics_period_field()
-    hardware_id: str = common.hardware_id_field()
+    diagnostics_period_s: float = diagnostics_period_field()
+    hardware_id: str = hardware_id_field()
 
     def check(self) -> None:
         if not self.host:
@@ -183,13 +187,14 @@ class Listener(foxglove.websocket.ServerListener):
         return self.node.wait_for(("set", wanted))
 
 
-class LiveViewNode(common.SecaNode):
+class LiveViewNode(SecaNode):
     """Topics relayed to a Foxglove WebSocket server while a client watches them."""
 
+    NAME = "live_view"
     Config = LiveViewConfig
 
-    def __init__(self, **node_kwargs: Any) -> None:
-        super().__init__("live_view", **node_kwargs)
+    def __init__(self, settings: NodeSettings, **node_kwargs: Any) -> None:
+        super().__init__(settings, **node_kwargs)
         p = self.cfg
         self.jobs: collections.deque[tuple[Any, ...]] = collections.deque()
         self._use_sim_time = bool(self.get_parameter("use_sim_time").value)
@@ -220,13 +225,13 @@ class LiveViewNode(common.SecaNode):
                 context=self.context_fg, message_backlog_size=p.client_backlog)
         except RuntimeError as exc:  # foxglove-sdk's FoxgloveError: address in use, bad host
             raise ParamError(f"port: cannot listen on {p.host}:{p.port}: {exc}") from None
-        self.diagnostics = common.NodeDiagnostics(
-            self, common.DIAG_TASKS["live_view"], p.diagnostics_period_s,
+        self.diagnostics = NodeDiagnostics(
+            self, DIAG_TASKS["live_view"], p.diagnostics_period_s,
             values_hook=self._diag_values)
-        self.create_timer(JOB_PERIOD_S, self._run_jobs, clock=common.steady_clock())
-        self.create_timer(p.discovery_period_s, self._discover, clock=common.steady_clock())
+        self.create_timer(JOB_PERIOD_S, self._run_jobs, clock=steady_clock())
+        self.create_timer(p.discovery_period_s, self._discover, clock=steady_clock())
         if self._use_sim_time:
-            self.create_timer(0.05, self._broadcast_time, clock=common.steady_clock())
+            self.create_timer(0.05, self._broadcast_time, clock=steady_clock())
         self._last_time = 0
         self._discover()
         self.get_logger().info(
@@ -358,7 +363,7 @@ class LiveViewNode(common.SecaNode):
             return
         future = client.call_async(request)
         timer = self.create_timer(self.cfg.parameter_timeout_s, lambda: future.cancel(),
-                                  clock=common.steady_clock())
+                                  clock=steady_clock())
 
         def done(f: Any) -> None:
             self.destroy_timer(timer)
@@ -449,8 +454,8 @@ class LiveViewNode(common.SecaNode):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of the ``live_view`` console script (init, construct, spin, destroy,
-    shutdown: :func:`seca_ros.nodes.common.run_node`)."""
-    return common.run_node(LiveViewNode, args, prog="live_view")
+    shutdown: :func:`seca_ros.nodes.runtime.run_node`)."""
+    return run_node(LiveViewNode, args, prog="live_view")
 
 
 if __name__ == "__main__":

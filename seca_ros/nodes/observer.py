@@ -49,7 +49,27 @@ from sensor_msgs.msg import JointState
 from seca_ros.errors import ParamError, SecaError, one_line
 from seca_ros.estimation.bank import GAIN_NAMES, EstimatorBank
 from seca_ros.estimation.kiss_state import KissStateFile
-from seca_ros.nodes import common
+from seca_ros.nodes.base import SecaNode, steady_clock
+from seca_ros.nodes.diagnostics import DIAG_TASKS, ERROR, OK, WARN, LoopMonitor, NodeDiagnostics
+from seca_ros.nodes.messages import point_raw, read_joint_state_raw, wrench_raw
+from seca_ros.nodes.parameters import NodeSettings, diagnostics_period_field, hardware_id_field
+from seca_ros.nodes.qos import (
+    ESTIMATE_QOS,
+    FRAME_CLUTCH,
+    FRAME_MOTOR,
+    LATCHED_QOS,
+    MOTOR_STATE_QOS,
+    TOPIC_FUSED_CLUTCH,
+    TOPIC_FUSED_KISS,
+    TOPIC_FUSED_LOAD,
+    TOPIC_FUSED_SIGMA,
+    TOPIC_MOTOR_STATE,
+    TOPIC_PI_CLUTCH,
+    TOPIC_PI_LOAD,
+    TOPIC_RISE_CLUTCH,
+    TOPIC_RISE_LOAD,
+)
+from seca_ros.nodes.runtime import run_node
 from seca_ros.params import rule_field
 
 
@@ -61,8 +81,8 @@ class ObserverConfig:
                                         unit="Hz", lo=1.0, hi=100_000.0, default=1000.0)
     input_timeout_s: float = rule_field(doc="no motor state for longer than this is an ERROR",
                                         unit="s", lo=0.001, hi=3600.0, default=0.5)
-    diagnostics_period_s: float = common.diagnostics_period_field()
-    hardware_id: str = common.hardware_id_field()
+    diagnostics_period_s: float = diagnostics_period_field()
+    hardware_id: str = hardware_id_field()
     # SECA_MODEL.md §9: an uncalibrated pack at the default tolerance sits just below 0.2
     sigma_warn_fraction: float = rule_field(
         doc="WARN on /diagnostics while engaged when 2 sigma(Tc-hat) exceeds this fraction "
@@ -73,14 +93,14 @@ RUNTIME_GAINS = {f"observer.{g}": g for g in GAIN_NAMES}
 
 # name -> (message type, topic relative to the namespace, QoS); all raw-published
 PUBLISHERS: dict[str, tuple[type, str, Any]] = {
-    "rise_load": (WrenchStamped, common.TOPIC_RISE_LOAD, common.ESTIMATE_QOS),
-    "pi_load": (WrenchStamped, common.TOPIC_PI_LOAD, common.ESTIMATE_QOS),
-    "rise_clutch": (WrenchStamped, common.TOPIC_RISE_CLUTCH, common.ESTIMATE_QOS),
-    "pi_clutch": (WrenchStamped, common.TOPIC_PI_CLUTCH, common.ESTIMATE_QOS),
-    "fused_load": (WrenchStamped, common.TOPIC_FUSED_LOAD, common.ESTIMATE_QOS),
-    "fused_clutch": (WrenchStamped, common.TOPIC_FUSED_CLUTCH, common.ESTIMATE_QOS),
-    "fused_kiss": (PointStamped, common.TOPIC_FUSED_KISS, common.LATCHED_QOS),
-    "fused_sigma": (WrenchStamped, common.TOPIC_FUSED_SIGMA, common.ESTIMATE_QOS),
+    "rise_load": (WrenchStamped, TOPIC_RISE_LOAD, ESTIMATE_QOS),
+    "pi_load": (WrenchStamped, TOPIC_PI_LOAD, ESTIMATE_QOS),
+    "rise_clutch": (WrenchStamped, TOPIC_RISE_CLUTCH, ESTIMATE_QOS),
+    "pi_clutch": (WrenchStamped, TOPIC_PI_CLUTCH, ESTIMATE_QOS),
+    "fused_load": (WrenchStamped, TOPIC_FUSED_LOAD, ESTIMATE_QOS),
+    "fused_clutch": (WrenchStamped, TOPIC_FUSED_CLUTCH, ESTIMATE_QOS),
+    "fused_kiss": (PointStamped, TOPIC_FUSED_KISS, LATCHED_QOS),
+    "fused_sigma": (WrenchStamped, TOPIC_FUSED_SIGMA, ESTIMATE_QOS),
 }
 
 
@@ -88,21 +108,24 @@ def _stamp(sample: tuple[int, float, float, float]) -> int:
     return sample[0]
 
 
-class ObserverNode(common.SecaNode):
+class ObserverNode(SecaNode):
     """Motor state in, RISE and PI load/clutch estimates out."""
 
+    NAME = "observer"
     Config = ObserverConfig
+    CORE = True
     RUNTIME = frozenset(RUNTIME_GAINS)
 
-    def __init__(self, **node_kwargs: Any) -> None:
-        super().__init__("observer", core=True, **node_kwargs)
-        self.state_file = self.params.fusion.state_file
-        kiss = None
-        self.state: KissStateFile | None = None
-        if self.state_file:
-            # not a regular file (a FIFO), unreadable, no kiss point: one line, exit 2
-            self.state = KissStateFile(self.state_file)
-            kiss = self.state.load()
+    def __init__(self, settings: NodeSettings, **node_kwargs: Any) -> None:
+        state_file = settings.params.fusion.state_file
+        # not a regular file (a FIFO), unreadable, no kiss point: one line, exit 2,
+        # before the node exists
+        state = KissStateFile(state_file) if state_file else None
+        kiss = state.load() if state is not None else None
+        super().__init__(settings, **node_kwargs)
+        self.state_file = state_file
+        self.state: KissStateFile | None = state
+        if state is not None:
             if not self.state.persistent:
                 self.get_logger().warn(f"fusion.state_file {self.state_file}: "
                                        f"{self.state.reason}; running without persistence")
@@ -116,17 +139,17 @@ class ObserverNode(common.SecaNode):
 
         self.pubs = {name: self.create_publisher(msg, topic, qos)
                      for name, (msg, topic, qos) in PUBLISHERS.items()}
-        self.sub = self.create_subscription(JointState, common.TOPIC_MOTOR_STATE, self.on_state,
-                                            common.MOTOR_STATE_QOS, raw=True)
+        self.sub = self.create_subscription(JointState, TOPIC_MOTOR_STATE, self.on_state,
+                                            MOTOR_STATE_QOS, raw=True)
         period = 1.0 / self.cfg.process_rate_hz
-        self.loop = common.LoopMonitor(period)
-        self.diag = common.NodeDiagnostics(
-            self, common.DIAG_TASKS["observer"], self.cfg.diagnostics_period_s, self.loop,
+        self.loop = LoopMonitor(period)
+        self.diag = NodeDiagnostics(
+            self, DIAG_TASKS["observer"], self.cfg.diagnostics_period_s, self.loop,
             values_hook=self.diagnostics_values, level_hook=self._diag_level)
-        self.timer = self.create_timer(period, self.process, clock=common.steady_clock())
+        self.timer = self.create_timer(period, self.process, clock=steady_clock())
         # the kiss point in force from the start (configured, or from the state file),
         # stamped 0: it was learned at no sample of this run and holds for all of them
-        self.pubs["fused_kiss"].publish(common.point_raw(0, self.bank.kiss_point))
+        self.pubs["fused_kiss"].publish(point_raw(0, self.bank.kiss_point))
         if kiss is not None:
             self.get_logger().info(f"kiss point {kiss * 1e3:.4f} mm from {self.state_file}")
         self._started = time.monotonic()
@@ -143,7 +166,7 @@ class ObserverNode(common.SecaNode):
     def on_state(self, data: bytes) -> None:
         """Check the shape, queue the sample; estimation happens in :meth:`process`."""
         self.diag.note_input()
-        sample = common.read_joint_state_raw(data)
+        sample = read_joint_state_raw(data)
         if isinstance(sample, str):
             self.diag.drop(sample)
             return
@@ -152,12 +175,12 @@ class ObserverNode(common.SecaNode):
     def process(self) -> None:
         """Every queued sample through the bank, in stamp order, exactly once."""
         self.loop.tick()
-        q, bank, wrench = self.queue, self.bank, common.wrench_raw
+        q, bank, wrench = self.queue, self.bank, wrench_raw
         rise_load, pi_load = self.pubs["rise_load"], self.pubs["pi_load"]
         rise_clutch, pi_clutch = self.pubs["rise_clutch"], self.pubs["pi_clutch"]
         fused_load, fused_clutch = self.pubs["fused_load"], self.pubs["fused_clutch"]
         fused_sigma = self.pubs["fused_sigma"]
-        motor, clutch = common.FRAME_MOTOR, common.FRAME_CLUTCH
+        motor, clutch = FRAME_MOTOR, FRAME_CLUTCH
         if not q:
             self.diag.processed = bank.samples
             return
@@ -206,7 +229,7 @@ class ObserverNode(common.SecaNode):
 
     def _kiss_learned(self, stamp_ns: int, kiss: float) -> None:
         """Publish (latched) and keep the new kiss point."""
-        self.pubs["fused_kiss"].publish(common.point_raw(stamp_ns, kiss))
+        self.pubs["fused_kiss"].publish(point_raw(stamp_ns, kiss))
         self.get_logger().info(f"kiss point learned: {kiss * 1e3:.4f} mm "
                                f"(engagement {self.bank.engagements})")
         if self.state is None:
@@ -259,35 +282,35 @@ class ObserverNode(common.SecaNode):
         values["kiss_point_sd_m"] = self.bank.kiss_spread
         return values
 
-    def _diag_level(self, diag: common.NodeDiagnostics) -> None:
+    def _diag_level(self, diag: NodeDiagnostics) -> None:
         age = diag.last_input_age_s()
         if math.isinf(age):
             age = time.monotonic() - self._started
         if age > self.cfg.input_timeout_s:
             what = "no motor state yet" if diag.samples_in == 0 else "no motor state"
-            diag.set_level(common.ERROR, f"{what} for {age:.2f} s (timeout "
+            diag.set_level(ERROR, f"{what} for {age:.2f} s (timeout "
                                          f"{self.cfg.input_timeout_s} s): no estimates")
         elif self._reset_pending:
             self._reset_pending = False
-            diag.set_level(common.WARN,
+            diag.set_level(WARN,
                            f"observers restarted after a stamp gap ({self.resets} so far)")
         elif self._trust_ratio > self.cfg.sigma_warn_fraction:
-            diag.set_level(common.WARN, f"clutch torque uncertain: 2 sigma up to "
+            diag.set_level(WARN, f"clutch torque uncertain: 2 sigma up to "
                                         f"{100 * self._trust_ratio:.0f} % of Tc-hat while "
                                         f"engaged (> {100 * self.cfg.sigma_warn_fraction:.0f} "
                                         f"%): calibrate the pack (seca calibrate)")
         elif self.state_errors:
-            diag.set_level(common.WARN, f"estimating; fusion.state_file not writable "
+            diag.set_level(WARN, f"estimating; fusion.state_file not writable "
                                         f"({self.state_errors} failed writes)")
         elif diag.dropped or any(self.bank.rejected.values()):
-            diag.set_level(common.OK, "estimating; some samples rejected (see counts)")
+            diag.set_level(OK, "estimating; some samples rejected (see counts)")
         else:
-            diag.set_level(common.OK, "estimating")
+            diag.set_level(OK, "estimating")
         self._trust_ratio = 0.0      # each report says what happened since the last one
 
 
 def main(args: list[str] | None = None) -> int:
-    return common.run_node(ObserverNode, args, prog="observer")
+    return run_node(ObserverNode, args, prog="observer")
 
 
 if __name__ == "__main__":

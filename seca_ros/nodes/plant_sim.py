@@ -56,7 +56,28 @@ from std_msgs.msg import Float64
 from seca_ros.errors import CanConfigError, one_line
 from seca_ros.io import cdr
 from seca_ros.io.can_emitter import CanEmitter
-from seca_ros.nodes import common
+from seca_ros.nodes.base import SecaNode, steady_clock
+from seca_ros.nodes.diagnostics import DIAG_TASKS, ERROR, OK, WARN, LoopMonitor, NodeDiagnostics
+from seca_ros.nodes.messages import NS_PER_S, joint_state, ns_to_stamp, point_raw, wrench
+from seca_ros.nodes.parameters import NodeSettings, diagnostics_period_field, hardware_id_field
+from seca_ros.nodes.qos import (
+    CLOCK_QOS,
+    COMMAND_QOS,
+    ESTIMATE_QOS,
+    FRAME_CLUTCH,
+    FRAME_MOTOR,
+    LATCHED_QOS,
+    MOTOR_STATE_QOS,
+    STREAM_QOS,
+    TOPIC_CLOCK,
+    TOPIC_MOTOR_STATE,
+    TOPIC_REFERENCE_CLUTCH,
+    TOPIC_TRUTH_CLUTCH,
+    TOPIC_TRUTH_KISS,
+    TOPIC_TRUTH_LOAD,
+    TOPIC_VOLTAGE_CMD,
+)
+from seca_ros.nodes.runtime import run_node
 from seca_ros.params import CHOICE, FINITE, INTEGER, NONNEGATIVE, STRING, rule_field
 from seca_ros.scenario.reference import ReferenceSensor
 from seca_ros.scenario.rig import RigSample, SimulatedRig
@@ -102,35 +123,55 @@ class PlantSimConfig:
                                     doc="python-can interface for the CAN frames ('' = off), "
                                         "e.g. virtual")
     can_channel: str = rule_field(STRING, default="", doc="python-can channel, e.g. vcan0")
-    diagnostics_period_s: float = common.diagnostics_period_field()
-    hardware_id: str = common.hardware_id_field()
+    diagnostics_period_s: float = diagnostics_period_field()
+    hardware_id: str = hardware_id_field()
 
 
 # name -> (message type, topic relative to the namespace, QoS): the per-sample streams
 PUBLISHERS: dict[str, tuple[type, str, Any]] = {
-    "state": (JointState, common.TOPIC_MOTOR_STATE, common.MOTOR_STATE_QOS),
-    "truth_load": (WrenchStamped, common.TOPIC_TRUTH_LOAD, common.STREAM_QOS),
-    "truth_clutch": (WrenchStamped, common.TOPIC_TRUTH_CLUTCH, common.STREAM_QOS),
+    "state": (JointState, TOPIC_MOTOR_STATE, MOTOR_STATE_QOS),
+    "truth_load": (WrenchStamped, TOPIC_TRUTH_LOAD, STREAM_QOS),
+    "truth_clutch": (WrenchStamped, TOPIC_TRUTH_CLUTCH, STREAM_QOS),
 }
 # latched, not a stream: at start and whenever the plant's kiss point changes (wear)
-KISS_PUBLISHER = (PointStamped, common.TOPIC_TRUTH_KISS, common.LATCHED_QOS)
+KISS_PUBLISHER = (PointStamped, TOPIC_TRUTH_KISS, LATCHED_QOS)
 TICK_S = 1e-3          # pacing timer period [s]
 END_ACK_WAIT_S = 5.0   # longest wait for the last acks before exiting [s] (3 s heartbeat)
 
 
-class PlantSimNode(common.SecaNode):
+def open_can(interface: str, channel: str) -> can.BusABC | None:
+    """The python-can bus of the CAN frames, None without ``can_interface``."""
+    if not interface:
+        return None
+    try:
+        return can.Bus(interface=interface, channel=channel or None)
+    except (can.CanError, ValueError, OSError) as exc:  # python-can's open errors
+        raise CanConfigError(f"can_interface: cannot open {interface!r} channel "
+                             f"{channel!r}: {one_line(exc)}") from None
+
+
+class PlantSimNode(SecaNode):
     """The simulated rig: samples out, optional voltage command in."""
 
+    NAME = "plant_sim"
     Config = PlantSimConfig
+    CORE = True
 
-    def __init__(self, **node_kwargs: Any) -> None:
-        super().__init__("plant_sim", core=True, **node_kwargs)
-        cfg = self.cfg
-        self.scenario = get_scenario(cfg.scenario, self.params)
+    def __init__(self, settings: NodeSettings, **node_kwargs: Any) -> None:
+        cfg = settings.config
+        # a scenario the core groups refuse, a CAN bus that does not open: one line,
+        # exit 2, before the node exists
+        scenario = get_scenario(cfg.scenario, settings.params)
+        can_bus = open_can(cfg.can_interface, cfg.can_channel)
+        super().__init__(settings, **node_kwargs)
+        self.scenario = scenario
         self.rig = SimulatedRig(self.scenario)
-        self.ts_ns = int(round(self.scenario.sample_period * common.NS_PER_S))
+        self.ts_ns = int(round(self.scenario.sample_period * NS_PER_S))
         self.sim = cfg.time_mode == "sim"
         self.external = cfg.control == "external"
+        self._can_bus = can_bus
+        self.can = (CanEmitter(can_bus, counts_per_rev=self.params.sensor.encoder_counts)
+                    if can_bus is not None else None)
 
         self.pubs = {name: self.create_publisher(msg, topic, qos)
                      for name, (msg, topic, qos) in PUBLISHERS.items()}
@@ -143,20 +184,19 @@ class PlantSimNode(common.SecaNode):
         self.reference = (ReferenceSensor(self.scenario.true_params.sensor)
                           if self.scenario.true_params.sensor.reference_clutch else None)
         self.pub_reference = (self.create_publisher(WrenchStamped,
-                                                    common.TOPIC_REFERENCE_CLUTCH,
-                                                    common.STREAM_QOS)
+                                                    TOPIC_REFERENCE_CLUTCH,
+                                                    STREAM_QOS)
                               if self.reference is not None else None)
         self._kiss: float | None = None
-        self.pub_clock = (self.create_publisher(Clock, common.TOPIC_CLOCK, common.CLOCK_QOS)
+        self.pub_clock = (self.create_publisher(Clock, TOPIC_CLOCK, CLOCK_QOS)
                           if self.sim else None)
         self.cmd: tuple[float, float] | None = None  # (volts, plant time of receipt [s])
         if self.external:
-            self.create_subscription(Float64, common.TOPIC_VOLTAGE_CMD, self.on_cmd,
-                                     common.COMMAND_QOS)
-        self.can = self._open_can(cfg.can_interface, cfg.can_channel)
+            self.create_subscription(Float64, TOPIC_VOLTAGE_CMD, self.on_cmd,
+                                     COMMAND_QOS)
         if self.sim and cfg.flow_topic:
             self.create_subscription(WrenchStamped, cfg.flow_topic, self.on_flow,
-                                     common.ESTIMATE_QOS, raw=True)
+                                     ESTIMATE_QOS, raw=True)
 
         self.state = "waiting"        # -> running -> done
         self.done = Future()
@@ -172,22 +212,11 @@ class PlantSimNode(common.SecaNode):
         self._t_start = 0.0
         self.t0_ns = 0
 
-        self.loop = common.LoopMonitor(TICK_S)
-        self.diag = common.NodeDiagnostics(
-            self, common.DIAG_TASKS["plant_sim"], cfg.diagnostics_period_s, self.loop,
+        self.loop = LoopMonitor(TICK_S)
+        self.diag = NodeDiagnostics(
+            self, DIAG_TASKS["plant_sim"], cfg.diagnostics_period_s, self.loop,
             values_hook=self._diag_values, level_hook=self._diag_level)
-        self.timer = self.create_timer(TICK_S, self.tick, clock=common.steady_clock())
-
-    def _open_can(self, interface: str, channel: str):
-        if not interface:
-            return None
-        try:
-            bus = can.Bus(interface=interface, channel=channel or None)
-        except (can.CanError, ValueError, OSError) as exc:  # python-can's open errors
-            raise CanConfigError(f"can_interface: cannot open {interface!r} channel "
-                                 f"{channel!r}: {one_line(exc)}") from None
-        self._can_bus = bus
-        return CanEmitter(bus, counts_per_rev=self.params.sensor.encoder_counts)
+        self.timer = self.create_timer(TICK_S, self.tick, clock=steady_clock())
 
     # -- callbacks ------------------------------------------------------------------------
     def on_cmd(self, msg: Float64) -> None:
@@ -268,19 +297,19 @@ class PlantSimNode(common.SecaNode):
 
     def _publish_sample(self, s: RigSample) -> None:
         stamp_ns = self.t0_ns + s.k * self.ts_ns
-        stamp = common.ns_to_stamp(stamp_ns)
+        stamp = ns_to_stamp(stamp_ns)
         if self.pub_clock is not None:
             self.pub_clock.publish(Clock(clock=stamp))
-        self.pub_state.publish(common.joint_state(stamp, s.theta_m, s.omega_m, s.u_volts))
-        self.pub_truth_load.publish(common.wrench(stamp, common.FRAME_MOTOR, s.tau_load))
-        self.pub_truth_clutch.publish(common.wrench(stamp, common.FRAME_CLUTCH, s.clutch_torque,
+        self.pub_state.publish(joint_state(stamp, s.theta_m, s.omega_m, s.u_volts))
+        self.pub_truth_load.publish(wrench(stamp, FRAME_MOTOR, s.tau_load))
+        self.pub_truth_clutch.publish(wrench(stamp, FRAME_CLUTCH, s.clutch_torque,
                                                s.normal_force))
         if self.pub_reference is not None:
-            self.pub_reference.publish(common.wrench(stamp, common.FRAME_CLUTCH,
+            self.pub_reference.publish(wrench(stamp, FRAME_CLUTCH,
                                                      self.reference.measure(s.clutch_torque)))
         if s.kiss_point != self._kiss:
             self._kiss = s.kiss_point
-            self.pub_truth_kiss.publish(common.point_raw(stamp_ns, s.kiss_point))
+            self.pub_truth_kiss.publish(point_raw(stamp_ns, s.kiss_point))
         if self.can is not None:
             self.can.emit(s.k, stamp_ns * 1e-9, s.theta_m, s.u_volts, s.current)
 
@@ -315,7 +344,7 @@ class PlantSimNode(common.SecaNode):
                                        f"only (x{self.cfg.speed:g})")
         self._t_start = time.monotonic()
         if self.sim:
-            self.t0_ns = int(round(self.cfg.sim_start_s * common.NS_PER_S))
+            self.t0_ns = int(round(self.cfg.sim_start_s * NS_PER_S))
         else:
             self.t0_ns = self.get_clock().now().nanoseconds
         self.get_logger().info(
@@ -354,15 +383,15 @@ class PlantSimNode(common.SecaNode):
         if self.can is not None:
             yield "can_frames_sent", self.can.frames_sent
 
-    def _diag_level(self, diag: common.NodeDiagnostics) -> None:
+    def _diag_level(self, diag: NodeDiagnostics) -> None:
         if self.external and self.state == "running" and (
                 self.cmd_age_s > self.cfg.cmd_timeout_s):
-            diag.set_level(common.ERROR, f"voltage_cmd stale ({self.cmd_age_s * 1e3:.0f} ms > "
+            diag.set_level(ERROR, f"voltage_cmd stale ({self.cmd_age_s * 1e3:.0f} ms > "
                                     f"{self.cfg.cmd_timeout_s * 1e3:.0f} ms): applying 0 V")
         elif self.state == "waiting":
-            diag.set_level(common.WARN, "waiting for subscribers")
+            diag.set_level(WARN, "waiting for subscribers")
         else:
-            diag.set_level(common.OK, f"{self.state}: {self.rig.k}/{self.rig.n_samples} samples")
+            diag.set_level(OK, f"{self.state}: {self.rig.k}/{self.rig.n_samples} samples")
 
     def close(self) -> None:
         if self.can is not None:
@@ -371,7 +400,7 @@ class PlantSimNode(common.SecaNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    return common.run_node(PlantSimNode, args, prog="plant_sim")
+    return run_node(PlantSimNode, args, prog="plant_sim")
 
 
 if __name__ == "__main__":

@@ -52,12 +52,16 @@ from rclpy.task import Future
 from seca_ros import topics as T
 from seca_ros.errors import OutputDirError, SecaError
 from seca_ros.io.bag import BagError, BagWriteError, BagWriter, qos_list_yaml
-from seca_ros.nodes import common
+from seca_ros.nodes.base import SecaNode, steady_clock
+from seca_ros.nodes.diagnostics import DIAG_TASKS, ERROR, OK, NodeDiagnostics
+from seca_ros.nodes.parameters import NodeSettings, diagnostics_period_field, hardware_id_field
+from seca_ros.nodes.qos import relative
+from seca_ros.nodes.runtime import run_node
 from seca_ros.params import BOOL, CHOICE, INTEGER, NONNEGATIVE, STRING, STRINGS, rule_field
 
 # The contract's topics (INTERFACES.md, seca_ros/topics.py) and their types; relative
 # names follow __ns.
-CONTRACT_TOPICS: dict[str, str] = {common.relative(t): msgtype
+CONTRACT_TOPICS: dict[str, str] = {relative(t): msgtype
                                    for t, msgtype in T.CONTRACT_TYPES.items()}
 
 # Latched topics of the contract: subscribed transient-local from the start, so that
@@ -94,8 +98,8 @@ class RecorderConfig:
                                   doc="keep-last depth of each subscription")
     discovery_period_s: float = rule_field(unit="s", lo=0.01, hi=3600.0, default=0.5,
                                            doc="graph polling period for new topics")
-    diagnostics_period_s: float = common.diagnostics_period_field()
-    hardware_id: str = common.hardware_id_field()
+    diagnostics_period_s: float = diagnostics_period_field()
+    hardware_id: str = hardware_id_field()
 
 
 def message_class(msgtype: str) -> type:
@@ -124,29 +128,37 @@ def qos_to_dict(q: QoSProfile) -> dict[str, Any]:
     }
 
 
-class RecorderNode(common.SecaNode):
+def open_writer(p: RecorderConfig) -> BagWriter:
+    """The bag of ``output`` (default ``rosbag2_<date-time>``), created now."""
+    output = p.output or datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+    try:
+        return BagWriter(
+            output,
+            compression=p.compression,
+            chunk_size=p.chunk_size,
+            flush_period_s=p.flush_period_s,
+            split_duration_s=p.split_duration_s or None,
+            split_size_bytes=p.split_size_bytes or None,
+        )
+    except BagError as exc:
+        raise OutputDirError(f"output: {exc}") from exc
+    except OSError as exc:  # the writer creates the folder: under /proc, under a file
+        raise OutputDirError(f"output: cannot create the bag {output}: "
+                             f"{exc.strerror or exc}") from None
+
+
+class RecorderNode(SecaNode):
     """Raw subscriptions written to a :class:`BagWriter`; ``/diagnostics`` at ~1 Hz."""
 
+    NAME = "recorder"
     Config = RecorderConfig
 
-    def __init__(self, **node_kwargs: Any) -> None:
-        super().__init__("recorder", **node_kwargs)
+    def __init__(self, settings: NodeSettings, **node_kwargs: Any) -> None:
+        # an output that cannot be created: one line, exit 2, before the node exists
+        writer = open_writer(settings.config)
+        super().__init__(settings, **node_kwargs)
         p = self.cfg
-        output = p.output or datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
-        try:
-            self.writer = BagWriter(
-                output,
-                compression=p.compression,
-                chunk_size=p.chunk_size,
-                flush_period_s=p.flush_period_s,
-                split_duration_s=p.split_duration_s or None,
-                split_size_bytes=p.split_size_bytes or None,
-            )
-        except BagError as exc:
-            raise OutputDirError(f"output: {exc}") from exc
-        except OSError as exc:  # the writer creates the folder: under /proc, under a file
-            raise OutputDirError(f"output: cannot create the bag {output}: "
-                                 f"{exc.strerror or exc}") from None
+        self.writer = writer
         self._use_sim_time = bool(self.get_parameter("use_sim_time").value)
         self.exit_code = 0
         self.done = Future()
@@ -165,11 +177,11 @@ class RecorderNode(common.SecaNode):
             if msgtype is not None:
                 self._subscribe(topic, msgtype, durable=topic in latched)
         self._discover()
-        self.create_timer(p.discovery_period_s, self._discover, clock=common.steady_clock())
+        self.create_timer(p.discovery_period_s, self._discover, clock=steady_clock())
         self.create_timer(min(0.25, p.flush_period_s / 2), self._flush,
-                          clock=common.steady_clock())
-        self.diagnostics = common.NodeDiagnostics(
-            self, common.DIAG_TASKS["recorder"], p.diagnostics_period_s,
+                          clock=steady_clock())
+        self.diagnostics = NodeDiagnostics(
+            self, DIAG_TASKS["recorder"], p.diagnostics_period_s,
             values_hook=self._diag_values)
         self.get_logger().info(f"recording to {self.writer.path} ({len(self._subs)} topics)")
 
@@ -285,7 +297,7 @@ class RecorderNode(common.SecaNode):
         if self.exit_code == 0:
             what = exc if isinstance(exc, SecaError) else f"cannot write the bag: {exc}"
             print(f"recorder: error: {what}", file=sys.stderr, flush=True)
-            self.diagnostics.set_level(common.ERROR, str(what))
+            self.diagnostics.set_level(ERROR, str(what))
             self.diagnostics.publish()
             self.exit_code = 2
             for sub in self._subs.values():
@@ -316,7 +328,7 @@ class RecorderNode(common.SecaNode):
             values.append((f"{topic}.rate_hz", f"{(info.count - last) / dt:.1f}"))
             values.append((f"{topic}.bytes", w.topic_bytes[topic]))
         if self.exit_code == 0:
-            self.diagnostics.set_level(common.OK, "recording")
+            self.diagnostics.set_level(OK, "recording")
         return values
 
     def close(self) -> None:
@@ -337,8 +349,8 @@ class RecorderNode(common.SecaNode):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of the ``recorder`` console script (init, construct, spin, destroy,
-    shutdown: :func:`seca_ros.nodes.common.run_node`)."""
-    return common.run_node(RecorderNode, args, prog="recorder")
+    shutdown: :func:`seca_ros.nodes.runtime.run_node`)."""
+    return run_node(RecorderNode, args, prog="recorder")
 
 
 if __name__ == "__main__":

@@ -13,15 +13,15 @@ subscriptions (bounded by ``wait_for_subscribers_s``). Pacing: ``time.sleep`` to
 scheduled| <= 1 ms is the target). The whole bag is loaded first so that no
 chunk decompression (milliseconds) happens between two scheduled messages.
 
-The node runs on the common runtime (:func:`seca_ros.nodes.common.run_node`) in
+The node runs on the common runtime (:func:`seca_ros.nodes.runtime.run_node`) in
 the main thread, with no second Python thread (an executor spinning in another
 thread takes the GIL for up to its 5 ms switch interval, measured as 5-10 ms late
 bursts): the runtime calls :meth:`ReplayNode.step`, which publishes every message
-due within :data:`seca_ros.nodes.common.STEP_MARGIN_S` and returns the time to the
+due within :data:`seca_ros.nodes.runtime.STEP_MARGIN_S` and returns the time to the
 next one; the runtime spins the executor in that gap (parameter services,
 ``/diagnostics``), never across a message's target. In a dense bag (no gap of
 that size) the step itself publishes ``/diagnostics`` when due and returns at
-least every :data:`~seca_ros.nodes.common.SPIN_SLICE_S`, so a signal is seen.
+least every :data:`~seca_ros.nodes.runtime.SPIN_SLICE_S`, so a signal is seen.
 
 QoS per topic: reliability and durability from the bag's
 ``offered_qos_profiles`` (reliable, volatile where absent), keep-last 1000.
@@ -44,8 +44,12 @@ from rosgraph_msgs.msg import Clock
 from seca_ros.errors import ParamError
 from seca_ros.io import cdr
 from seca_ros.io.bag import BagReader, parse_qos
-from seca_ros.nodes import common
+from seca_ros.nodes.base import SecaNode
+from seca_ros.nodes.diagnostics import DIAG_TASKS, NodeDiagnostics
+from seca_ros.nodes.parameters import NodeSettings, diagnostics_period_field, hardware_id_field
+from seca_ros.nodes.qos import CLOCK_QOS, TOPIC_CLOCK
 from seca_ros.nodes.recorder import message_class
+from seca_ros.nodes.runtime import SPIN_SLICE_S, STEP_MARGIN_S, run_node
 from seca_ros.params import BOOL, INTEGER, NONNEGATIVE, STRING, STRINGS, rule_field
 
 
@@ -82,8 +86,8 @@ class ReplayConfig:
     topics: list = rule_field(STRINGS, default=[],
                               doc="topics to replay (as recorded); empty: all")
     exclude: list = rule_field(STRINGS, default=[], doc="topics not to replay (as recorded)")
-    diagnostics_period_s: float = common.diagnostics_period_field()
-    hardware_id: str = common.hardware_id_field()
+    diagnostics_period_s: float = diagnostics_period_field()
+    hardware_id: str = hardware_id_field()
 
     def check(self) -> None:
         if not self.bag:
@@ -124,41 +128,48 @@ def wait_until(target: float) -> None:
             time.sleep(left - SPIN_S)
 
 
-class ReplayNode(common.SecaNode):
+class ReplayNode(SecaNode):
     """Publishes a bag's messages from :meth:`step` (the main thread)."""
 
+    NAME = "replay"
     Config = ReplayConfig
 
-    def __init__(self, **node_kwargs: Any) -> None:
-        super().__init__("replay", **node_kwargs)
-        p = self.cfg
-        reader = BagReader(p.bag)  # BagError (bad input): one line, exit 2
-
+    def __init__(self, settings: NodeSettings, **node_kwargs: Any) -> None:
+        p = settings.config
+        # the whole bag, read before the node exists: a bag that cannot be read (a
+        # BagError, bad input) is one line, exit 2
+        reader = BagReader(p.bag)
         wanted = [
             t
             for t in reader.topics
             if (not p.topics or t in p.topics)
             and t not in p.exclude
-            and not (p.publish_clock and t == "/clock")
+            and not (p.publish_clock and t == TOPIC_CLOCK)
         ]
-        self._pubs: dict[str, Any] = {}
+        classes: dict[str, type] = {}
+        missing: list[str] = []
         for topic in wanted:
-            info = reader.topics[topic]
             try:
-                cls = message_class(info.msgtype)
+                classes[topic] = message_class(reader.topics[topic].msgtype)
             except (ImportError, AttributeError, ValueError):
-                self.get_logger().warning(f"{topic}: type {info.msgtype} not installed; skipped")
-                continue
-            qos = qos_from_yaml(info.qos, p.queue_depth)
-            self._pubs[topic] = self.create_publisher(cls, self._rename(topic), qos)
-        self._clock_pub = self.create_publisher(Clock, "/clock", 10) if p.publish_clock else None
+                missing.append(topic)
         offset_ns = int(p.start_offset_s * 1e9)
-        msgs = [(t, topic, data) for topic, _ty, data, t, _pub in reader.messages(list(self._pubs))]
-        for warning in reader.warnings:  # after reading: damage inside chunks shows only then
-            self.get_logger().warning(warning)
+        msgs = [(t, topic, data) for topic, _ty, data, t, _pub in reader.messages(list(classes))]
         if msgs and offset_ns:
             first = msgs[0][0]
             msgs = [m for m in msgs if m[0] - first >= offset_ns]
+        super().__init__(settings, **node_kwargs)
+        for topic in missing:
+            self.get_logger().warning(f"{topic}: type {reader.topics[topic].msgtype} not "
+                                      f"installed; skipped")
+        self._pubs: dict[str, Any] = {
+            topic: self.create_publisher(cls, self._rename(topic),
+                                         qos_from_yaml(reader.topics[topic].qos, p.queue_depth))
+            for topic, cls in classes.items()}
+        self._clock_pub = (self.create_publisher(Clock, TOPIC_CLOCK, CLOCK_QOS)
+                           if p.publish_clock else None)
+        for warning in reader.warnings:  # after reading: damage inside chunks shows only then
+            self.get_logger().warning(warning)
         self._messages = msgs
         self.published = 0
         self.loops = 0
@@ -173,8 +184,8 @@ class ReplayNode(common.SecaNode):
         self._last_clock: int | None = None
         self._next_diag = time.monotonic() + p.diagnostics_period_s
         self._clock_step = int(1e9 / p.clock_rate_hz)
-        self.diagnostics = common.NodeDiagnostics(
-            self, common.DIAG_TASKS["replay"], p.diagnostics_period_s,
+        self.diagnostics = NodeDiagnostics(
+            self, DIAG_TASKS["replay"], p.diagnostics_period_s,
             values_hook=self._diag_values)
         self.get_logger().info(
             f"replaying {len(msgs)} messages on {len(self._pubs)} topics from {reader.path}"
@@ -229,9 +240,9 @@ class ReplayNode(common.SecaNode):
             self._state = "playing"
             self._begin_pass()
         msgs = self._messages
-        margin = common.STEP_MARGIN_S
+        margin = STEP_MARGIN_S
         # back to the runtime at least every slice (signals), even in a dense bag
-        slice_end = time.monotonic() + common.SPIN_SLICE_S
+        slice_end = time.monotonic() + SPIN_SLICE_S
         while self._k < len(msgs):
             t, topic, data = msgs[self._k]
             target = self._start + (t - self._first) / 1e9 / self.cfg.rate
@@ -304,7 +315,7 @@ class ReplayNode(common.SecaNode):
 def main(args: list[str] | None = None) -> int:
     """Entry point of the ``replay`` console script (the common runtime; see the module
     docstring for why the work runs in :meth:`ReplayNode.step`)."""
-    return common.run_node(ReplayNode, args, prog="replay")
+    return run_node(ReplayNode, args, prog="replay")
 
 
 if __name__ == "__main__":

@@ -34,7 +34,7 @@ def test_every_exception_class_of_the_package_is_a_seca_error():
                      if issubclass(cls, Exception) and not issubclass(cls, SecaError))
     assert outside == []
     signals = sorted(k for k, cls in found.items() if not issubclass(cls, Exception))
-    assert signals == ["seca_ros.nodes.common.StartInterrupted"]
+    assert signals == ["seca_ros.nodes.runtime.StartInterrupted"]
 
 
 def test_the_tree_drawing_names_every_class():

@@ -38,10 +38,12 @@ from rclpy.exceptions import ParameterException
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from seca_ros.errors import SecaError
-from seca_ros.nodes import common as c
+from seca_ros.errors import SecaError, one_line
 from seca_ros.nodes.can_bridge import CanBridgeNode
+from seca_ros.nodes.diagnostics import diagnostic_values
+from seca_ros.nodes.parameters import load_settings
 from seca_ros.nodes.plant_sim import PlantSimNode
+from seca_ros.nodes.runtime import SPIN_SLICE_S, make_executor, teardown
 
 
 def main() -> int:
@@ -73,14 +75,15 @@ def main() -> int:
     code = 0
     try:
         # the -p of the command line are the plant's: the bridge takes only its own
-        bridge = CanBridgeNode(
-            namespace=args.bridge_ns, use_global_arguments=False, parameter_overrides=[
+        bridge = CanBridgeNode(load_settings(
+            CanBridgeNode, namespace=args.bridge_ns, use_global_arguments=False,
+            parameter_overrides=[
                 Parameter("interface", value="virtual"),
                 Parameter("channel", value=args.channel),
                 Parameter("diagnostics_period", value=0.25),
                 Parameter("reanchor_threshold", value=args.reanchor_threshold),
-            ])
-        executor = c.make_executor()
+            ]))
+        executor = make_executor()
         executor.add_node(bridge)
 
         def spin_until(pred, timeout_s: float) -> bool:
@@ -100,9 +103,9 @@ def main() -> int:
                   f"subscribers", file=sys.stderr)
             return 1
         try:
-            plant = PlantSimNode()
+            plant = PlantSimNode(load_settings(PlantSimNode, ["host", *ros_args]))
         except (SecaError, ParameterException) as exc:
-            print(f"can_chain_host: plant_sim: {c.one_line(exc)}", file=sys.stderr)
+            print(f"can_chain_host: plant_sim: {one_line(exc)}", file=sys.stderr)
             return 2
         executor.add_node(plant)
         gc.freeze()  # as run_node: no full collection of the setup garbage at 1 kHz
@@ -111,7 +114,7 @@ def main() -> int:
             if stop["signal"] is not None or time.monotonic() > deadline:
                 print(f"can_chain_host: plant not done ({plant.rig.k} samples)", file=sys.stderr)
                 return 1
-            executor.spin_until_future_complete(plant.done, timeout_sec=c.SPIN_SLICE_S)
+            executor.spin_until_future_complete(plant.done, timeout_sec=SPIN_SLICE_S)
 
         def published() -> int:
             with bridge.reader.lock:
@@ -133,12 +136,12 @@ def main() -> int:
             "bus": {"connected": bus.connected, "state": bus.state, "errors": bus.bus_errors,
                     "error_frames": bus.error_frames, "reconnects": bus.reconnects,
                     "last_error": bus.last_error},
-            "bridge_diag": c.diagnostic_values(bridge.diagnostic_status()),
+            "bridge_diag": diagnostic_values(bridge.diagnostic_status()),
         }
         print("SUMMARY " + json.dumps(summary), flush=True)
         code = 0 if drained else 3
     finally:
-        c.teardown(executor, plant, bridge)
+        teardown(executor, plant, bridge)
     return code
 
 

@@ -29,7 +29,16 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from seca_ros.io import cdr
-from seca_ros.nodes import common as c
+from seca_ros.nodes.diagnostics import diagnostic_values, level_of
+from seca_ros.nodes.messages import stamp_to_ns
+from seca_ros.nodes.qos import (
+    CLOCK_QOS,
+    COMMAND_QOS,
+    DIAGNOSTICS_QOS,
+    STREAM_QOS,
+    TOPIC_CLOCK,
+    TOPIC_DIAGNOSTICS,
+)
 
 
 def main() -> int:
@@ -90,9 +99,9 @@ def main() -> int:
 
     for t in topics:
         if t.endswith("motor/state"):
-            node.create_subscription(JointState, t, on_joint(data[t]), c.STREAM_QOS, raw=True)
+            node.create_subscription(JointState, t, on_joint(data[t]), STREAM_QOS, raw=True)
         else:
-            node.create_subscription(WrenchStamped, t, on_wrench(data[t]), c.STREAM_QOS, raw=True)
+            node.create_subscription(WrenchStamped, t, on_wrench(data[t]), STREAM_QOS, raw=True)
 
     if args.until_diag:
         args.diag = True
@@ -101,12 +110,12 @@ def main() -> int:
         def on_diag(msg: DiagnosticArray) -> None:
             for st in msg.status:
                 d = diag.setdefault(st.name, {"levels": [], "messages": [], "last": {}})
-                d["levels"].append(c.level_of(st))
+                d["levels"].append(level_of(st))
                 d["messages"].append(st.message)
-                d["last"] = c.diagnostic_values(st)
+                d["last"] = diagnostic_values(st)
                 d["hardware_id"] = st.hardware_id
 
-        node.create_subscription(DiagnosticArray, c.TOPIC_DIAGNOSTICS, on_diag, c.DIAGNOSTICS_QOS)
+        node.create_subscription(DiagnosticArray, TOPIC_DIAGNOSTICS, on_diag, DIAGNOSTICS_QOS)
 
     if args.clock:
         from rosgraph_msgs.msg import Clock
@@ -115,12 +124,12 @@ def main() -> int:
 
         def on_clock(msg: Clock) -> None:
             out["clock"]["count"] += 1
-            out["clock"]["last_ns"] = c.stamp_to_ns(msg.clock)
-        node.create_subscription(Clock, c.TOPIC_CLOCK, on_clock, c.CLOCK_QOS)
+            out["clock"]["last_ns"] = stamp_to_ns(msg.clock)
+        node.create_subscription(Clock, TOPIC_CLOCK, on_clock, CLOCK_QOS)
 
     cmd_pub = None
     if args.cmd is not None:
-        cmd_pub = node.create_publisher(Float64, "/seca/motor/voltage_cmd", c.COMMAND_QOS)
+        cmd_pub = node.create_publisher(Float64, "/seca/motor/voltage_cmd", COMMAND_QOS)
 
     set_future = None
     set_client = None

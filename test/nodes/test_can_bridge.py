@@ -139,6 +139,7 @@ def test_bridge_publishes_samples_and_survives_bus_loss(ros_env, listeners):
     from rclpy.executors import SingleThreadedExecutor
 
     from seca_ros.nodes.can_bridge import CanBridgeNode
+    from seca_ros.nodes.parameters import load_settings
 
     channel = f"seca_bridge_test_{os.getpid()}"
     plugged = threading.Event()
@@ -153,25 +154,12 @@ def test_bridge_publishes_samples_and_survives_bus_loss(ros_env, listeners):
     ctx = rclpy.Context()
     # reanchor_threshold 50 ms: this test process paces the "controller" in software on
     # a shared machine; the re-anchoring itself is pinned in test_can_codec.py
-    rclpy.init(
-        context=ctx,
-        args=[
-            "--ros-args",
-            "-p",
-            "interface:=virtual",
-            "-p",
-            f"channel:={channel}",
-            "-p",
-            "reconnect_min:=0.05",
-            "-p",
-            "reconnect_max:=0.2",
-            "-p",
-            "diagnostics_period:=0.3",
-            "-p",
-            "reanchor_threshold:=0.05",
-        ],
-    )
-    node = CanBridgeNode(context=ctx, bus_factory=bus_factory)
+    args = ["--ros-args", "-p", "interface:=virtual", "-p", f"channel:={channel}",
+            "-p", "reconnect_min:=0.05", "-p", "reconnect_max:=0.2",
+            "-p", "diagnostics_period:=0.3", "-p", "reanchor_threshold:=0.05"]
+    rclpy.init(context=ctx, args=args)
+    node = CanBridgeNode(load_settings(CanBridgeNode, args), context=ctx,
+                         bus_factory=bus_factory)
     # spin_once in a loop, stopped by an event: the EventsExecutor's shutdown from
     # another thread blocks in rclpy 7.1 (main() spins in the main thread instead)
     executor = SingleThreadedExecutor(context=ctx)
@@ -255,6 +243,7 @@ def test_bridge_publishes_samples_and_survives_bus_loss(ros_env, listeners):
         tx.shutdown()
         stop.set()
         spin.join(5)
+        node.close()
         node.destroy_node()
         executor.shutdown(timeout_sec=2)
         rclpy.shutdown(context=ctx)

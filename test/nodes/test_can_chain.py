@@ -33,7 +33,7 @@ import numpy as np
 import pytest
 
 from seca_ros.estimation.bank import EstimatorBank
-from seca_ros.nodes.common import status_name
+from seca_ros.nodes.diagnostics import status_name
 from seca_ros.params import load_params
 from seca_ros.procs import stop_process
 

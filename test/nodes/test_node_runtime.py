@@ -294,7 +294,7 @@ def test_observer_uses_seca_motor_of_a_two_joint_state_live(ros_env, tmp_path):
 
     from seca_ros import topics as T
     from seca_ros.estimation.bank import EstimatorBank
-    from seca_ros.nodes.common import status_name
+    from seca_ros.nodes.diagnostics import status_name
     from seca_ros.params import load_params
 
     n = 600
@@ -375,83 +375,50 @@ def test_replay_stops_on_sigterm_mid_bag_within_a_slice(ros_env, tmp_path):
     assert 500 < n < 20_000, published[0]
 
 
-HALF_BUILT = """
-import rclpy, rclpy.node
-from seca_ros.nodes.observer import ObserverNode
-calls = []
-destroy = rclpy.node.Node.destroy_node
-def spy(self):
-    calls.append(type(self).__name__)
-    destroy(self)
-rclpy.node.Node.destroy_node = spy
-rclpy.init(args=["x", "--ros-args", "-p", "observer.gamma0:=1e300"])
-try:
-    ObserverNode()
-except Exception as exc:
-    print("raised", type(exc).__name__)
-print("before shutdown", calls)
-rclpy.try_shutdown()
-print("after shutdown", calls)
-"""
-
-
-def test_node_whose_init_raises_is_destroyed_at_once_and_once(ros_env):
-    """A bad parameter at start: the half-built node is destroyed while rclpy runs (left to
-    the garbage collector it went during the interpreter's exit, after rclpy's shutdown),
-    and not again by a shutdown that destroys every node it knows (rclpy 9)."""
-    r = subprocess.run([sys.executable, "-c", HALF_BUILT], env=ros_env, capture_output=True,
-                       text=True, timeout=60)
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.split("\n")[:3] == ["raised ParamError",
-                                        "before shutdown ['ObserverNode']",
-                                        "after shutdown ['ObserverNode']"], r.stdout
-
-
-HALF_BUILT_RUN = """
+NEVER_BUILT = """
 import sys, rclpy, rclpy.node
-from seca_ros.nodes import common
+from seca_ros.nodes import runtime
 from seca_ros.nodes.observer import ObserverNode
 events = []
-destroy = rclpy.node.Node.destroy_node
-def spy(self):
-    events.append(f"destroy {type(self).__name__} ok={rclpy.ok()}")
-    destroy(self)
-rclpy.node.Node.destroy_node = spy
-write = sys.stderr.write
-def told(text):
-    if ": error: " in text:
-        events.append("error told")
-    return write(text)
-sys.stderr.write = told
-code = common.run_node(ObserverNode, ["observer", "--ros-args", "-p", "observer.gamma0:=1e300"],
-                       prog="observer")
-print(code, events, rclpy.ok())
+node_init, init = rclpy.node.Node.__init__, rclpy.init
+def spy_node(self, *args, **kw):
+    events.append("node")
+    node_init(self, *args, **kw)
+def spy_init(*args, **kw):
+    events.append("init")
+    init(*args, **kw)
+rclpy.node.Node.__init__, rclpy.init = spy_node, spy_init
+for extra in (["-p", "observer.gamma0:=1e300"], ["-p", f"fusion.state_file:={sys.argv[1]}"]):
+    events.clear()
+    code = runtime.run_node(ObserverNode, ["observer", "--ros-args", *extra], prog="observer")
+    print(code, events, rclpy.ok())
 """
 
 
-def test_run_node_tells_the_error_before_it_destroys_the_half_built_node(ros_env):
-    """Under run_node the half-built node is destroyed after the one line is out (a
-    teardown that Fast DDS hangs or crashes must not swallow the reason), once, while
-    rclpy still runs, and the status is 2."""
-    r = subprocess.run([sys.executable, "-c", HALF_BUILT_RUN], env=ros_env,
+def test_bad_input_never_builds_a_node(ros_env, tmp_path):
+    """Bad input at start never makes a half-built node: a bad value is refused before
+    rclpy is initialised, a state file that cannot be used (a directory) before the
+    rclpy node is built; one line each, status 2, rclpy shut down."""
+    r = subprocess.run([sys.executable, "-c", NEVER_BUILT, str(tmp_path)], env=ros_env,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "2 ['error told', 'destroy ObserverNode ok=True'] False", r.stdout
+    assert r.stdout.splitlines() == ["2 [] False", "2 ['init'] False"], r.stdout
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "observer.gamma0" in lines[0], r.stderr
+    assert len(lines) == 2, r.stderr
+    assert "observer.gamma0" in lines[0] and str(tmp_path) in lines[1], r.stderr
 
 
 RCLPY_INIT_FAILS = """
-from seca_ros.nodes import common
+from seca_ros.nodes import runtime
 from seca_ros.nodes.observer import ObserverNode
-common.run_node(lambda: ObserverNode(namespace="1bad"), ["observer"], prog="observer")
+runtime.run_node(ObserverNode, ["observer"], prog="observer", namespace="1bad")
 """
 
 
 def test_a_node_whose_rclpy_init_failed_is_a_traceback_of_that_failure(ros_env):
     """rclpy's own Node.__init__ raising (a bad namespace given in code: a bug, not bad
-    input) is a traceback, status 1, that ends with rclpy's exception: destroying the
-    half-built node, which has no handles, must not add one of its own."""
+    input) is a traceback, status 1, that ends with rclpy's exception: the teardown
+    must not add one of its own."""
     r = subprocess.run([sys.executable, "-c", RCLPY_INIT_FAILS], env=ros_env,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 1, r.stderr
@@ -462,7 +429,7 @@ def test_a_node_whose_rclpy_init_failed_is_a_traceback_of_that_failure(ros_env):
 
 STUCK = """
 import ctypes, os, threading, time
-from seca_ros.nodes.common import bounded
+from seca_ros.nodes.runtime import bounded
 with bounded(0.2):
     pass
 time.sleep(0.4)   # a cancelled bound never fires

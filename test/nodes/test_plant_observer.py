@@ -20,7 +20,7 @@ from seca_ros import topics as T
 from seca_ros.estimation.bank import EstimatorBank
 from seca_ros.io.bag import BagReader
 from seca_ros.io.cdr import decode_joint_state, decode_point_stamped, decode_wrench_stamped
-from seca_ros.nodes.common import ERROR, OK, status_name
+from seca_ros.nodes.diagnostics import ERROR, OK, status_name
 from seca_ros.params import load_params
 from seca_ros.procs import stop_process as stop
 

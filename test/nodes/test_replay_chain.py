@@ -27,7 +27,7 @@ import pytest
 from seca_ros import topics as T
 from seca_ros.estimation.bank import EstimatorBank
 from seca_ros.io.session import read_run
-from seca_ros.nodes.common import status_name
+from seca_ros.nodes.diagnostics import status_name
 from seca_ros.params import load_params
 from seca_ros.procs import stop_process as stop
 

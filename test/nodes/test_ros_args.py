@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from seca_ros.errors import ParamError
-from seca_ros.nodes.common import check_ros_args
+from seca_ros.nodes.arguments import check_ros_args
 from seca_ros.params import default_params_file
 
 

@@ -14,7 +14,7 @@ from test_plant_observer import log_of, node_cmd, probe_cmd, processes, stop
 
 from seca_ros import topics as T
 from seca_ros.estimation.bank import EstimatorBank
-from seca_ros.nodes.common import WARN, status_name
+from seca_ros.nodes.diagnostics import WARN, status_name
 from seca_ros.params import default_params_file, load_params
 
 FAST_DIAG = ["-p", "diagnostics_period_s:=0.25"]
