@@ -21,7 +21,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from seca_ros import params as params_mod
+from seca_ros import fields as rules
 from seca_ros.errors import ParamError
 from seca_ros.nodes.parameters import (
     NodeSettings,
@@ -75,7 +75,7 @@ class SecaNode(Node):
             if p.name not in self.RUNTIME:
                 return set_parameters_result(False, f"{p.name}: not changeable at run time")
             try:
-                changes[p.name] = params_mod.coerce(p.name, self._meta(p.name), p.value,
+                changes[p.name] = rules.coerce(p.name, self._meta(p.name), p.value,
                                                     core=self.params is not None)
             except ParamError as exc:
                 return set_parameters_result(False, str(exc))

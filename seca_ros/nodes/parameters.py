@@ -33,32 +33,33 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from seca_ros import params as params_mod
+from seca_ros import fields as rules
 from seca_ros.errors import ParamError
+from seca_ros.fields import limits, rule_field
 from seca_ros.nodes.arguments import RosArgs, param_cli_args, read_ros_args
 from seca_ros.nodes.qos import DEFAULT_NAMESPACE
-from seca_ros.params import GROUPS, SecaParams, limits, load_params, params_from_dict, rule_field
+from seca_ros.params import GROUPS, SecaParams, load_params, params_from_dict
 
 _TYPE_OF_RULE = {
-    params_mod.POSITIVE: Parameter.Type.DOUBLE,
-    params_mod.NONNEGATIVE: Parameter.Type.DOUBLE,
-    params_mod.FINITE: Parameter.Type.DOUBLE,
-    params_mod.INTEGER: Parameter.Type.INTEGER,
-    params_mod.CHOICE: Parameter.Type.STRING,
-    params_mod.STRING: Parameter.Type.STRING,
-    params_mod.BOOL: Parameter.Type.BOOL,
-    params_mod.STRINGS: Parameter.Type.STRING_ARRAY,
-    params_mod.FLOATS: Parameter.Type.DOUBLE_ARRAY,
+    rules.POSITIVE: Parameter.Type.DOUBLE,
+    rules.NONNEGATIVE: Parameter.Type.DOUBLE,
+    rules.FINITE: Parameter.Type.DOUBLE,
+    rules.INTEGER: Parameter.Type.INTEGER,
+    rules.CHOICE: Parameter.Type.STRING,
+    rules.STRING: Parameter.Type.STRING,
+    rules.BOOL: Parameter.Type.BOOL,
+    rules.STRINGS: Parameter.Type.STRING_ARRAY,
+    rules.FLOATS: Parameter.Type.DOUBLE_ARRAY,
 }
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 # rclpy's own parameters, declared by every Node (TimeSource, TypeDescriptionService)
-RCLPY_PARAMETERS = {"use_sim_time": params_mod.BOOL,
-                    "start_type_description_service": params_mod.BOOL}
+RCLPY_PARAMETERS = {"use_sim_time": rules.BOOL,
+                    "start_type_description_service": rules.BOOL}
 
 
 def hardware_id_field() -> Any:
     """The ``hardware_id`` parameter every node has (``/diagnostics``)."""
-    return rule_field(params_mod.STRING, doc="hardware_id of this node's /diagnostics; "
+    return rule_field(rules.STRING, doc="hardware_id of this node's /diagnostics; "
                       "empty: the namespace without its slash (seca)", default="")
 
 
@@ -118,9 +119,9 @@ def load_settings(node_class: type, args: Sequence[str] | None = None, *,
     def take(name: str, meta: Any, default: Any, core: bool) -> Any:
         present = name in given
         raw = given.pop(name, None)
-        if present and raw is None and meta["rule"] == params_mod.STRING:
+        if present and raw is None and meta["rule"] == rules.STRING:
             raw = ""  # `output: ~` in a file, as rcl reads it: an empty text
-        value = params_mod.coerce(name, meta, raw if present else default, core)
+        value = rules.coerce(name, meta, raw if present else default, core)
         declared.append(Declared(name, meta, value, name not in runtime, core))
         return value
 
@@ -143,7 +144,7 @@ def load_settings(node_class: type, args: Sequence[str] | None = None, *,
     for name, value in given.items():
         group, _, key = name.partition(".")
         if name in RCLPY_PARAMETERS:
-            params_mod.coerce(name, {"rule": RCLPY_PARAMETERS[name], "choices": ()}, value)
+            rules.coerce(name, {"rule": RCLPY_PARAMETERS[name], "choices": ()}, value)
         elif not (group in GROUPS and key in {f.name for f in fields(GROUPS[group])}):
             raise ParamError(f"{name}: unknown parameter (value {value!r})")
     node_kwargs: dict[str, Any] = {"namespace": namespace,
@@ -163,15 +164,15 @@ def descriptor(name: str, meta: Any, read_only: bool, core: bool = False) -> Par
     from its limits (for the rule's own bound, e.g. >= 0), read-only flag."""
     rule = meta["rule"]
     ptype = _TYPE_OF_RULE[rule]
-    text = params_mod.describe(meta)
-    if rule == params_mod.CHOICE:
+    text = rules.describe(meta)
+    if rule == rules.CHOICE:
         text += f" (one of: {', '.join(meta['choices'])})"
-    elif rule == params_mod.POSITIVE and limits(meta, core)[0] is None:
+    elif rule == rules.POSITIVE and limits(meta, core)[0] is None:
         text += " (> 0)"
     d = ParameterDescriptor(name=name, type=ptype.value, description=text, read_only=read_only,
                             additional_constraints=meta.get("constraint", ""))
     lo, hi = limits(meta, core)
-    if rule == params_mod.NONNEGATIVE and lo is None:
+    if rule == rules.NONNEGATIVE and lo is None:
         lo = 0.0
     if ptype == Parameter.Type.DOUBLE and (lo is not None or hi is not None):
         d.floating_point_range = [FloatingPointRange(
@@ -188,7 +189,7 @@ def declare_parameters(node: Node, declared: Iterable[Declared]) -> None:
     overrides (the checked value is the one in force)."""
     for d in declared:
         desc = descriptor(d.name, d.meta, d.read_only, d.core)
-        if d.meta["rule"] == params_mod.STRINGS and not d.value:
+        if d.meta["rule"] == rules.STRINGS and not d.value:
             # rclpy infers a byte array from [], and a parameter declared by type alone
             # stays "not set": declare the type, set [] while writable, then the real
             # descriptor
