@@ -9,10 +9,22 @@ simulated time (it publishes /clock; the other nodes follow it).
 """
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, RegisterEventHandler, Shutdown, TimerAction
+from launch.actions import (
+    DeclareLaunchArgument,
+    IncludeLaunchDescription,
+    RegisterEventHandler,
+    Shutdown,
+    TimerAction,
+)
 from launch.conditions import IfCondition
 from launch.event_handlers import OnProcessExit
-from launch.substitutions import LaunchConfiguration, PathJoinSubstitution, PythonExpression
+from launch.launch_description_sources import PythonLaunchDescriptionSource
+from launch.substitutions import (
+    LaunchConfiguration,
+    PathJoinSubstitution,
+    PythonExpression,
+    ThisLaunchFileDir,
+)
 from launch_ros.actions import Node
 from launch_ros.descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
@@ -58,16 +70,13 @@ def generate_launch_description() -> LaunchDescription:
             "use_sim_time": use_sim_time,
         }],
     )
-    # the Foxglove live view (live_view:=true): relays only what a client watches; a
-    # viewer, so below the rig's nodes in CPU priority: it never delays the estimates
-    live_view = Node(
-        package="seca_ros", executable="live_view", name="live_view", namespace=namespace,
-        output="screen", condition=IfCondition(LaunchConfiguration("live_view")),
-        prefix="nice -n 10",
-        parameters=[params_file, {
-            "port": ParameterValue(LaunchConfiguration("live_port"), value_type=int),
-            "use_sim_time": use_sim_time,
-        }],
+    # the Foxglove live view (live_view:=true), one launch file for the three rigs
+    live_view = IncludeLaunchDescription(
+        PythonLaunchDescriptionSource([ThisLaunchFileDir(), "/seca_live_view.launch.py"]),
+        condition=IfCondition(LaunchConfiguration("live_view")),
+        launch_arguments={"namespace": namespace, "params_file": params_file,
+                          "use_sim_time": LaunchConfiguration("use_sim_time"),
+                          "live_port": LaunchConfiguration("live_port")}.items(),
     )
     return LaunchDescription([
         DeclareLaunchArgument("scenario", default_value="nominal",

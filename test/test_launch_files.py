@@ -26,12 +26,13 @@ COMMON_ARGS = {"output", "namespace", "use_sim_time", "params_file", "live_view"
                "calibration_file"}
 EXPECTED = {
     "seca_hil.launch.py": (COMMON_ARGS | {"scenario"},
-                           {"plant_sim", "observer", "recorder", "live_view"}, "plant_sim"),
+                           {"plant_sim", "observer", "recorder"}, "plant_sim"),
     "seca_rig.launch.py": (COMMON_ARGS | {"interface", "channel"},
-                           {"can_bridge", "observer", "recorder", "live_view"}, None),
+                           {"can_bridge", "observer", "recorder"}, None),
     "seca_replay.launch.py": (COMMON_ARGS | {"bag"},
-                              {"replay", "observer", "recorder", "live_view"}, "replay"),
+                              {"replay", "observer", "recorder"}, "replay"),
 }
+LIVE_VIEW = "seca_live_view.launch.py"  # the live view, included by the three
 
 
 def call_name(node: ast.AST) -> str | None:
@@ -152,24 +153,26 @@ def test_launch_file_structure(name):
         for file in [s for s in strings(ast.List(elts=items)) if s.endswith(".yaml")]:
             assert (REPO / "config" / file).is_file(), file
     assert executables == executables_expected
-    # the live view runs only with live_view:=true, on live_port, following use_sim_time
+    # the live view runs only with live_view:=true, on live_port, following use_sim_time:
+    # the one live-view launch file, included
     assert ast.literal_eval(declared["live_view"]) == "false"
     assert ast.literal_eval(declared["live_port"]) == "8765"
     for call in nodes.values():
-        kw = kwargs(call)
-        condition = kw.get("condition")
-        if ast.literal_eval(kw["executable"]) != "live_view":
-            assert condition is None
-            continue
-        assert ast.literal_eval(kw["prefix"]) == "nice -n 10"   # below the rig's nodes
-        assert call_name(condition) == "IfCondition"
-        (arg,) = condition.args
-        assert call_name(arg) == "LaunchConfiguration" and arg.args[0].value == "live_view"
-        _, keys = node_param_keys(call)
-        assert keys == {"port", "use_sim_time"}
-        port = next(v for item in node_param_keys(call)[0] if isinstance(item, ast.Dict)
-                    for k, v in zip(item.keys, item.values, strict=True) if k.value == "port")
-        assert "live_port" in strings(port) and "int" in ast.unparse(port)
+        assert kwargs(call).get("condition") is None
+    (include,) = calls(tree, "IncludeLaunchDescription")
+    assert strings(include.args[0]) == ["/" + LIVE_VIEW]     # beside the including file
+    assert "ThisLaunchFileDir" in ast.unparse(include.args[0])
+    condition = kwargs(include)["condition"]
+    assert call_name(condition) == "IfCondition"
+    (arg,) = condition.args
+    assert call_name(arg) == "LaunchConfiguration" and arg.args[0].value == "live_view"
+    given = kwargs(include)["launch_arguments"]
+    assert isinstance(given, ast.Call) and isinstance(given.func.value, ast.Dict)
+    passed = {k.value: resolve(v, names)
+              for k, v in zip(given.func.value.keys, given.func.value.values, strict=True)}
+    assert set(passed) == {"namespace", "params_file", "use_sim_time", "live_port"}
+    for key, value in passed.items():     # each the including file's argument of that name
+        assert call_name(value) == "LaunchConfiguration" and value.args[0].value == key
 
     handlers = calls(tree, "OnProcessExit")
     if ends_with is None:
@@ -201,7 +204,32 @@ def test_setup_installs_the_launch_files():
     tree = ast.parse((REPO / "setup.py").read_text())
     text = ast.unparse(tree)
     assert "share/{PACKAGE}/launch" in text and "launch/*.launch.py" in text
-    assert sorted(p.name for p in LAUNCH.glob("*.launch.py")) == sorted(EXPECTED)
+    assert sorted(p.name for p in LAUNCH.glob("*.launch.py")) == sorted([*EXPECTED, LIVE_VIEW])
+
+
+def test_live_view_launch_file():
+    """One live_view node, below the rig's nodes in CPU priority, on live_port, following
+    use_sim_time, in the namespace and with the params file it is given."""
+    tree = ast.parse((LAUNCH / LIVE_VIEW).read_text())
+    declared = {c.args[0].value: kwargs(c) for c in calls(tree, "DeclareLaunchArgument")}
+    assert set(declared) == {"namespace", "use_sim_time", "params_file", "live_port"}
+    assert all("description" in kw for kw in declared.values())
+    assert ast.literal_eval(declared["namespace"]["default_value"]) == "seca"
+    assert ast.literal_eval(declared["live_port"]["default_value"]) == "8765"
+    assert {c.args[0].value for c in calls(tree, "LaunchConfiguration")} == set(declared)
+    (call,) = nodes_by_variable(tree).values()
+    kw = kwargs(call)
+    assert ast.literal_eval(kw["executable"]) == ast.literal_eval(kw["name"]) == "live_view"
+    assert "live_view" in console_scripts()
+    assert ast.literal_eval(kw["prefix"]) == "nice -n 10"
+    assert "condition" not in kw      # the including file decides (live_view:=true)
+    items, keys = node_param_keys(call)
+    assert keys == {"port", "use_sim_time"} and keys <= known_parameters("live_view")
+    assert call_name(items[0]) == "LaunchConfiguration" and items[0].args[0].value == \
+        "params_file"
+    port = next(v for item in items if isinstance(item, ast.Dict)
+                for k, v in zip(item.keys, item.values, strict=True) if k.value == "port")
+    assert "live_port" in strings(port) and "int" in ast.unparse(port)
 
 
 HAVE_LAUNCH_ROS = importlib.util.find_spec("launch_ros") is not None
