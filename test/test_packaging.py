@@ -66,7 +66,7 @@ def test_colcon_build_install_and_ros2_run(ros_env, tmp_path):
     assert Path(info["module"]).resolve().is_relative_to(prefix.resolve())  # the installed copy
     for rel in ("package.xml", "config/seca_params.yaml", "config/seca_motor.dbc",
                 "launch/seca_hil.launch.py", "launch/seca_rig.launch.py",
-                "launch/seca_replay.launch.py"):
+                "launch/seca_replay.launch.py", "launch/seca_live_view.launch.py"):
         assert (share / rel).is_file(), rel
 
     # as `ros2 run seca_ros observer --ros-args --params-file ...` starts it
