@@ -28,8 +28,8 @@ import yaml
 
 from seca_ros import outdir
 from seca_ros import topics as T
-from seca_ros.estimation.fusion import pack_force
 from seca_ros.params import GROUPS, load_params, params_from_dict
+from seca_ros.physics.wedge import pack_force
 from seca_ros.pipeline.calibrate import MIN_POINTS, CalibrationError, fit_table, slip_points
 
 HELP = "fit the pack characteristic from bags with a measured clutch torque (SECA_MODEL §9)"

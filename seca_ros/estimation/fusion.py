@@ -47,6 +47,9 @@ import numpy as np
 from numba import njit
 
 from seca_ros.params import SecaParams
+from seca_ros.physics import lugre, wedge
+from seca_ros.physics.lugre import LuGre
+from seca_ros.physics.wedge import hold_force, pack_force
 
 # Configuration vector.
 (FG_BETA, FG_NG, FG_KA, FG_RC, FG_FCA, FG_FSA, FG_WAS, FG_S0A, FG_S2A, FG_SIGMA, FG_FLOOR,
@@ -138,40 +141,10 @@ def initial_state(g: np.ndarray, kiss: float | None = None) -> np.ndarray:
 
 
 @njit(cache=True)
-def pack_force(pen: float, px: np.ndarray, pf: np.ndarray) -> float:
-    """Pack force [N] at penetration ``pen`` [m]: the table, linear beyond its ends."""
-    if pen <= 0.0:
-        return 0.0
-    n = len(px)
-    if pen >= px[n - 1]:
-        k = (pf[n - 1] - pf[n - 2]) / (px[n - 1] - px[n - 2])
-        return pf[n - 1] + k * (pen - px[n - 1])
-    if pen < px[0]:        # a table starting past 0: no force before its first point
-        return 0.0
-    i = 1
-    while px[i] < pen:
-        i += 1
-    w = (pen - px[i - 1]) / (px[i] - px[i - 1])
-    return pf[i - 1] + w * (pf[i] - pf[i - 1])
-
-
-@njit(cache=True)
-def hold_force(x0: float, c: float, px: np.ndarray, pf: np.ndarray) -> float:
-    """Normal force [N] in a hold (SECA_MODEL.md §8): the root of F = pack(x0 − c F), with
-    x0 = β θm/Ng − β T̂fa/ka − x̂kiss the penetration the link would allow untwisted and
-    c = β ξ(μ)/ka the travel the link's twist under Ta = ξ(μ) F + T̂fa takes back a newton.
-    Exact on each segment of the (piecewise linear, non-decreasing) pack: on segment i,
-    F = (pf_i + k_i (x0 − px_i)) / (1 + k_i c); the one whose penetration lies in it."""
-    if x0 <= 0.0 or x0 < px[0]:
-        return 0.0
-    n = len(px)
-    for i in range(n - 1):
-        k = (pf[i + 1] - pf[i]) / (px[i + 1] - px[i])
-        f = (pf[i] + k * (x0 - px[i])) / (1.0 + k * c)
-        pen = x0 - c * f
-        if pen <= px[i + 1] or i == n - 2:
-            return f if f > 0.0 else 0.0
-    return 0.0
+def plate_lugre(g: np.ndarray) -> LuGre:
+    """The nominal plate LuGre (5). σ1 = 0: the σ1 ż term, formed from a low-passed
+    quantized speed, would only inject noise."""
+    return LuGre(g[FG_FCA], g[FG_FSA], g[FG_WAS], g[FG_S0A], 0.0, g[FG_S2A])
 
 
 @njit(cache=True)
@@ -288,20 +261,17 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
     s[F_TAU_PREV] = tau
     # Plate LuGre (5) with memory: exact bristle step for frozen ω̂a (as the plant does).
     sliding = False
+    fr = plate_lugre(g)
     if dt > 0.0 and wa != 0.0:
-        r2 = (wa / g[FG_WAS]) ** 2
-        # Past the Stribeck speed the exponential is below the rounding of fca.
-        strib = (g[FG_FSA] - g[FG_FCA]) * math.exp(-r2) if r2 < 60.0 else 0.0
-        ga = (g[FG_FCA] + strib) / g[FG_S0A]
-        zss = ga if wa > 0.0 else -ga
-        s[F_ZA] = zss + (s[F_ZA] - zss) * math.exp(-abs(wa) * dt / ga)
+        ga = lugre.g_of(wa, fr)
+        s[F_ZA] = lugre.bristle_step(s[F_ZA], wa, ga, dt)
         # forward sliding: the bristles near their steady deflection, the model's free
         # level known (in presliding the true friction flips faster or slower than the
         # model, and that transient is no contact)
         sliding = wa > 0.0 and s[F_ZA] >= 0.9 * ga
-    tfa = g[FG_S0A] * s[F_ZA] + g[FG_S2A] * (wa - s[F_TWIST])
+    tfa = lugre.torque(s[F_ZA], 0.0, wa - s[F_TWIST], fr)
     # Plate travel from position through the link compliance (4), (8).
-    xp = g[FG_BETA] * (theta / ng - ng * tau / g[FG_KA])
+    xp = wedge.plate_travel(theta, tau, g[FG_BETA], ng, g[FG_KA])
     resid = tau - tfa / ng
     event = EV_NONE
     y = resid - s[F_B]

@@ -25,6 +25,8 @@ import numpy as np
 from numba import njit
 
 from seca_ros.params import PlantParams
+from seca_ros.physics import lugre
+from seca_ros.physics.lugre import LuGre
 
 # Nominal-model vector: J̄m, p, q, φ1, φ2, then the motor's LuGre σ0m, fcm, fsm, ωms.
 M_J, M_P, M_Q, M_PHI1, M_PHI2, M_S0, M_FC, M_FS, M_WS = range(9)
@@ -52,21 +54,24 @@ def static_friction(x2: float, m: np.ndarray) -> float:
 
 
 @njit(cache=True)
+def motor_lugre(m: np.ndarray) -> LuGre:
+    """The nominal motor LuGre (2) of the friction with memory. σ1 = 0: the σ1 ż term,
+    formed from a quantized ω, would only inject noise."""
+    return LuGre(m[M_FC], m[M_FS], m[M_WS], m[M_S0], 0.0, m[M_PHI2])
+
+
+@njit(cache=True)
 def lugre_friction(z: np.ndarray, dt: float, x2: float, m: np.ndarray) -> float:
     """Friction with memory (beyond the paper): the nominal motor LuGre (2) driven by
     the measured speed. ωk is the mean speed over the last interval, so the bristle
-    state takes the exact exponential step of ż = ω − |ω| z/g(ω) with ω = ωk frozen
-    (it is stiff: |ω| σ0/fc ≈ 1e5 1/s). Tf = σ0 z + σ2 ω; the σ1 ż term is left out:
-    from a quantized ω it would only inject noise. At rest z keeps its last value,
-    which is what carries the holding friction the static model cannot see."""
+    state takes the exact step of ż = ω − |ω| z/g(ω) with ω = ωk frozen (it is stiff:
+    |ω| σ0/fc ≈ 1e5 1/s). Tf = σ0 z + σ2 ω (:func:`motor_lugre`: no σ1 ż). At rest z
+    keeps its last value, which is what carries the holding friction the static model
+    cannot see."""
+    fr = motor_lugre(m)
     if dt > 0.0 and x2 != 0.0:
-        r2 = (x2 / m[M_WS]) ** 2
-        # Past the Stribeck speed exp(−r²) is below the rounding of fc: same bits, no exp.
-        strib = (m[M_FS] - m[M_FC]) * math.exp(-r2) if r2 < 60.0 else 0.0
-        g = (m[M_FC] + strib) / m[M_S0]
-        zss = g if x2 > 0.0 else -g
-        z[0] = zss + (z[0] - zss) * math.exp(-abs(x2) * dt / g)
-    return m[M_S0] * z[0] + m[M_PHI2] * x2
+        z[0] = lugre.bristle_step(z[0], x2, lugre.g_of(x2, fr), dt)
+    return lugre.torque(z[0], 0.0, x2, fr)
 
 
 @njit(cache=True)

@@ -40,6 +40,7 @@ from numba import njit
 
 from seca_ros.estimation.fusion import F_KISS_SD, F_VAR, F_WA, U_FN, U_GATE, U_KISS
 from seca_ros.params import SecaParams
+from seca_ros.physics import wedge
 
 # Configuration vector.
 (SG_BETA, SG_NG, SG_KA, SG_PACK_TOL, SG_LINK_TOL, SG_FSM_SD, SG_FSA_SD, SG_WAS, SG_COUNT,
@@ -75,19 +76,6 @@ def initial_state() -> np.ndarray:
 
 
 @njit(cache=True)
-def pack_slope(pen: float, px: np.ndarray, pf: np.ndarray) -> float:
-    """dF/dpen [N/m] of fusion.pack_force's table at penetration ``pen`` (the segment
-    there, the end segments beyond the ends; 0 before a table that starts past 0)."""
-    n = len(px)
-    if pen < px[0]:
-        return 0.0 if px[0] > 0.0 else (pf[1] - pf[0]) / (px[1] - px[0])
-    i = 1
-    while i < n - 1 and px[i] < pen:
-        i += 1
-    return (pf[i] - pf[i - 1]) / (px[i] - px[i - 1])
-
-
-@njit(cache=True)
 def sigma_step(st: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray,
                st_fu: np.ndarray, fu_out: np.ndarray, theta: float, x2: float, tau: float,
                out: np.ndarray) -> None:
@@ -107,8 +95,8 @@ def sigma_step(st: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray,
         return
     beta, ng, ka = g[SG_BETA], g[SG_NG], g[SG_KA]
     fn = fu_out[U_FN]
-    xp = beta * (theta / ng - ng * tau / ka)        # (4), (8), as fusion_step forms it
-    k = pack_slope(xp - fu_out[U_KISS], px, pf)
+    xp = wedge.plate_travel(theta, tau, beta, ng, ka)      # (4), (8), as fusion_step
+    k = wedge.pack_slope(xp - fu_out[U_KISS], px, pf)
     var_tau = max(st_fu[F_VAR], g[SG_FLOOR] ** 2)
     if st[S_HOLD] != 0.0:
         var_tau += g[SG_FSM_SD] ** 2

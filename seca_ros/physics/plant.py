@@ -9,7 +9,9 @@ Numerics: the LuGre bristle states relax at |ω| σ0 / fc, up to 1e5-1e6 1/s, fa
 beyond what an explicit step at 10-20 kHz tolerates. We use Strang splitting:
 half a step of the exact exponential z update with ω frozen
 (``z ← zss + (z − zss) exp(−|ω| h / g)``, ``zss = sign(ω) g``), one RK4 step of
-the five other states with z frozen, then the second half step of z. The
+the five other states with z frozen, then the second half step of z. LuGre
+(physics/lugre.py) and the link, wedge and pack (physics/wedge.py) are the ones the
+estimators call too. The
 kernels are compiled with numba (plain Python costs ~30 µs per RK4 step, which
 would make the plant slower than real time at 10 kHz); ``fastmath`` stays off
 so results are IEEE-exact and repeatable.
@@ -17,13 +19,14 @@ so results are IEEE-exact and repeatable.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
 from seca_ros.params import PlantParams
+from seca_ros.physics import lugre, wedge
+from seca_ros.physics.lugre import LuGre
 
 N_STATES = 7
 I_CUR, TH_M, W_M, Z_M, TH_A, W_A, Z_A = range(N_STATES)
@@ -43,43 +46,36 @@ def pack_plant(params: PlantParams) -> np.ndarray:
 
 
 @njit(cache=True)
-def lugre_g(omega: float, fc: float, fs: float, omega_s: float, sigma0: float) -> float:
-    """g(ω) of (2): σ0 g(ω) = fc + (fs − fc) exp(−(ω/ωs)²)  [rad]."""
-    r = omega / omega_s
-    return (fc + (fs - fc) * math.exp(-r * r)) / sigma0
+def motor_lugre(P: np.ndarray) -> LuGre:
+    """The motor's LuGre parameters (2) out of the packed vector."""
+    return LuGre(P[P_FCM], P[P_FSM], P[P_WMS], P[P_S0M], P[P_S1M], P[P_S2M])
 
 
 @njit(cache=True)
-def _z_exact(z: float, omega: float, g: float, h: float) -> float:
-    """Exact solution of ż = ω − |ω| z / g over h for frozen ω (the stiff part)."""
-    if omega == 0.0:
-        return z
-    zss = g if omega > 0.0 else -g
-    return zss + (z - zss) * math.exp(-abs(omega) * h / g)
+def plate_lugre(P: np.ndarray) -> LuGre:
+    """The plate's LuGre parameters (5) out of the packed vector."""
+    return LuGre(P[P_FCA], P[P_FSA], P[P_WAS], P[P_S0A], P[P_S1A], P[P_S2A])
 
 
 @njit(cache=True)
 def normal_force(theta_a: float, P: np.ndarray) -> float:
     """(8)-(9) with the kiss point: Fn = kp max(0, β θa − x_kiss)  [N]."""
-    pen = P[P_BETA] * theta_a - P[P_XK]
-    return P[P_KP] * pen if pen > 0.0 else 0.0
+    return wedge.linear_force(theta_a, P[P_BETA], P[P_KP], P[P_XK])
 
 
 @njit(cache=True)
-def _friction(omega: float, z: float, fc: float, fs: float, ws: float, s0: float, s1: float,
-              s2: float) -> float:
+def _friction(omega: float, z: float, fr: LuGre) -> float:
     """LuGre torque (2)/(5): σ0 z + σ1 ż + σ2 ω with ż from the frozen z."""
-    g = lugre_g(omega, fc, fs, ws, s0)
-    zdot = omega - abs(omega) * z / g
-    return s0 * z + s1 * zdot + s2 * omega
+    zdot = lugre.bristle_rate(z, omega, lugre.g_of(omega, fr))
+    return lugre.torque(z, zdot, omega, fr)
 
 
 @njit(cache=True)
 def _deriv5(i: float, th_m: float, w_m: float, th_a: float, w_a: float, z_m: float, z_a: float,
             u: float, P: np.ndarray) -> tuple[float, float, float, float, float]:
-    t_fm = _friction(w_m, z_m, P[P_FCM], P[P_FSM], P[P_WMS], P[P_S0M], P[P_S1M], P[P_S2M])
-    t_fa = _friction(w_a, z_a, P[P_FCA], P[P_FSA], P[P_WAS], P[P_S0A], P[P_S1A], P[P_S2A])
-    t_a = P[P_KA] * (th_m / P[P_NG] - th_a)                        # (4)
+    t_fm = _friction(w_m, z_m, motor_lugre(P))                      # (2)
+    t_fa = _friction(w_a, z_a, plate_lugre(P))                      # (5)
+    t_a = wedge.link_torque(th_m, th_a, P[P_NG], P[P_KA])           # (4)
     f_n = normal_force(th_a, P)
     di = (u - P[P_RM] * i - P[P_KM] * w_m) / P[P_LM]                 # (1a)
     dw_m = (P[P_KT] * i - t_fm - t_a / P[P_NG]) / P[P_JM]           # (1b)
@@ -110,10 +106,10 @@ def _rk4_5(x: np.ndarray, u: float, h: float, P: np.ndarray) -> None:
 
 @njit(cache=True)
 def _z_half(x: np.ndarray, h2: float, P: np.ndarray) -> None:
-    gm = lugre_g(x[W_M], P[P_FCM], P[P_FSM], P[P_WMS], P[P_S0M])
-    ga = lugre_g(x[W_A], P[P_FCA], P[P_FSA], P[P_WAS], P[P_S0A])
-    x[Z_M] = _z_exact(x[Z_M], x[W_M], gm, h2)
-    x[Z_A] = _z_exact(x[Z_A], x[W_A], ga, h2)
+    gm = lugre.g_of(x[W_M], motor_lugre(P))
+    ga = lugre.g_of(x[W_A], plate_lugre(P))
+    x[Z_M] = lugre.bristle_step(x[Z_M], x[W_M], gm, h2)
+    x[Z_A] = lugre.bristle_step(x[Z_A], x[W_A], ga, h2)
 
 
 @njit(cache=True)
@@ -132,7 +128,7 @@ def advance(x: np.ndarray, u: float, h: float, n_steps: int, P: np.ndarray) -> N
 @njit(cache=True)
 def observe(x: np.ndarray, P: np.ndarray, out: np.ndarray) -> None:
     """Ground truth into ``out``: τL = Ta/Ng [N m], Fn [N], Tc = μ Rc Fn [N m], i [A]."""
-    t_a = P[P_KA] * (x[TH_M] / P[P_NG] - x[TH_A])
+    t_a = wedge.link_torque(x[TH_M], x[TH_A], P[P_NG], P[P_KA])
     f_n = normal_force(x[TH_A], P)
     out[0] = t_a / P[P_NG]
     out[1] = f_n
@@ -152,12 +148,12 @@ def advance_observe(x: np.ndarray, u: float, h: float, n_steps: int, P: np.ndarr
 def full_rhs(x: np.ndarray, u: float, P: np.ndarray) -> np.ndarray:
     """All seven derivatives (1)-(10): the reference ODE for implicit solvers."""
     d5 = _deriv5(x[I_CUR], x[TH_M], x[W_M], x[TH_A], x[W_A], x[Z_M], x[Z_A], u, P)
-    gm = lugre_g(x[W_M], P[P_FCM], P[P_FSM], P[P_WMS], P[P_S0M])
-    ga = lugre_g(x[W_A], P[P_FCA], P[P_FSA], P[P_WAS], P[P_S0A])
+    gm = lugre.g_of(x[W_M], motor_lugre(P))
+    ga = lugre.g_of(x[W_A], plate_lugre(P))
     out = np.empty(N_STATES)
     out[I_CUR], out[TH_M], out[W_M], out[TH_A], out[W_A] = d5
-    out[Z_M] = x[W_M] - abs(x[W_M]) * x[Z_M] / gm
-    out[Z_A] = x[W_A] - abs(x[W_A]) * x[Z_A] / ga
+    out[Z_M] = lugre.bristle_rate(x[Z_M], x[W_M], gm)
+    out[Z_A] = lugre.bristle_rate(x[Z_A], x[W_A], ga)
     return out
 
 
