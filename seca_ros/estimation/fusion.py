@@ -15,13 +15,16 @@ T̂fa is the nominal plate LuGre (5): its bristle state driven by the low-passed
 its viscous term by that less the link's twist rate Ng τ̂̇L/ka. It is what the link
 carries in free motion, so the free-motion load level is T̂fa/Ng.
 
-Contact gate. The residual r = τ̂L − T̂fa/Ng − b (b: slow mean of the residual while the
-clutch is open, i.e. what the friction model misses) is noise around 0 in free motion
-and rises linearly with travel once the disks touch: Ta = ξ(μ) kp (xp − xkiss) + Tfa.
-The gate opens when r, low-passed over gate_samples samples, exceeds gate_sigma standard
-deviations of its noise (estimated from r's fast part, so a slow rise cannot raise the
-threshold; never below half the RISE chatter step K1 Ts J̄m), in forward sliding and after
-free_tau_s of it (the free level is learned anew at each start of motion). It closes
+Contact gate. The residual r = τ̂L − T̂fa/Ng − b (b: slow mean of the residual in forward
+sliding with the clutch open, i.e. what the friction model misses) is noise around 0 in
+free motion and rises linearly with travel once the disks touch:
+Ta = ξ(μ) kp (xp − xkiss) + Tfa. The gate opens when r, low-passed over gate_samples
+samples, exceeds gate_sigma standard deviations of its noise (estimated from r's fast
+part, so a slow rise cannot raise the threshold; never below half the RISE chatter step
+K1 Ts J̄m), in forward sliding past the first free_tau_s of each slide (the breakaway).
+b and the noise are learned there only (free_tau_s of it before the first opening) and
+carried from slide to slide: at rest τ̂L wanders inside the motor's static band (§8), so
+the level at rest is no free level of the next approach. It closes
 when r falls below half the threshold for gate_samples samples. While it is closed,
 T̂c = F̂n = 0. After a start or a gap reset, once the restarted observer has converged
 (free_tau_s), a plate past the kiss point by half the fit travel opens the gate on
@@ -66,7 +69,9 @@ FG_SIZE = 23
 # For σ (estimation/uncertainty.py): Σy² of the touch-point fit, and the 1σ spread of
 # the kiss point in force [m].
 F_SYY, F_KISS_SD = 40, 41
-F_SIZE = 42
+# Samples of settled forward sliding the free level and noise were learned from.
+F_NLEVEL = 42
+F_SIZE = 43
 
 # Outputs written by fusion_step: T̂c, F̂n, μ̂, x̂kiss, gate, fit event, then the fused
 # load τ̂L (in a hold the one implied by position, else the observer's) and the hold flag.
@@ -182,6 +187,7 @@ def reset_dynamics(s: np.ndarray) -> None:
     s[F_WAS_OPEN] = s[F_GATE]
     s[F_VAR_SAVED] = s[F_VAR]
     s[F_B] = 0.0
+    s[F_NLEVEL] = 0.0
     s[F_NFREE] = 0.0
     s[F_GATE] = 0.0
     s[F_NBELOW] = 0.0
@@ -317,7 +323,6 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
         # residual, from inliers only (a rise must not be learned as the free level).
         n_free = g[FG_FREE_TAU] / dt if dt > 0.0 else 1.0
         s[F_NFREE] += 1.0
-        w = 1.0 / min(s[F_NFREE], max(n_free, 1.0))
         thr = _threshold(s, g)
         s[F_THR] = thr
         warm = dt > 0.0 and s[F_NFREE] >= n_free
@@ -330,6 +335,7 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
             s[F_RESTARTED] = 0.0
             if xp - s[F_KISS] > 0.5 * g[FG_FIT_TRAVEL]:
                 s[F_B] = 0.0
+                s[F_NLEVEL] = 0.0
                 s[F_VAR] = s[F_VAR_SAVED]
                 s[F_THR] = _threshold(s, g)
                 s[F_YF] = resid
@@ -339,21 +345,29 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
                 if s[F_WAS_OPEN] == 0.0:      # not the engagement the gap interrupted
                     s[F_ENG] += 1.0
                     _forget_mu(s)
-        # Each forward slide starts with free_tau_s of learning the level: it is not the
-        # one at rest or while releasing (the model's and the plate's friction flip at
-        # slightly different instants), and a contact cannot be told from that step.
+        # The level and noise the gate compares with are those of forward sliding, the
+        # only motion in which it opens, learned only there and carried from one slide
+        # to the next. At rest the motor's friction carries an unknown part of the load
+        # (its static band ±fsm, SECA_MODEL.md §8): the observer's τ̂L wanders inside it
+        # the longer the motor stands (0.02 N m after a few seconds, several thresholds),
+        # so a level learned at rest or in reverse is no free level of the next slide.
+        # Each slide's first free_tau_s (the breakaway: the bristles of model and plant
+        # flip at slightly different instants) is neither learned nor gated.
         s[F_SLIDE_N] = s[F_SLIDE_N] + 1.0 if sliding else 0.0
-        settled = s[F_SLIDE_N] >= n_free
-        if s[F_GATE] == 0.0 and (not warm or not settled or yf < 0.5 * thr):
-            # A drop below the level is learned (a new free level after a release);
-            # a rise is not. The noise sees at most the threshold, so one step of the
-            # level does not blind the gate for long.
-            # the noise from the residual's fast part: a slow rise or drift of the level
-            # must not raise the threshold (it would outrun any contact)
+        settled = warm and s[F_SLIDE_N] >= n_free
+        known = s[F_NLEVEL] >= n_free
+        if s[F_GATE] == 0.0 and settled and (not known or yf < 0.5 * thr):
+            # Until the level is known everything is learned (a running mean); then a
+            # drop below it is, a rise is not. The noise sees at most the threshold, so
+            # one step of the level does not blind the gate for long; it comes from the
+            # residual's fast part: a slow rise or drift of the level must not raise the
+            # threshold (it would outrun any contact).
+            s[F_NLEVEL] += 1.0
+            w = 1.0 / min(s[F_NLEVEL], max(n_free, 1.0))
             hf = y - yf
             s[F_B] += w * y
             s[F_VAR] += w * (min(hf * hf, thr * thr) - s[F_VAR])
-        if s[F_GATE] == 0.0 and warm and settled and yf > thr:
+        if s[F_GATE] == 0.0 and settled and known and yf > thr:
             s[F_GATE] = 1.0
             s[F_NBELOW] = 0.0
             s[F_ENG] += 1.0
