@@ -14,6 +14,7 @@ import pytest
 from seca_ros.estimation.bank import EstimatorBank
 from seca_ros.params import ParamError, load_params
 from seca_ros.scenario.rig import run_scenario
+from seca_ros.scenario.schedule import cycle_windows
 from seca_ros.scenario.scenarios import (
     ENDURANCE,
     ENDURANCE_MU_COLD,
@@ -134,4 +135,29 @@ def test_endurance_slice_against_truth():
     assert max(pct) <= 3.0 and float(np.median(pct)) <= 2.0, pct
     open_ = (fn == 0) & (np.arange(len(fn)) >= starts[0])
     assert np.sqrt(np.mean(est.fused_clutch[open_] ** 2)) <= 0.5
+    assert abs(est.kiss_hat[-1] - run.kiss_point[-1]) <= 2.0e-5
+
+
+def test_long_open_dwells_do_not_open_the_gate_early():
+    """After open dwells of 6-10 s (τ̂L wanders at rest inside the motor's static band,
+    §8, by more than the gate's threshold) the gate opens after the disks touch, once per
+    engagement, and every touch-point fit is accepted."""
+    p = load_params()
+    nominal = p.with_group("scenario", **dict(ENDURANCE, cycles=5, open_s=6.0,
+                                              hold_max_s=3.0, kiss_drift=2.0e-5))
+    sc = described("long_dwells", "", nominal.with_group("plant", mu=0.30), nominal)
+    run = run_scenario(sc)
+    bank = EstimatorBank(sc.nominal_params)
+    est = bank.run_batch(run.stamps_ns, run.theta_m, run.omega_m, run.u_volts)
+    fn = run.normal_force
+    contacts = np.flatnonzero(np.diff(np.r_[0, (fn > 0).astype(int)]) == 1)
+    opens = np.flatnonzero(np.diff(np.r_[0, (est.gate > 0).astype(int)]) == 1)
+    assert len(contacts) == 5 and len(opens) == 5 and bank.kiss_fits == (5, 0)
+    late = (opens - contacts) * sc.sample_period
+    assert np.all(late > 0.0) and np.all(late <= 0.05), late
+    # the mechanism is there: at the end of some dwell τ̂L is off by more than the
+    # threshold the gate opens at (a few mN m)
+    starts = [round(w[0] / sc.sample_period) for w in cycle_windows(sc.profile())[1:]]
+    drift = [abs(float(np.mean((est.fused_load - run.tau_load)[k - 100:k]))) for k in starts]
+    assert max(drift) > 0.01, drift
     assert abs(est.kiss_hat[-1] - run.kiss_point[-1]) <= 2.0e-5
