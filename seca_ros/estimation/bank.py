@@ -10,7 +10,7 @@ stamped t0 + k Ts sees exactly the dt of an offline run stamped k Ts.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -18,13 +18,8 @@ from numba import njit
 
 from seca_ros.estimation import uncertainty
 from seca_ros.estimation.fusion import (
-    F_ACCEPTED,
-    F_ENG,
-    F_KISS,
-    F_KISS_SD,
-    F_LEARNED,
-    F_REJECTED,
-    FG_FLOOR,
+    FUSED_STATE,
+    FUSION_CONFIG,
     U_EVENT,
     U_FN,
     U_GATE,
@@ -40,22 +35,52 @@ from seca_ros.estimation.fusion import (
     reset_dynamics,
 )
 from seca_ros.estimation.observers import (
-    M_J,
+    FRICTION_STATE,
+    MODEL,
+    PI_GAINS,
     PI_STATE,
+    RISE_GAINS,
     RISE_STATE,
+    PIObserver,
+    RISEObserver,
     clutch_map,
+    friction,
     lugre_friction,
     pack_model,
     pi_step,
+    restart,
     rise_step,
-    static_friction,
 )
-from seca_ros.estimation.uncertainty import V_FN, V_SIZE, V_TC, sigma_step
+from seca_ros.estimation.records import field_buffer, new_buffer, record
+from seca_ros.estimation.uncertainty import (
+    SIGMA_CONFIG,
+    SIGMA_STATE,
+    V_FN,
+    V_SIZE,
+    V_TC,
+    sigma_step,
+)
 from seca_ros.params import ObserverParams, ParamError, SecaParams
 
-# Gains vector of the kernel.
-G_GAMMA0, G_KS, G_ALPHA, G_K1, G_SIGN24, G_GAP, G_FN, G_TC, G_LUGRE = range(9)
-FRICTION_MODELS = ("static", "lugre")
+f8 = np.float64
+# What the bank itself needs: the gap that restarts the observers [s], the static map
+# (12) per N m of τ̂L, and whether RISE and PI use the friction with memory (1) or (19).
+BANK_GAINS = np.dtype([("gap", f8), ("fn_per_tau", f8), ("tc_per_tau", f8),
+                       ("with_memory", f8)])
+# The configuration of one compiled step: the bank's, the nominal model (18)-(19), the
+# gains of RISE and PI (the paper's map), of the fused estimator's own RISE (always the
+# printed-correct (24) and the friction with memory), the fusion's and σ's.
+BANK_CONFIG = np.dtype([("bank", BANK_GAINS), ("model", MODEL), ("pi", PI_GAINS),
+                        ("rise", RISE_GAINS), ("fused_rise", RISE_GAINS),
+                        ("fusion", FUSION_CONFIG), ("sigma", SIGMA_CONFIG)])
+# The stamp of the last accepted sample [ns] and whether there was one.
+CLOCK = np.dtype([("last_ns", np.int64), ("started", np.int64)])
+# Every estimator's state: the clock, RISE and PI with their shared friction memory, the
+# fused estimator's RISE with its own, the fusion and σ.
+BANK_STATE = np.dtype([("clock", CLOCK), ("pi", PI_STATE), ("rise", RISE_STATE),
+                       ("friction", FRICTION_STATE), ("fused_rise", RISE_STATE),
+                       ("fused_friction", FRICTION_STATE), ("fused", FUSED_STATE),
+                       ("sigma", SIGMA_STATE)])
 # Status of one sample.
 OK, REJECT_NONFINITE, REJECT_ORDER, OK_AFTER_RESET = 0, 1, 2, 3
 STATUS_REASONS = {REJECT_NONFINITE: "nonfinite", REJECT_ORDER: "out_of_order"}
@@ -70,12 +95,11 @@ N_OUT = O_SG + V_SIZE
 
 
 @njit(cache=True)
-def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns: np.ndarray,
-              g: np.ndarray, m: np.ndarray, st_fu_rise: np.ndarray, st_fu_fr: np.ndarray,
-              st_fu: np.ndarray, fg: np.ndarray, px: np.ndarray, pf: np.ndarray,
-              st_sg: np.ndarray, sg: np.ndarray,
-              stamp_ns: int, theta: float, x2: float, u: float, out: np.ndarray) -> int:
-    """One sample through all three estimators. Rejected samples leave every state as it was.
+def bank_step(st: np.void, cfg: np.void, px: np.ndarray, pf: np.ndarray, stamp_ns: int,
+              theta: float, x2: float, u: float, out: np.ndarray) -> int:
+    """One sample through all three estimators (``st``: a :data:`BANK_STATE` record,
+    ``cfg``: a :data:`BANK_CONFIG` record, px/pf the pack table). Rejected samples leave
+    every state as it was.
 
     RISE and PI see the same friction torque of the nominal model: the paper's static
     Tf(ω) (default), or the LuGre model with memory (``friction_model: lugre``). The
@@ -85,64 +109,73 @@ def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns
     if not (np.isfinite(theta) and np.isfinite(x2) and np.isfinite(u)):
         return REJECT_NONFINITE
     status = OK
-    if last_ns[1] != 0:
-        if stamp_ns <= last_ns[0]:
+    clock = st.clock
+    if clock.started != 0:
+        if stamp_ns <= clock.last_ns:
             return REJECT_ORDER
-        dt = (stamp_ns - last_ns[0]) * 1e-9
-        if dt > g[G_GAP]:
-            st_pi[:] = 0.0
-            st_rise[:] = 0.0
-            st_fr[:] = 0.0
-            st_fu_rise[:] = 0.0     # the motor's friction memory st_fu_fr is kept
-            reset_dynamics(st_fu)
+        dt = (stamp_ns - clock.last_ns) * 1e-9
+        if dt > cfg.bank.gap:
+            restart(st.pi)
+            restart(st.rise)
+            st.friction.z = 0.0
+            restart(st.fused_rise)          # the motor's friction memory is kept
+            reset_dynamics(st.fused)
             status = OK_AFTER_RESET
     else:
         dt = 0.0
     # The fused estimator restarts after a gap exactly as at the first sample.
     dt_fu = 0.0 if status == OK_AFTER_RESET else dt
-    last_ns[0] = stamp_ns
-    last_ns[1] = 1
-    if g[G_LUGRE] != 0.0:
-        tf = lugre_friction(st_fr, dt, x2, m)
-    else:
-        tf = static_friction(x2, m)
-    d_rise = rise_step(st_rise, g[G_KS], g[G_ALPHA], g[G_K1], g[G_SIGN24], dt, x2, u, tf, m)
-    d_pi = pi_step(st_pi, g[G_GAMMA0], dt, x2, u, tf, m)
-    tau_rise = -m[M_J] * d_rise
-    tau_pi = -m[M_J] * d_pi
+    clock.last_ns = stamp_ns
+    clock.started = 1
+    m = cfg.model
+    tf = friction(st.friction, cfg.bank.with_memory != 0.0, dt, x2, m)
+    tau_rise = -m.J_bar * rise_step(st.rise, cfg.rise, dt, x2, u, tf, m)
+    tau_pi = -m.J_bar * pi_step(st.pi, cfg.pi, dt, x2, u, tf, m)
     out[O_RISE_LOAD] = tau_rise
-    out[O_RISE_TC] = g[G_TC] * tau_rise
-    out[O_RISE_FN] = g[G_FN] * tau_rise
+    out[O_RISE_TC] = cfg.bank.tc_per_tau * tau_rise                 # (12)
+    out[O_RISE_FN] = cfg.bank.fn_per_tau * tau_rise
     out[O_PI_LOAD] = tau_pi
-    out[O_PI_TC] = g[G_TC] * tau_pi
-    out[O_PI_FN] = g[G_FN] * tau_pi
-    tf_fu = lugre_friction(st_fu_fr, dt_fu, x2, m)
-    d_fu = rise_step(st_fu_rise, g[G_KS], g[G_ALPHA], g[G_K1], 1.0, dt_fu, x2, u, tf_fu, m)
-    tau_fu = -m[M_J] * d_fu
-    fusion_step(st_fu, fg, px, pf, dt_fu, theta, x2, tau_fu, out[O_FU:O_SG])
+    out[O_PI_TC] = cfg.bank.tc_per_tau * tau_pi
+    out[O_PI_FN] = cfg.bank.fn_per_tau * tau_pi
+    tau_fu = -m.J_bar * rise_step(st.fused_rise, cfg.fused_rise, dt_fu, x2, u,
+                                  lugre_friction(st.fused_friction, dt_fu, x2, m), m)
+    fusion_step(st.fused, cfg.fusion, px, pf, dt_fu, theta, x2, tau_fu, out[O_FU:O_SG])
     out[O_FU_LOAD] = out[O_FU + U_LOAD]
-    sigma_step(st_sg, sg, px, pf, st_fu, out[O_FU:O_SG], theta, x2, tau_fu, out[O_SG:])
+    sigma_step(st.sigma, cfg.sigma, px, pf, st.fused, out[O_FU:O_SG], theta, x2, tau_fu,
+               out[O_SG:])
     return status
 
 
 @njit(cache=True)
-def bank_run(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns: np.ndarray,
-             g: np.ndarray, m: np.ndarray, st_fu_rise: np.ndarray, st_fu_fr: np.ndarray,
-             st_fu: np.ndarray, fg: np.ndarray, px: np.ndarray, pf: np.ndarray,
-             st_sg: np.ndarray, sg: np.ndarray, stamps_ns: np.ndarray, theta: np.ndarray,
-             x2: np.ndarray, u: np.ndarray,
+def bank_update(st_buf: np.ndarray, cfg_buf: np.ndarray, px: np.ndarray, pf: np.ndarray,
+                stamp_ns: int, theta: float, x2: float, u: float, out: np.ndarray) -> int:
+    """:func:`bank_step` on the records in their byte buffers (the live node's call)."""
+    return bank_step(st_buf.view(BANK_STATE)[0], cfg_buf.view(BANK_CONFIG)[0], px, pf,
+                     stamp_ns, theta, x2, u, out)
+
+
+@njit(cache=True)
+def bank_run(st_buf: np.ndarray, cfg_buf: np.ndarray, px: np.ndarray, pf: np.ndarray,
+             stamps_ns: np.ndarray, theta: np.ndarray, x2: np.ndarray, u: np.ndarray,
              out: np.ndarray, status: np.ndarray) -> None:
     """bank_step over arrays; ``out[i, k]`` is output i of sample k (one contiguous row
     per output: the columns need no copy), NaN for a rejected sample."""
+    st = st_buf.view(BANK_STATE)[0]
+    cfg = cfg_buf.view(BANK_CONFIG)[0]
     row = np.empty(out.shape[0])
     for k in range(len(stamps_ns)):
-        s = bank_step(st_pi, st_rise, st_fr, last_ns, g, m, st_fu_rise, st_fu_fr, st_fu, fg,
-                      px, pf, st_sg, sg, stamps_ns[k], theta[k], x2[k], u[k], row)
+        s = bank_step(st, cfg, px, pf, stamps_ns[k], theta[k], x2[k], u[k], row)
         status[k] = s
         if s == OK or s == OK_AFTER_RESET:
             out[:, k] = row
         else:
             out[:, k] = np.nan
+
+
+@njit(cache=True)
+def bank_reset(st_buf: np.ndarray) -> None:
+    """The fused estimator's part of :meth:`EstimatorBank.reset` (its restart after a gap)."""
+    reset_dynamics(st_buf.view(BANK_STATE)[0].fused)
 
 
 class Estimates(NamedTuple):
@@ -204,22 +237,39 @@ class EstimatorBank:
     def __init__(self, params: SecaParams, literal_eq24: bool = False,
                  kiss: float | None = None):
         self.params = params
-        self._m = pack_model(params.plant)
-        self._g = np.zeros(9)
-        self._g[G_SIGN24] = -1.0 if literal_eq24 else 1.0
-        fn_per_tau, tc_per_tau = clutch_map(params.plant, params.observer.mu0)
-        self._g[G_FN], self._g[G_TC] = fn_per_tau, tc_per_tau
-        self._apply_gains(params.observer)
-        self._st_pi = np.zeros(PI_STATE)
-        self._st_rise = np.zeros(RISE_STATE)
-        self._st_fr = np.zeros(1)
-        self._st_fu_rise = np.zeros(RISE_STATE)
-        self._st_fu_fr = np.zeros(1)
-        self._fg, self._px, self._pf = pack_fusion(params)
-        self._st_fu = initial_state(self._fg, kiss)
-        self._sg = uncertainty.pack_uncertainty(params, float(self._fg[FG_FLOOR]))
-        self._st_sg = uncertainty.initial_state()
-        self._last = np.zeros(2, dtype=np.int64)
+        self._cfg_buf, self._st_buf = new_buffer(BANK_CONFIG), new_buffer(BANK_STATE)
+        self._cfg = cfg = record(self._cfg_buf, BANK_CONFIG)
+        self._st = st = record(self._st_buf, BANK_STATE)
+        plant, ob = params.plant, params.observer
+        cfg["model"] = pack_model(plant)
+
+        cb, sb = self._cfg_buf, self._st_buf
+
+        def parts(gains: str, state: str, friction: str) -> dict[str, np.ndarray]:
+            """An observer's records: slices of the bank's buffers."""
+            return {"model": field_buffer(cb, BANK_CONFIG, "model"),
+                    "gains": field_buffer(cb, BANK_CONFIG, gains),
+                    "state": field_buffer(sb, BANK_STATE, state),
+                    "friction": field_buffer(sb, BANK_STATE, friction)}
+
+        # The three observers, composed from the bank's records: the compiled step writes
+        # the very state and reads the very gains their update() does.
+        self.rise = RISEObserver(plant, ob.rise_ks, ob.rise_alpha, ob.rise_k1, literal_eq24,
+                                 ob.friction_model, parts("rise", "rise", "friction"))
+        self.pi = PIObserver(plant, ob.gamma0, ob.friction_model,
+                             parts("pi", "pi", "friction"))
+        self.fused_rise = RISEObserver(plant, ob.rise_ks, ob.rise_alpha, ob.rise_k1, False,
+                                       "lugre", parts("fused_rise", "fused_rise",
+                                                      "fused_friction"))
+        fn_per_tau, tc_per_tau = clutch_map(plant, ob.mu0)
+        cfg["bank"]["fn_per_tau"], cfg["bank"]["tc_per_tau"] = fn_per_tau, tc_per_tau
+        self._apply_gains(ob)
+        fusion_config, self._px, self._pf = pack_fusion(params)
+        cfg["fusion"] = fusion_config
+        st["fused"] = initial_state(fusion_config, kiss)
+        cfg["sigma"] = uncertainty.pack_uncertainty(params, float(fusion_config["floor"]))
+        st["sigma"] = uncertainty.initial_state()
+        self._fused = st["fused"]
         self._row = np.zeros(N_OUT)
         self.samples = 0
         self.resets = 0
@@ -228,9 +278,12 @@ class EstimatorBank:
     # -- gains ---------------------------------------------------------------
     def _apply_gains(self, ob: ObserverParams) -> None:
         self.gains = ob
-        self._g[G_GAMMA0], self._g[G_KS] = ob.gamma0, ob.rise_ks
-        self._g[G_ALPHA], self._g[G_K1], self._g[G_GAP] = ob.rise_alpha, ob.rise_k1, ob.gap_reset
-        self._g[G_LUGRE] = 1.0 if ob.friction_model == "lugre" else 0.0
+        self.pi.gains["gamma0"] = ob.gamma0
+        for rise in (self.rise, self.fused_rise):
+            rise.gains["ks"], rise.gains["alpha"] = ob.rise_ks, ob.rise_alpha
+            rise.gains["k1"] = ob.rise_k1
+        self._cfg["bank"]["gap"] = ob.gap_reset
+        self._cfg["bank"]["with_memory"] = 1.0 if ob.friction_model == "lugre" else 0.0
 
     def set_gains(self, **gains: float) -> None:
         """Change observer gains at run time; ParamError (old gains kept) if one is bad."""
@@ -241,49 +294,44 @@ class EstimatorBank:
                 raise ParamError(f"observer.{name}: expected a number, got {value!r}")
             if not np.isfinite(value) or value <= 0.0:
                 raise ParamError(f"observer.{name}: must be finite and positive, got {value!r}")
-        from dataclasses import replace
-
         self._apply_gains(replace(self.gains, **{k: float(v) for k, v in gains.items()}))
 
     # -- fused estimator -----------------------------------------------------
     @property
     def kiss_point(self) -> float:
         """The fused estimator's current kiss point x̂kiss [m] of plate travel."""
-        return float(self._st_fu[F_KISS])
+        return float(self._fused["kiss"])
 
     @property
     def kiss_learned(self) -> bool:
         """True once a kiss point was learned (or loaded from a state file)."""
-        return bool(self._st_fu[F_LEARNED])
+        return bool(self._fused["learned"])
 
     @property
     def kiss_spread(self) -> float:
         """1σ of the kiss point in force [m] (its fit's spread; SECA_MODEL.md §9)."""
-        return float(self._st_fu[F_KISS_SD])
+        return float(self._fused["kiss_sd"])
 
     @property
     def engagements(self) -> int:
         """Contact-gate openings seen so far."""
-        return int(self._st_fu[F_ENG])
+        return int(self._fused["engagements"])
 
     @property
     def kiss_fits(self) -> tuple[int, int]:
         """(accepted, rejected) touch-point fits so far."""
-        return int(self._st_fu[F_ACCEPTED]), int(self._st_fu[F_REJECTED])
+        return int(self._fused["accepted"]), int(self._fused["rejected"])
 
     # -- per sample ----------------------------------------------------------
     def reset(self) -> None:
         """Forget the observer states; the next sample starts them again. What the
         fused estimator learned (kiss point, engagements) is kept."""
-        self._st_pi[:] = 0.0
-        self._st_rise[:] = 0.0
-        self._st_fr[:] = 0.0
-        self._st_fu_rise[:] = 0.0
-        self._st_fu_fr[:] = 0.0
-        reset_dynamics(self._st_fu)
+        for observer in (self.pi, self.rise, self.fused_rise):
+            observer.reset()
+        bank_reset(self._st_buf)
         # the motor's friction memory is gone: in a hold τL is known to its static band
-        self._st_sg[uncertainty.S_HOLD] = 1.0
-        self._last[:] = 0
+        self._st["sigma"]["hold_band"] = 1.0
+        self._st["clock"]["last_ns"], self._st["clock"]["started"] = 0, 0
 
     def update(self, stamp_ns: int, theta_m: float, omega_m: float,
                u_volts: float) -> Estimates | None:
@@ -292,11 +340,9 @@ class EstimatorBank:
         Returns None for a rejected sample (non-finite value, stamp not after the
         previous one), counted in :attr:`rejected`; the observers are unchanged.
         """
-        kiss_before = self._st_fu[F_KISS]
-        s = bank_step(self._st_pi, self._st_rise, self._st_fr, self._last, self._g, self._m,
-                      self._st_fu_rise, self._st_fu_fr, self._st_fu, self._fg, self._px,
-                      self._pf, self._st_sg, self._sg, int(stamp_ns), float(theta_m),
-                      float(omega_m), float(u_volts), self._row)
+        kiss_before = self._fused["kiss"]
+        s = bank_update(self._st_buf, self._cfg_buf, self._px, self._pf, int(stamp_ns),
+                        float(theta_m), float(omega_m), float(u_volts), self._row)
         if s == REJECT_NONFINITE or s == REJECT_ORDER:
             self.rejected[STATUS_REASONS[s]] += 1
             return None
@@ -320,9 +366,8 @@ class EstimatorBank:
         # C-contiguous and writeable: one compiled signature (a read-only view of a
         # decoded buffer would make numba compile a second one).
         req = ("C", "W")
-        bank_run(self._st_pi, self._st_rise, self._st_fr, self._last, self._g, self._m,
-                 self._st_fu_rise, self._st_fu_fr, self._st_fu, self._fg, self._px, self._pf,
-                 self._st_sg, self._sg, np.require(stamps_ns, np.int64, req),
+        bank_run(self._st_buf, self._cfg_buf, self._px, self._pf,
+                 np.require(stamps_ns, np.int64, req),
                  np.require(theta_m, np.float64, req),
                  np.require(omega_m, np.float64, req), np.require(u_volts, np.float64, req),
                  out, status)

@@ -124,13 +124,14 @@ def test_nonfinite_sample_rejected_and_state_unchanged():
     bank = EstimatorBank(load_params())
     for k in range(10):
         bank.update(k * 1_000_000, 0.01 * k, 10.0, 1.0)
-    before = (bank._st_pi.copy(), bank._st_rise.copy())
+    observers = (bank.pi, bank.rise, bank.fused_rise)
+    before = [o.state.tobytes() + o.friction.tobytes() for o in observers]
     for bad in (math.nan, math.inf, -math.inf):
         assert bank.update(10_000_000, bad, 10.0, 1.0) is None
         assert bank.update(10_000_000, 0.1, bad, 1.0) is None
         assert bank.update(10_000_000, 0.1, 10.0, bad) is None
     assert bank.rejected["nonfinite"] == 9
-    assert np.array_equal(before[0], bank._st_pi) and np.array_equal(before[1], bank._st_rise)
+    assert before == [o.state.tobytes() + o.friction.tobytes() for o in observers]
     assert bank.update(5_000_000, 0.1, 10.0, 1.0) is None          # out of order
     assert bank.update(9_000_000, 0.1, 10.0, 1.0) is None          # duplicate stamp
     assert bank.rejected["out_of_order"] == 2
@@ -190,3 +191,25 @@ def test_friction_with_memory_removes_the_standstill_floor():
     assert np.sqrt(np.mean((mem.rise_load - run.tau_load)[slip] ** 2)) <= 0.015
     with pytest.raises(ParamError, match="observer.friction_model"):
         load_params().with_group("observer", friction_model="coulomb")
+
+
+@pytest.mark.parametrize("friction_model", ["static", "lugre"])
+def test_observer_classes_are_the_banks_code_path_bit_for_bit(friction_model):
+    """PIObserver/RISEObserver.update() per sample give exactly the bank's columns: the
+    bank composes the same classes and its compiled step calls the same step functions."""
+    _, run, _, _ = simulate("voltage_noise")
+    params = load_params().with_group("observer", friction_model=friction_model)
+    est = EstimatorBank(params).run_batch(run.stamps_ns, run.theta_m, run.omega_m, run.u_volts)
+    ob = params.observer
+    rise = RISEObserver(params.plant, ob.rise_ks, ob.rise_alpha, ob.rise_k1,
+                        friction_model=friction_model)
+    pi = PIObserver(params.plant, ob.gamma0, friction_model=friction_model)
+    stamps = [int(s) for s in run.stamps_ns]
+    tau_rise, tau_pi = [], []
+    for k, stamp in enumerate(stamps):
+        dt = (stamp - stamps[k - 1]) * 1e-9 if k else 0.0
+        tau_rise.append(rise.update(dt, float(run.omega_m[k]), float(run.u_volts[k])))
+        tau_pi.append(pi.update(dt, float(run.omega_m[k]), float(run.u_volts[k])))
+    assert np.array_equal(tau_rise, est.rise_load)
+    assert np.array_equal(tau_pi, est.pi_load)
+    assert np.max(np.abs(est.rise_load - run.tau_load)) > 0.0       # not trivially zero

@@ -16,7 +16,8 @@ import pytest
 
 from seca_ros.estimation import uncertainty as U
 from seca_ros.estimation.bank import EstimatorBank
-from seca_ros.estimation.fusion import F_KISS_SD, F_SIZE, F_VAR, F_WA, U_FN, U_GATE, U_KISS
+from seca_ros.estimation.fusion import FUSED_STATE, U_FN, U_GATE, U_KISS
+from seca_ros.estimation.observers import new_record
 from seca_ros.params import load_params
 from seca_ros.report.fusion_metrics import fused_fields
 from seca_ros.report.metrics import EstimateSeries, ReportMeta, compute_metrics
@@ -112,8 +113,8 @@ def test_hold_band_after_a_count_reversal():
                                              link_tolerance=0.0), 0.0)
     px = np.array([0.0, 1.0e-3])
     pf = np.array([0.0, pl.kp * 1.0e-3])
-    st_fu = np.zeros(F_SIZE)
-    st_fu[F_VAR], st_fu[F_KISS_SD], st_fu[F_WA] = 0.0, 0.0, 1.0   # plate sliding: no fsa
+    st_fu = new_record(FUSED_STATE)
+    st_fu["var"], st_fu["kiss_sd"], st_fu["omega_a"] = 0.0, 0.0, 1.0   # plate sliding: no fsa
     fu_out = np.zeros(8)
     fu_out[U_GATE], fu_out[U_FN], fu_out[U_KISS] = 1.0, 6000.0, pl.x_kiss
     tau = 0.5
