@@ -13,6 +13,7 @@ engagements, holds ≥ 60 s, μ range, largest μ change within a hold).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import resource
 import time
 
@@ -56,7 +57,23 @@ def endurance_figures(sc, run, est) -> dict:
             "before_rms": fu["clutch_open_rms_before_contact"],
             "kiss_err_um": 1e6 * (fu["kiss_point_m"] - fu["kiss_point_true_m"]),
             "mu_err_max": max(abs(p["mu_hat_mean"] - p["mu_true_mean"]) for p in per),
-            "hold_fraction": float(np.mean(hold > 0))}
+            "hold_fraction": float(np.mean(hold > 0)),
+            # SECA_MODEL.md §9 over the engaged windows of every engagement
+            "coverage_2sigma": fu["coverage_2sigma"], "sigma_mean": fu["sigma_engaged_mean"],
+            "abs_err_mean": fu["clutch_abs_error_engaged_mean"],
+            "tc_engaged_mean": float(np.mean(run.clutch_torque[_engaged(run)]))}
+
+
+def _engaged(run) -> np.ndarray:
+    """Every engagement's engaged window (true Tc ≥ 90 % of that run's peak)."""
+    fn = run.normal_force
+    on = np.zeros(len(fn), bool)
+    starts = np.flatnonzero(np.diff(np.r_[0, (fn > 0).astype(int)]) == 1)
+    stops = np.flatnonzero(np.diff(np.r_[(fn > 0).astype(int), 0]) == -1) + 1
+    for a, b in zip(starts, stops, strict=True):
+        tc = run.clutch_torque[a:b]
+        on[a:b] = tc >= 0.9 * tc.max()
+    return on
 
 
 def schedule_figures(sc) -> dict:
@@ -117,6 +134,19 @@ def main() -> int:
           f"worst engagement's mu-hat mean - mu {f['mu_err_max']:.4f}")
     print("targets (worst <= 3 %, median <= 2 %, open <= 0.5 N m, kiss <= 20 um):",
           "MET" if ok else "NOT MET")
+    ref = f["tc_engaged_mean"]
+    print(f"sigma (pack as configured): mean sigma {f['sigma_mean']:.2f} N m "
+          f"({100 * f['sigma_mean'] / ref:.2f} % of the mean engaged Tc) against the mean "
+          f"|error| {f['abs_err_mean']:.2f} N m ({100 * f['abs_err_mean'] / ref:.2f} %); "
+          f"+-2 sigma covers {100 * f['coverage_2sigma']:.1f} % of the engaged samples")
+    for label, factor in (("5 % soft", 0.95), ("5 % stiff", 1.05)):
+        cfg = sc.nominal_params.with_group("plant", kp=sc.nominal_params.plant.kp / factor)
+        e = EstimatorBank(cfg).run_batch(run.stamps_ns, run.theta_m, run.omega_m,
+                                         run.u_volts)
+        g = endurance_figures(dataclasses.replace(sc, nominal_params=cfg), run, e)
+        print(f"sigma (plant pack {label}): mean sigma {100 * g['sigma_mean'] / ref:.2f} % "
+              f"against the mean |error| {100 * g['abs_err_mean'] / ref:.2f} %; covers "
+              f"{100 * g['coverage_2sigma']:.1f} %; worst engagement {g['worst_pct']:.2f} %")
     return 0
 
 

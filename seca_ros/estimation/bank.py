@@ -24,7 +24,6 @@ from seca_ros.estimation.fusion import (
     F_KISS_SD,
     F_LEARNED,
     F_REJECTED,
-    FG_FLOOR,
     U_EVENT,
     U_FN,
     U_GATE,
@@ -73,8 +72,8 @@ N_OUT = O_SG + V_SIZE
 def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns: np.ndarray,
               g: np.ndarray, m: np.ndarray, st_fu_rise: np.ndarray, st_fu_fr: np.ndarray,
               st_fu: np.ndarray, fg: np.ndarray, px: np.ndarray, pf: np.ndarray,
-              st_sg: np.ndarray, sg: np.ndarray,
-              stamp_ns: int, theta: float, x2: float, u: float, out: np.ndarray) -> int:
+              sg: np.ndarray, stamp_ns: int, theta: float, x2: float, u: float,
+              out: np.ndarray) -> int:
     """One sample through all three estimators. Rejected samples leave every state as it was.
 
     RISE and PI see the same friction torque of the nominal model: the paper's static
@@ -121,7 +120,7 @@ def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns
     tau_fu = -m[M_J] * d_fu
     fusion_step(st_fu, fg, px, pf, dt_fu, theta, x2, tau_fu, out[O_FU:O_SG])
     out[O_FU_LOAD] = out[O_FU + U_LOAD]
-    sigma_step(st_sg, sg, px, pf, st_fu, out[O_FU:O_SG], theta, x2, tau_fu, out[O_SG:])
+    sigma_step(sg, px, pf, st_fu, out[O_FU:O_SG], theta, tau_fu, out[O_SG:])
     return status
 
 
@@ -129,7 +128,7 @@ def bank_step(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns
 def bank_run(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns: np.ndarray,
              g: np.ndarray, m: np.ndarray, st_fu_rise: np.ndarray, st_fu_fr: np.ndarray,
              st_fu: np.ndarray, fg: np.ndarray, px: np.ndarray, pf: np.ndarray,
-             st_sg: np.ndarray, sg: np.ndarray, stamps_ns: np.ndarray, theta: np.ndarray,
+             sg: np.ndarray, stamps_ns: np.ndarray, theta: np.ndarray,
              x2: np.ndarray, u: np.ndarray,
              out: np.ndarray, status: np.ndarray) -> None:
     """bank_step over arrays; ``out[i, k]`` is output i of sample k (one contiguous row
@@ -137,7 +136,7 @@ def bank_run(st_pi: np.ndarray, st_rise: np.ndarray, st_fr: np.ndarray, last_ns:
     row = np.empty(out.shape[0])
     for k in range(len(stamps_ns)):
         s = bank_step(st_pi, st_rise, st_fr, last_ns, g, m, st_fu_rise, st_fu_fr, st_fu, fg,
-                      px, pf, st_sg, sg, stamps_ns[k], theta[k], x2[k], u[k], row)
+                      px, pf, sg, stamps_ns[k], theta[k], x2[k], u[k], row)
         status[k] = s
         if s == OK or s == OK_AFTER_RESET:
             out[:, k] = row
@@ -217,8 +216,7 @@ class EstimatorBank:
         self._st_fu_fr = np.zeros(1)
         self._fg, self._px, self._pf = pack_fusion(params)
         self._st_fu = initial_state(self._fg, kiss)
-        self._sg = uncertainty.pack_uncertainty(params, float(self._fg[FG_FLOOR]))
-        self._st_sg = uncertainty.initial_state()
+        self._sg = uncertainty.pack_uncertainty(params, self._fg)
         self._last = np.zeros(2, dtype=np.int64)
         self._row = np.zeros(N_OUT)
         self.samples = 0
@@ -281,8 +279,6 @@ class EstimatorBank:
         self._st_fu_rise[:] = 0.0
         self._st_fu_fr[:] = 0.0
         reset_dynamics(self._st_fu)
-        # the motor's friction memory is gone: in a hold τL is known to its static band
-        self._st_sg[uncertainty.S_HOLD] = 1.0
         self._last[:] = 0
 
     def update(self, stamp_ns: int, theta_m: float, omega_m: float,
@@ -295,7 +291,7 @@ class EstimatorBank:
         kiss_before = self._st_fu[F_KISS]
         s = bank_step(self._st_pi, self._st_rise, self._st_fr, self._last, self._g, self._m,
                       self._st_fu_rise, self._st_fu_fr, self._st_fu, self._fg, self._px,
-                      self._pf, self._st_sg, self._sg, int(stamp_ns), float(theta_m),
+                      self._pf, self._sg, int(stamp_ns), float(theta_m),
                       float(omega_m), float(u_volts), self._row)
         if s == REJECT_NONFINITE or s == REJECT_ORDER:
             self.rejected[STATUS_REASONS[s]] += 1
@@ -322,7 +318,7 @@ class EstimatorBank:
         req = ("C", "W")
         bank_run(self._st_pi, self._st_rise, self._st_fr, self._last, self._g, self._m,
                  self._st_fu_rise, self._st_fu_fr, self._st_fu, self._fg, self._px, self._pf,
-                 self._st_sg, self._sg, np.require(stamps_ns, np.int64, req),
+                 self._sg, np.require(stamps_ns, np.int64, req),
                  np.require(theta_m, np.float64, req),
                  np.require(omega_m, np.float64, req), np.require(u_volts, np.float64, req),
                  out, status)

@@ -71,7 +71,9 @@ FG_SIZE = 23
 F_SYY, F_KISS_SD = 40, 41
 # Samples of settled forward sliding the free level and noise were learned from.
 F_NLEVEL = 42
-F_SIZE = 43
+# Σ T̂c² of μ's least squares over the slip (σ of the held μ̂, uncertainty.py).
+F_MU_STT = 43
+F_SIZE = 44
 
 # Outputs written by fusion_step: T̂c, F̂n, μ̂, x̂kiss, gate, fit event, then the fused
 # load τ̂L (in a hold the one implied by position, else the observer's) and the hold flag.
@@ -210,6 +212,7 @@ def _forget_mu(s: np.ndarray) -> None:
     """A new engagement: μ is learned from its own slip."""
     s[F_MU_STF] = 0.0
     s[F_MU_SFF] = 0.0
+    s[F_MU_STT] = 0.0
     s[F_MU_N] = 0.0
 
 
@@ -449,6 +452,7 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
             # once the kiss point of this engagement is settled
             s[F_MU_STF] += tc * fn
             s[F_MU_SFF] += fn * fn
+            s[F_MU_STT] += tc * tc
             s[F_MU_N] += 1.0
     else:
         s[F_HOLD] = 0.0

@@ -1,13 +1,13 @@
 """How far to trust T̂c: σ(T̂c) and σ(F̂n) of the fused estimator, SECA_MODEL.md §9.
 
 First-order propagation of what is uncertain through the fused estimator's equations
-(fusion.py)::
+(fusion.py), the terms taken as independent, with k = dF/dpen the pack's local stiffness
+(kp, or the table's segment). The estimator has two modes, told by its own hold flag
+(fusion's U_HOLD), and σ follows the one that formed the sample.
+
+Slip (and any sample with the gate open but not a hold's)::
 
     x̂p = β (θm/Ng − Ng τ̂L/ka)      F̂n = F(x̂p − x̂kiss)      T̂c = β F̂n − Ng τ̂L + T̂fa
-
-    σ(T̂c)² = Σ (∂T̂c/∂p · σp)²,   σ(F̂n)² = Σ (∂F̂n/∂p · σp)²
-
-with k = dF/dpen the pack's local stiffness (kp, or the table's segment) and p over
 
 - the pack force at the present travel, relative ``fusion.pack_tolerance`` ρp:
   ∂F̂n = ρp F̂n, ∂T̂c = β ρp F̂n (only ξ(μ)·kp is observable from the motor side, §7);
@@ -15,20 +15,37 @@ with k = dF/dpen the pack's local stiffness (kp, or the table's segment) and p o
   x̂p by β Ng τ̂L ρk/ka, so ∂F̂n = k β Ng τ̂L ρk/ka, ∂T̂c = β ∂F̂n;
 - the learned kiss point, its fit's own 1σ spread σx (fusion.kiss_spread): ∂F̂n = k σx,
   ∂T̂c = β k σx;
-- the load estimate τ̂L, through both terms of T̂c (§8):
-  ∂T̂c/∂τ̂L = −Ng (1 + β² k/ka), ∂F̂n/∂τ̂L = −k β Ng/ka, with σ(τ̂L)² = its measured
-  free-motion noise (fusion's F_VAR, never below half the RISE step) plus, in a hold
-  whose friction memory is lost, the motor's static band: a count reversal at no more
-  than one count per sample is dither across a count boundary or a real reversal, which
-  the measurement cannot tell apart, and it steps the modelled bristle state across the
-  band (§8); from then until the motor moves again (two counts or more in a sample drive
-  the true and the modelled bristles to the same steady state) τL is known only within
-  ±fsm: uniform, σ = fsm/√3;
+- the load estimate τ̂L, through both terms of T̂c (§8): ∂T̂c/∂τ̂L = −Ng (1 + β² k/ka),
+  ∂F̂n/∂τ̂L = −k β Ng/ka, with σ(τ̂L)² its measured free-motion noise (fusion's F_VAR,
+  never below half the RISE step), plus at standstill (fusion's own detector: no move of
+  two counts for FG_NHOLD samples) the motor's static band: τL is known only within
+  ±fsm there, uniform, σ = fsm/√3. (The gate open at standstill without a hold: μ of
+  this engagement not learned yet, as after a start inside an engagement.)
 - the plate friction T̂fa at standstill (|ω̂a| below the plate's Stribeck speed): anywhere
   in ±fsa (§7), σ = fsa/√3; in sliding the model's own level, no extra term.
 
-The terms are taken as independent. 0 while the clutch is open. Numba-compiled and called
-by the bank's step, so the live node and the offline analysis give the same bits.
+Hold (§8)::
+
+    F̂n = F(x0 − c F̂n),  x0 = β θm/Ng − β T̂fa/ka − x̂kiss,  c = β ξ(μ̂)/ka,  T̂c = μ̂ Rc F̂n
+
+τ̂L does not enter: its static band costs nothing here. What does:
+
+- the pack, the link and the kiss point as in slip, ∂T̂c = β ∂F̂n: μ̂ was learned with
+  the same force error (ξ(μ̂) F̂n = Ta at the slip's end, so at that travel the hold's
+  F̂n and T̂c are the slip's, errors included); the link's torque is the hold's
+  Ng τ̂L = ξ(μ̂) F̂n + T̂fa;
+- μ̂ of the last slip, its least-squares standard error σμ (fit T̂c = μ Rc F̂n over the
+  slip: σμ² = (ΣT̂c² − (ΣT̂c F̂n)²/ΣF̂n²)/((n − 1) Rc² ΣF̂n²)), with D = 1 + k c:
+  ∂F̂n/∂μ = F̂n k β Rc/(ka D), ∂T̂c/∂μ = Rc F̂n + μ̂ Rc ∂F̂n/∂μ;
+- the plate's static friction, anywhere in ±fsa while T̂fa is held from the stop, only
+  through the link's twist: ∂F̂n/∂Tfa = k β/(ka D), ∂T̂c = μ̂ Rc ∂F̂n (±0.7 % of Tc, §8).
+
+A change of μ during the hold is not in the band: it moves the load by less than the
+motor's static band for |Δμ| up to about 0.04 (§8), so nothing measured bounds it; the
+estimate holds the last slip's μ̂, says so by the hold flag, and does not wander.
+
+0 while the clutch is open. Numba-compiled and called by the bank's step, so the live
+node and the offline analysis give the same bits.
 """
 
 from __future__ import annotations
@@ -38,16 +55,31 @@ import math
 import numpy as np
 from numba import njit
 
-from seca_ros.estimation.fusion import F_KISS_SD, F_VAR, F_WA, U_FN, U_GATE, U_KISS
+from seca_ros.estimation.fusion import (
+    F_KISS_SD,
+    F_MU_N,
+    F_MU_SFF,
+    F_MU_STF,
+    F_MU_STT,
+    F_STILL_N,
+    F_TFA_HOLD,
+    F_VAR,
+    F_WA,
+    FG_FLOOR,
+    FG_NHOLD,
+    U_FN,
+    U_GATE,
+    U_HOLD,
+    U_KISS,
+    U_LOAD,
+    U_MU,
+)
 from seca_ros.params import SecaParams
 
 # Configuration vector.
-(SG_BETA, SG_NG, SG_KA, SG_PACK_TOL, SG_LINK_TOL, SG_FSM_SD, SG_FSA_SD, SG_WAS, SG_COUNT,
- SG_FLOOR) = range(10)
-SG_SIZE = 10
-# State vector: sign of the last motor count seen, the hold band in force (0 or 1).
-S_DIR, S_HOLD = range(2)
-S_SIZE = 2
+(SG_BETA, SG_NG, SG_KA, SG_RC, SG_PACK_TOL, SG_LINK_TOL, SG_FSM_SD, SG_FSA_SD, SG_WAS,
+ SG_FLOOR, SG_NHOLD) = range(11)
+SG_SIZE = 11
 # Outputs.
 V_TC, V_FN = range(2)
 V_SIZE = 2
@@ -55,23 +87,19 @@ V_SIZE = 2
 SQRT3 = math.sqrt(3.0)
 
 
-def pack_uncertainty(params: SecaParams, floor: float) -> np.ndarray:
-    """Configuration vector; ``floor`` the load estimate's least noise [N m] (fusion's)."""
+def pack_uncertainty(params: SecaParams, fg: np.ndarray) -> np.ndarray:
+    """Configuration vector; ``fg`` the fused estimator's (fusion.pack_fusion): the load
+    estimate's least noise and its standstill detector are its own."""
     pl, fu = params.plant, params.fusion
     g = np.zeros(SG_SIZE)
-    g[SG_BETA], g[SG_NG], g[SG_KA] = pl.beta, pl.Ng, pl.ka
+    g[SG_BETA], g[SG_NG], g[SG_KA], g[SG_RC] = pl.beta, pl.Ng, pl.ka, pl.Rc
     g[SG_PACK_TOL], g[SG_LINK_TOL] = fu.pack_tolerance, fu.link_tolerance
     g[SG_FSM_SD] = pl.fsm / SQRT3       # uniform over the static band ±fsm (§8)
     g[SG_FSA_SD] = pl.fsa / SQRT3       # uniform over ±fsa at standstill (§7)
     g[SG_WAS] = pl.omega_as
-    # one encoder count in one sample, as a speed [rad/s] (the measurement model §4)
-    g[SG_COUNT] = params.sensor.count_speed
-    g[SG_FLOOR] = floor
+    g[SG_FLOOR] = fg[FG_FLOOR]
+    g[SG_NHOLD] = fg[FG_NHOLD]
     return g
-
-
-def initial_state() -> np.ndarray:
-    return np.zeros(S_SIZE)
 
 
 @njit(cache=True)
@@ -88,31 +116,51 @@ def pack_slope(pen: float, px: np.ndarray, pf: np.ndarray) -> float:
 
 
 @njit(cache=True)
-def sigma_step(st: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray,
-               st_fu: np.ndarray, fu_out: np.ndarray, theta: float, x2: float, tau: float,
-               out: np.ndarray) -> None:
+def mu_spread(st_fu: np.ndarray, rc: float) -> float:
+    """1σ of μ̂ from the least squares of T̂c = μ Rc F̂n over the slip (module docstring)."""
+    n, sff = st_fu[F_MU_N], st_fu[F_MU_SFF]
+    if n <= 1.0 or sff <= 0.0:
+        return 0.0
+    ssr = max(st_fu[F_MU_STT] - st_fu[F_MU_STF] ** 2 / sff, 0.0)
+    return math.sqrt(ssr / ((n - 1.0) * sff)) / rc
+
+
+@njit(cache=True)
+def sigma_step(g: np.ndarray, px: np.ndarray, pf: np.ndarray, st_fu: np.ndarray,
+               fu_out: np.ndarray, theta: float, tau: float, out: np.ndarray) -> None:
     """σ(T̂c) [N m] and σ(F̂n) [N] of the sample fusion_step has just estimated
-    (``fu_out``, its state ``st_fu``); θm [rad], ωm [rad/s], τ̂L [N m]."""
-    # Hold band (§8): a slow count reversal loses the friction memory; motion restores it.
-    if x2 != 0.0:
-        d = 1.0 if x2 > 0.0 else -1.0
-        if abs(x2) > 1.5 * g[SG_COUNT]:
-            st[S_HOLD] = 0.0
-        elif st[S_DIR] != 0.0 and d != st[S_DIR]:
-            st[S_HOLD] = 1.0
-        st[S_DIR] = d
+    (``fu_out``, its state ``st_fu``); θm [rad], τ̂L [N m] of the fused observer."""
     if fu_out[U_GATE] == 0.0:
         out[V_TC] = 0.0
         out[V_FN] = 0.0
         return
     beta, ng, ka = g[SG_BETA], g[SG_NG], g[SG_KA]
     fn = fu_out[U_FN]
+    d_pack = g[SG_PACK_TOL] * fn
+    if fu_out[U_HOLD] != 0.0:
+        rc, mu = g[SG_RC], fu_out[U_MU]
+        c = beta * (beta - mu * rc) / ka
+        x0 = beta * theta / ng - beta * st_fu[F_TFA_HOLD] / ka - fu_out[U_KISS]
+        k = pack_slope(x0 - c * fn, px, pf)
+        d_link = k * beta * ng * fu_out[U_LOAD] * g[SG_LINK_TOL] / ka
+        d_kiss = k * st_fu[F_KISS_SD]
+        den = 1.0 + k * c
+        sd_mu = mu_spread(st_fu, rc)
+        dfn_dmu = fn * k * beta * rc / (ka * den)
+        dtc_dmu = rc * fn + mu * rc * dfn_dmu
+        dfn_dfa = k * beta / (ka * den)
+        force = d_pack**2 + d_link**2 + d_kiss**2
+        var_fn = force + (dfn_dmu * sd_mu) ** 2 + (dfn_dfa * g[SG_FSA_SD]) ** 2
+        var_tc = (beta**2 * force + (dtc_dmu * sd_mu) ** 2
+                  + (mu * rc * dfn_dfa * g[SG_FSA_SD]) ** 2)
+        out[V_TC] = math.sqrt(var_tc)
+        out[V_FN] = math.sqrt(var_fn)
+        return
     xp = beta * (theta / ng - ng * tau / ka)        # (4), (8), as fusion_step forms it
     k = pack_slope(xp - fu_out[U_KISS], px, pf)
     var_tau = max(st_fu[F_VAR], g[SG_FLOOR] ** 2)
-    if st[S_HOLD] != 0.0:
+    if st_fu[F_STILL_N] >= g[SG_NHOLD]:
         var_tau += g[SG_FSM_SD] ** 2
-    d_pack = g[SG_PACK_TOL] * fn
     d_link = k * beta * ng * tau * g[SG_LINK_TOL] / ka
     d_kiss = k * st_fu[F_KISS_SD]
     dfn_dtau = k * beta * ng / ka

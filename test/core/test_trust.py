@@ -16,7 +16,24 @@ import pytest
 
 from seca_ros.estimation import uncertainty as U
 from seca_ros.estimation.bank import EstimatorBank
-from seca_ros.estimation.fusion import F_KISS_SD, F_SIZE, F_VAR, F_WA, U_FN, U_GATE, U_KISS
+from seca_ros.estimation.fusion import (
+    F_KISS_SD,
+    F_MU_N,
+    F_MU_SFF,
+    F_MU_STF,
+    F_MU_STT,
+    F_SIZE,
+    F_STILL_N,
+    F_VAR,
+    F_WA,
+    U_FN,
+    U_GATE,
+    U_HOLD,
+    U_KISS,
+    U_MU,
+    U_SIZE,
+    pack_fusion,
+)
 from seca_ros.params import load_params
 from seca_ros.report.fusion_metrics import fused_fields
 from seca_ros.report.metrics import EstimateSeries, ReportMeta, compute_metrics
@@ -103,29 +120,70 @@ def test_pack_tolerance_scales_the_pack_term(scenario_runs):
     assert np.all(rest >= 0.0) and float(np.median(rest)) < 0.2 * float(np.median(pack))
 
 
-def test_hold_band_after_a_count_reversal():
-    """§8: a count reversal at standstill loses the friction memory, so τL is known only
-    within ±fsm, which costs Ng (1 + β² kp/ka) fsm/√3 of σ(T̂c); motion restores it."""
-    params = load_params()
+def _unit(params, state=None):
+    """The σ kernel's inputs for one engaged sample (pack, link terms off)."""
     pl = params.plant
+    fg, px, pf = pack_fusion(params.with_group("fusion", pack_tolerance=0.0,
+                                               link_tolerance=0.0))
     g = U.pack_uncertainty(params.with_group("fusion", pack_tolerance=0.0,
-                                             link_tolerance=0.0), 0.0)
-    px = np.array([0.0, 1.0e-3])
-    pf = np.array([0.0, pl.kp * 1.0e-3])
+                                             link_tolerance=0.0), fg)
     st_fu = np.zeros(F_SIZE)
-    st_fu[F_VAR], st_fu[F_KISS_SD], st_fu[F_WA] = 0.0, 0.0, 1.0   # plate sliding: no fsa
-    fu_out = np.zeros(8)
+    st_fu[F_KISS_SD], st_fu[F_WA] = 0.0, 1.0            # plate sliding: no fsa
+    for k, v in (state or {}).items():
+        st_fu[k] = v
+    fu_out = np.zeros(U_SIZE)
     fu_out[U_GATE], fu_out[U_FN], fu_out[U_KISS] = 1.0, 6000.0, pl.x_kiss
     tau = 0.5
     theta = pl.Ng * ((pl.x_kiss + 6000.0 / pl.kp) / pl.beta + pl.Ng * tau / pl.ka)
-    count = 2.0 * math.pi / params.sensor.encoder_counts / params.sensor.sample_period
-    st, out = U.initial_state(), np.zeros(U.V_SIZE)
-    sigmas = []
-    for x2 in (5.0 * count, count, 0.0, -count, 0.0, 0.0, 3.0 * count):
-        U.sigma_step(st, g, px, pf, st_fu, fu_out, theta, x2, tau, out)
-        sigmas.append(out[U.V_TC])
+    return g, px, pf, st_fu, fu_out, theta, tau
+
+
+def test_static_band_at_standstill_outside_a_hold():
+    """§8: at standstill (the fusion's own detector) τL is known only within ±fsm, which
+    costs Ng (1 + β² kp/ka) fsm/√3 of σ(T̂c) where T̂c is the slip formula's."""
+    params = load_params()
+    pl = params.plant
+    g, px, pf, st_fu, fu_out, theta, tau = _unit(params)
+    out = np.zeros(U.V_SIZE)
+    U.sigma_step(g, px, pf, st_fu, fu_out, theta, tau, out)
+    moving = out[U.V_TC]
+    floor = g[U.SG_FLOOR]
+    assert moving == pytest.approx(pl.Ng * (1.0 + pl.beta**2 * pl.kp / pl.ka) * floor,
+                                   rel=1e-12)
+    st_fu[F_STILL_N] = g[U.SG_NHOLD]
+    U.sigma_step(g, px, pf, st_fu, fu_out, theta, tau, out)
     band = pl.Ng * (1.0 + pl.beta**2 * pl.kp / pl.ka) * pl.fsm / math.sqrt(3.0)
-    assert sigmas[:3] == [0.0, 0.0, 0.0]                 # forward motion then rest: known
-    assert sigmas[3:6] == pytest.approx([band] * 3, rel=1e-12)    # the reversal
-    assert sigmas[6] == 0.0                               # moving again: known again
+    assert out[U.V_TC] == pytest.approx(math.hypot(band, moving), rel=1e-12)
     assert band == pytest.approx(570.0 * pl.fsm / math.sqrt(3.0), rel=0.02)   # §8's 570
+
+
+def test_hold_band_is_the_hold_modes():
+    """In a hold (the fusion's hold flag) T̂c = μ̂ Rc F̂n from position: τ̂L's noise and
+    static band do not enter; the plate's static friction enters only through the link's
+    twist (§8: ±0.7 % of Tc), μ̂ through its least-squares spread over the slip."""
+    params = load_params()
+    pl = params.plant
+    mu = 0.3
+    g, px, pf, st_fu, fu_out, theta, tau = _unit(params, {F_STILL_N: 1e6, F_VAR: 1e-2})
+    fu_out[U_HOLD], fu_out[U_MU] = 1.0, mu
+    out = np.zeros(U.V_SIZE)
+    U.sigma_step(g, px, pf, st_fu, fu_out, theta, tau, out)
+    c = pl.beta * pl.xi(mu) / pl.ka
+    dfn = pl.kp * pl.beta / (pl.ka * (1.0 + pl.kp * c)) * pl.fsa / math.sqrt(3.0)
+    assert out[U.V_TC] == pytest.approx(mu * pl.Rc * dfn, rel=1e-12)
+    assert out[U.V_FN] == pytest.approx(dfn, rel=1e-12)
+    tc = mu * pl.Rc * 6000.0
+    assert 0.002 < math.sqrt(3.0) * out[U.V_TC] / tc < 0.01      # ±fsa: under 1 % of Tc
+    # μ̂ of a slip whose T̂c scatters by 2 N m about μ Rc F̂n: that spread, first order
+    rng = np.random.default_rng(19)
+    f = np.linspace(2000.0, 6000.0, 400)
+    t = mu * pl.Rc * f + rng.normal(0.0, 2.0, len(f))
+    st_fu[F_MU_N], st_fu[F_MU_SFF] = len(f), float(f @ f)
+    st_fu[F_MU_STF], st_fu[F_MU_STT] = float(t @ f), float(t @ t)
+    sd = U.mu_spread(st_fu, pl.Rc)
+    res = t - (t @ f) / (f @ f) * f
+    assert sd == pytest.approx(math.sqrt(res @ res / (len(f) - 1) / (f @ f)) / pl.Rc,
+                               rel=1e-9)
+    U.sigma_step(g, px, pf, st_fu, fu_out, theta, tau, out)
+    dtc_dmu = pl.Rc * 6000.0 * (1.0 + mu * pl.kp * pl.beta * pl.Rc / (pl.ka * (1 + pl.kp * c)))
+    assert out[U.V_TC] == pytest.approx(math.hypot(mu * pl.Rc * dfn, dtc_dmu * sd), rel=1e-9)
