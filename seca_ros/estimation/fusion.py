@@ -449,11 +449,16 @@ def fusion_step(s: np.ndarray, g: np.ndarray, px: np.ndarray, pf: np.ndarray, dt
         out[U_MU] = tc / (g[FG_RC] * fn) if fn >= g[FG_MU_MIN_F] else np.nan
         if s[F_FIT] == 0.0 and sliding and not still and fn >= g[FG_MU_MIN_F]:
             # μ of this slip: least squares of T̂c = μ Rc F̂n (constant noise on T̂c),
-            # once the kiss point of this engagement is settled
-            s[F_MU_STF] += tc * fn
-            s[F_MU_SFF] += fn * fn
-            s[F_MU_STT] += tc * tc
-            s[F_MU_N] += 1.0
+            # once the kiss point of this engagement is settled, forgetting with the
+            # time constant free_tau_s: a hold keeps the μ the clutch had as it locked,
+            # not the slip's mean (the slip heats it: on endurance μ falls by up to
+            # 0.0075 within one slip). free_tau_s/Ts samples (100) keep μ̂'s noise from
+            # T̂c's per-sample noise (570 σ(τ̂L) ≈ 2.5 N m) near 0.25 N m of T̂c.
+            lam = math.exp(-dt / g[FG_FREE_TAU])
+            s[F_MU_STF] = lam * s[F_MU_STF] + tc * fn
+            s[F_MU_SFF] = lam * s[F_MU_SFF] + fn * fn
+            s[F_MU_STT] = lam * s[F_MU_STT] + tc * tc
+            s[F_MU_N] = lam * s[F_MU_N] + 1.0
     else:
         s[F_HOLD] = 0.0
         out[U_TC] = 0.0
