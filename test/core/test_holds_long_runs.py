@@ -14,13 +14,13 @@ import pytest
 from seca_ros.estimation.bank import EstimatorBank
 from seca_ros.params import ParamError, load_params
 from seca_ros.scenario.rig import run_scenario
-from seca_ros.scenario.schedule import cycle_windows
 from seca_ros.scenario.scenarios import (
     ENDURANCE,
     ENDURANCE_MU_COLD,
     described,
     get_scenario,
 )
+from seca_ros.scenario.schedule import cycle_windows
 
 HOLD_S = 40.0
 
@@ -161,3 +161,27 @@ def test_long_open_dwells_do_not_open_the_gate_early():
     drift = [abs(float(np.mean((est.fused_load - run.tau_load)[k - 100:k]))) for k in starts]
     assert max(drift) > 0.01, drift
     assert abs(est.kiss_hat[-1] - run.kiss_point[-1]) <= 2.0e-5
+
+
+def test_hold_keeps_the_mu_of_the_slips_end():
+    """A slip that heats the clutch (μ falls by 0.01-0.03 within one slip): the hold
+    keeps the μ it had as it locked, not the slip's mean."""
+    p = load_params()
+    nominal = p.with_group("scenario", **dict(ENDURANCE, cycles=4, heat_per_engagement=0.3,
+                                              hold_max_s=3.0, kiss_drift=0.0))
+    sc = described("hot_slips", "", nominal.with_group("plant", mu=ENDURANCE_MU_COLD),
+                   nominal)
+    run = run_scenario(sc)
+    est = EstimatorBank(sc.nominal_params).run_batch(run.stamps_ns, run.theta_m,
+                                                     run.omega_m, run.u_volts)
+    fn = run.normal_force
+    starts = np.flatnonzero(np.diff(np.r_[0, (fn > 0).astype(int)]) == 1)
+    stops = np.flatnonzero(np.diff(np.r_[(fn > 0).astype(int), 0]) == -1) + 1
+    fall, off = [], []
+    for a, b in zip(starts, stops, strict=True):
+        h = a + int(np.flatnonzero(est.hold[a:b] > 0)[0])
+        fall.append(run.mu[a] - run.mu[h])
+        off.append(abs(est.mu_hat[h] - run.mu[h]))
+    assert max(fall) > 0.01, fall               # the slips do heat the clutch
+    # within 2 % of μ, the hold's target (the slip's mean was 0.009-0.013 off here)
+    assert max(off) <= 0.02 * float(run.mu.min()), (fall, off)
