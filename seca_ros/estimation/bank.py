@@ -54,7 +54,6 @@ from seca_ros.estimation.observers import (
 from seca_ros.estimation.records import field_buffer, new_buffer, record
 from seca_ros.estimation.uncertainty import (
     SIGMA_CONFIG,
-    SIGMA_STATE,
     V_FN,
     V_SIZE,
     V_TC,
@@ -76,11 +75,10 @@ BANK_CONFIG = np.dtype([("bank", BANK_GAINS), ("model", MODEL), ("pi", PI_GAINS)
 # The stamp of the last accepted sample [ns] and whether there was one.
 CLOCK = np.dtype([("last_ns", np.int64), ("started", np.int64)])
 # Every estimator's state: the clock, RISE and PI with their shared friction memory, the
-# fused estimator's RISE with its own, the fusion and σ.
+# fused estimator's RISE with its own, the fusion (σ has none of its own).
 BANK_STATE = np.dtype([("clock", CLOCK), ("pi", PI_STATE), ("rise", RISE_STATE),
                        ("friction", FRICTION_STATE), ("fused_rise", RISE_STATE),
-                       ("fused_friction", FRICTION_STATE), ("fused", FUSED_STATE),
-                       ("sigma", SIGMA_STATE)])
+                       ("fused_friction", FRICTION_STATE), ("fused", FUSED_STATE)])
 # Status of one sample.
 OK, REJECT_NONFINITE, REJECT_ORDER, OK_AFTER_RESET = 0, 1, 2, 3
 STATUS_REASONS = {REJECT_NONFINITE: "nonfinite", REJECT_ORDER: "out_of_order"}
@@ -141,8 +139,7 @@ def bank_step(st: np.void, cfg: np.void, px: np.ndarray, pf: np.ndarray, stamp_n
                                   lugre_friction(st.fused_friction, dt_fu, x2, m), m)
     fusion_step(st.fused, cfg.fusion, px, pf, dt_fu, theta, x2, tau_fu, out[O_FU:O_SG])
     out[O_FU_LOAD] = out[O_FU + U_LOAD]
-    sigma_step(st.sigma, cfg.sigma, px, pf, st.fused, out[O_FU:O_SG], theta, x2, tau_fu,
-               out[O_SG:])
+    sigma_step(cfg.sigma, px, pf, st.fused, out[O_FU:O_SG], theta, tau_fu, out[O_SG:])
     return status
 
 
@@ -267,8 +264,7 @@ class EstimatorBank:
         fusion_config, self._px, self._pf = pack_fusion(params)
         cfg["fusion"] = fusion_config
         st["fused"] = initial_state(fusion_config, kiss)
-        cfg["sigma"] = uncertainty.pack_uncertainty(params, float(fusion_config["floor"]))
-        st["sigma"] = uncertainty.initial_state()
+        cfg["sigma"] = uncertainty.pack_uncertainty(params, fusion_config)
         self._fused = st["fused"]
         self._row = np.zeros(N_OUT)
         self.samples = 0
@@ -329,8 +325,6 @@ class EstimatorBank:
         for observer in (self.pi, self.rise, self.fused_rise):
             observer.reset()
         bank_reset(self._st_buf)
-        # the motor's friction memory is gone: in a hold τL is known to its static band
-        self._st["sigma"]["hold_band"] = 1.0
         self._st["clock"]["last_ns"], self._st["clock"]["started"] = 0, 0
 
     def update(self, stamp_ns: int, theta_m: float, omega_m: float,

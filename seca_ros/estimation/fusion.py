@@ -58,75 +58,76 @@ from seca_ros.physics.wedge import hold_force, pack_force
 f8 = np.float64
 # Configuration (pack_fusion).
 FUSION_CONFIG = np.dtype([
-    ("beta", f8),        # β = 2 rp tan α [m/rad] (8)
-    ("ng", f8),          # gear ratio Ng
-    ("ka", f8),          # link stiffness [N m/rad] (4)
-    ("rc", f8),          # mean friction radius Rc [m]
-    ("fca", f8),         # plate LuGre (5): Coulomb level [N m]
-    ("fsa", f8),         # static level [N m]
-    ("omega_as", f8),    # Stribeck speed [rad/s]
-    ("sigma0a", f8),     # bristle stiffness [N m/rad]
-    ("sigma2a", f8),     # viscous coefficient [N m s/rad]
-    ("gate_sigma", f8),  # gate threshold [standard deviations]
-    ("floor", f8),       # least noise of τ̂L, half the RISE step K1 Ts J̄m [N m]
+    ("beta", f8),          # β = 2 rp tan α [m/rad] (8)
+    ("ng", f8),            # gear ratio Ng
+    ("ka", f8),            # link stiffness [N m/rad] (4)
+    ("rc", f8),            # mean friction radius Rc [m]
+    ("fca", f8),           # plate LuGre (5): Coulomb level [N m]
+    ("fsa", f8),           # static level [N m]
+    ("omega_as", f8),      # Stribeck speed [rad/s]
+    ("sigma0a", f8),       # bristle stiffness [N m/rad]
+    ("sigma2a", f8),       # viscous coefficient [N m s/rad]
+    ("gate_sigma", f8),    # gate threshold [standard deviations]
+    ("floor", f8),         # least noise of τ̂L, half the RISE step K1 Ts J̄m [N m]
     ("gate_samples", f8),  # gate low-pass and closing count [samples]
-    ("free_tau", f8),    # free level learning time [s]
-    ("omega_a_tau", f8),  # plate speed low-pass [s]
-    ("fit_travel", f8),  # touch-point fit travel [m]
-    ("fit_min", f8),     # least samples of a fit
-    ("kiss_jump", f8),   # largest unconfirmed move of x̂kiss [m]
+    ("free_tau", f8),      # free level learning time [s]
+    ("omega_a_tau", f8),   # plate speed low-pass [s]
+    ("fit_travel", f8),    # touch-point fit travel [m]
+    ("fit_min", f8),       # least samples of a fit
+    ("kiss_jump", f8),     # largest unconfirmed move of x̂kiss [m]
     ("mu_min_force", f8),  # least F̂n for μ̂ [N]
-    ("slope_min", f8),   # range of the fitted rise s = ξ(μ) k/Ng [N m/m]
+    ("slope_min", f8),     # range of the fitted rise s = ξ(μ) k/Ng [N m/m]
     ("slope_max", f8),
-    ("kiss0", f8),       # configured kiss point [m]
-    ("count", f8),       # one encoder count [rad]
-    ("n_hold", f8),      # samples without a move that make a standstill
+    ("kiss0", f8),         # configured kiss point [m]
+    ("count", f8),         # one encoder count [rad]
+    ("n_hold", f8),        # samples without a move that make a standstill
 ])
 
 # State (initial_state).
 FUSED_STATE = np.dtype([
-    ("kiss", f8),         # x̂kiss [m of plate travel]
-    ("learned", f8),      # 1 once a kiss point was learned (or loaded)
-    ("pending", f8),      # a fit far from x̂kiss, waiting for a second to agree [m]
+    ("kiss", f8),           # x̂kiss [m of plate travel]
+    ("learned", f8),        # 1 once a kiss point was learned (or loaded)
+    ("pending", f8),        # a fit far from x̂kiss, waiting for a second to agree [m]
     ("has_pending", f8),
-    ("level", f8),        # b: the free-motion level of the residual [N m]
-    ("var", f8),          # variance of the residual's fast part [N² m²]
-    ("n_free", f8),       # samples since the (re)start
-    ("gate", f8),         # 1 while the contact gate is open
-    ("n_below", f8),      # samples below half the threshold, gate open
-    ("omega_a", f8),      # ω̂a: ωm/Ng low-passed [rad/s]
-    ("z_a", f8),          # plate bristle deflection [rad]
-    ("fitting", f8),      # 1 while a touch-point fit runs
-    ("x0", f8),           # x̂p where the fit began [m]
-    ("sx", f8),           # least-squares sums of the fit: Σx, Σy, Σx², Σxy, n
+    ("level", f8),          # b: the free-motion level of the residual [N m]
+    ("var", f8),            # variance of the residual's fast part [N² m²]
+    ("n_free", f8),         # samples since the (re)start
+    ("gate", f8),           # 1 while the contact gate is open
+    ("n_below", f8),        # samples below half the threshold, gate open
+    ("omega_a", f8),        # ω̂a: ωm/Ng low-passed [rad/s]
+    ("z_a", f8),            # plate bristle deflection [rad]
+    ("fitting", f8),        # 1 while a touch-point fit runs
+    ("x0", f8),             # x̂p where the fit began [m]
+    ("sx", f8),             # least-squares sums of the fit: Σx, Σy, Σx², Σxy, n
     ("sy", f8),
     ("sxx", f8),
     ("sxy", f8),
     ("n_fit", f8),
-    ("engagements", f8),  # contact-gate openings
-    ("threshold", f8),    # the gate threshold in force [N m]
-    ("accepted", f8),     # touch-point fits accepted, rejected
+    ("engagements", f8),    # contact-gate openings
+    ("threshold", f8),      # the gate threshold in force [N m]
+    ("accepted", f8),       # touch-point fits accepted, rejected
     ("rejected", f8),
     ("last_kiss_fit", f8),  # the last fit's kiss point [m]
-    ("resid_lp", f8),     # the residual low-passed over gate_samples [N m]
-    ("tau_prev", f8),     # τ̂L of the last sample [N m]
-    ("twist_rate", f8),   # the link's twist rate Ng τ̂̇L/ka, low-passed [rad/s]
-    ("slope", f8),        # the last fit's slope [N m/m]
-    ("restarted", f8),    # 1 after a start or gap reset, until warm
-    ("var_saved", f8),    # var before the gap reset
-    ("was_open", f8),     # the gate before the gap reset
-    ("n_slide", f8),      # samples of this forward slide
-    ("anchor", f8),       # hold mode (§8): the encoder count moves are measured from
+    ("resid_lp", f8),       # the residual low-passed over gate_samples [N m]
+    ("tau_prev", f8),       # τ̂L of the last sample [N m]
+    ("twist_rate", f8),     # the link's twist rate Ng τ̂̇L/ka, low-passed [rad/s]
+    ("slope", f8),          # the last fit's slope [N m/m]
+    ("restarted", f8),      # 1 after a start or gap reset, until warm
+    ("var_saved", f8),      # var before the gap reset
+    ("was_open", f8),       # the gate before the gap reset
+    ("n_slide", f8),        # samples of this forward slide
+    ("anchor", f8),         # hold mode (§8): the encoder count moves are measured from
     ("has_anchor", f8),
-    ("n_still", f8),      # samples without a move of two counts
-    ("hold", f8),         # 1 in a hold
-    ("mu_stf", f8),       # μ's least-squares sums over the slip: Σ T̂c F̂n, Σ F̂n², n
+    ("n_still", f8),        # samples without a move of two counts
+    ("hold", f8),           # 1 in a hold
+    ("mu_stf", f8),         # μ's least-squares sums over the slip: Σ T̂c F̂n, Σ F̂n², n
     ("mu_sff", f8),
     ("mu_n", f8),
-    ("tfa_hold", f8),     # the plate friction held [N m]
-    ("syy", f8),          # Σy² of the fit (for σ)
-    ("kiss_sd", f8),      # 1σ of x̂kiss in force [m] (for σ)
-    ("n_level", f8),      # samples of settled forward sliding the level was learned from
+    ("tfa_hold", f8),       # the plate friction held [N m]
+    ("syy", f8),            # Σy² of the fit (for σ)
+    ("kiss_sd", f8),        # 1σ of x̂kiss in force [m] (for σ)
+    ("n_level", f8),        # samples of settled forward sliding the level was learned from
+    ("mu_stt", f8),         # Σ T̂c² of μ's least squares (for σ of the held μ̂)
 ])
 
 # Outputs written by fusion_step: T̂c, F̂n, μ̂, x̂kiss, gate, fit event, then the fused
@@ -236,6 +237,7 @@ def _forget_mu(s: np.void) -> None:
     """A new engagement: μ is learned from its own slip."""
     s.mu_stf = 0.0
     s.mu_sff = 0.0
+    s.mu_stt = 0.0
     s.mu_n = 0.0
 
 
@@ -469,10 +471,16 @@ def fusion_step(s: np.void, g: np.void, px: np.ndarray, pf: np.ndarray, dt: floa
         out[U_MU] = tc / (g.rc * fn) if fn >= g.mu_min_force else np.nan
         if s.fitting == 0.0 and sliding and not still and fn >= g.mu_min_force:
             # μ of this slip: least squares of T̂c = μ Rc F̂n (constant noise on T̂c),
-            # once the kiss point of this engagement is settled
-            s.mu_stf += tc * fn
-            s.mu_sff += fn * fn
-            s.mu_n += 1.0
+            # once the kiss point of this engagement is settled, forgetting with the
+            # time constant free_tau_s: a hold keeps the μ the clutch had as it locked,
+            # not the slip's mean (the slip heats it: on endurance μ falls by up to
+            # 0.0075 within one slip). free_tau_s/Ts samples (100) keep μ̂'s noise from
+            # T̂c's per-sample noise (570 σ(τ̂L) ≈ 2.5 N m) near 0.25 N m of T̂c.
+            lam = math.exp(-dt / g.free_tau)
+            s.mu_stf = lam * s.mu_stf + tc * fn
+            s.mu_sff = lam * s.mu_sff + fn * fn
+            s.mu_stt = lam * s.mu_stt + tc * tc
+            s.mu_n = lam * s.mu_n + 1.0
     else:
         s.hold = 0.0
         out[U_TC] = 0.0
