@@ -15,6 +15,9 @@ that was held over that interval (ZOH); then the output is formed from x2_k.
 The step functions are numba-compiled so that the live node (one call per
 sample) and the offline analyzer (a compiled loop over all samples) run the
 very same machine code; ``fastmath`` is off, so both give identical bits.
+Model, gains and state are named records (:mod:`~seca_ros.estimation.records`);
+:class:`PIObserver` and :class:`RISEObserver` hold them, and the bank composes the two
+classes from its own records, so its compiled step is their code path.
 """
 
 from __future__ import annotations
