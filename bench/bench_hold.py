@@ -5,9 +5,11 @@ the issue-18 targets: RMS over the whole hold ≤ 2 % of the final true Tc, over
 5 s ≤ 2 %, and no drift (last 5 s no worse than the first second + 1 % of Tc). Printed per
 window of the hold: T̂c error RMS, μ̂, the fused load estimate against the true τL, the
 encoder ticks seen (counts that changed at standstill) and the hold flag; then the same
-figures for μ / kiss-point combinations, and for μ changing during the hold (heating).
+figures for μ / kiss-point combinations, and for μ changing during the hold (heating);
+each with the mean σ(T̂c) over the hold and the coverage of its ±2σ band (§9).
 
     .venv/bin/python bench/bench_hold.py [--seconds 60] [--window 10] [--combos] [--heat]
+        [--pack-tolerance RHO --link-tolerance RHO]
 """
 
 from __future__ import annotations
@@ -70,10 +72,15 @@ def summary(label: str, sc: Scenario, r, est) -> dict[str, float]:
     static = hold_figures(r.t, r.clutch_torque, est.rise_clutch, sc.t_engaged)
     ok = (f["rms_pct"] <= 2.0 and f["last_5s_pct"] <= 2.0
           and f["last_5s_pct"] <= f["first_s_pct"] + 1.0)
+    # σ(T̂c) over the hold (SECA_MODEL.md §9): its mean and how often ±2σ covers Tc
+    h = r.t >= sc.t_engaged
+    sig = est.fused_clutch_sigma[h]
+    cover = float(np.mean(np.abs((est.fused_clutch - r.clutch_torque)[h]) <= 2.0 * sig))
     print(f"{label:34s} hold {f['hold_s']:7.1f} s  RMS {f['rms_pct']:5.2f} %  first 1 s "
           f"{f['first_s_pct']:5.2f} %  last 5 s {f['last_5s_pct']:5.2f} %  max "
           f"{f['max_abs_pct']:5.2f} %  (static map (12): {static['rms_pct']:5.2f} %)  "
-          f"{'MET' if ok else 'NOT MET'}")
+          f"{'MET' if ok else 'NOT MET'};  sigma {100 * np.mean(sig) / r.clutch_torque[-1]:.2f} "
+          f"%, +-2 sigma covers {100 * cover:.1f} %")
     return f
 
 
@@ -83,8 +90,16 @@ def main() -> int:
     ap.add_argument("--window", type=float, default=10.0, help="table window [s]")
     ap.add_argument("--combos", action="store_true", help="mu / kiss-point combinations")
     ap.add_argument("--heat", action="store_true", help="mu changing during the hold")
+    ap.add_argument("--pack-tolerance", type=float, default=None,
+                    help="fusion.pack_tolerance (σ only; a calibrated pack: its fit's)")
+    ap.add_argument("--link-tolerance", type=float, default=None,
+                    help="fusion.link_tolerance (σ only; 0 after a calibration)")
     args = ap.parse_args()
     base = load_params().with_group("scenario", duration=args.seconds)
+    tol = {k: v for k, v in (("pack_tolerance", args.pack_tolerance),
+                             ("link_tolerance", args.link_tolerance)) if v is not None}
+    if tol:
+        base = base.with_group("fusion", **tol)
     sc = get_scenario("nominal", base)
     r, est = run(sc)
     print(f"nominal, {args.seconds:g} s ({len(r.t)} samples at 1 kHz), engaged at "

@@ -35,7 +35,8 @@ Hold (§8)::
   F̂n and T̂c are the slip's, errors included); the link's torque is the hold's
   Ng τ̂L = ξ(μ̂) F̂n + T̂fa;
 - μ̂ of the last slip, its least-squares standard error σμ (fit T̂c = μ Rc F̂n over the
-  slip: σμ² = (ΣT̂c² − (ΣT̂c F̂n)²/ΣF̂n²)/((n − 1) Rc² ΣF̂n²)), with D = 1 + k c:
+  slip: σμ² = (ΣT̂c² − (ΣT̂c F̂n)²/ΣF̂n²)/((n − 1) Rc² ΣF̂n²), the sums and n weighted
+  as fusion forgets them, time constant free_tau_s), with D = 1 + k c:
   ∂F̂n/∂μ = F̂n k β Rc/(ka D), ∂T̂c/∂μ = Rc F̂n + μ̂ Rc ∂F̂n/∂μ;
 - the plate's static friction, anywhere in ±fsa while T̂fa is held from the stop, only
   through the link's twist: ∂F̂n/∂Tfa = k β/(ka D), ∂T̂c = μ̂ Rc ∂F̂n (±0.7 % of Tc, §8).
