@@ -91,7 +91,7 @@ def publish(rate: float, seconds: float) -> int:
     from geometry_msgs.msg import WrenchStamped
 
     from seca_ros.io.cdr import encode_wrench_stamped
-    from seca_ros.nodes.common import STREAM_QOS
+    from seca_ros.nodes.qos import STREAM_QOS
 
     rclpy.init()
     node = rclpy.create_node("bench_parts_publisher")
@@ -131,7 +131,7 @@ def relay(kind: str, best_effort: bool, thread_nice: int) -> int:
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.task import Future
 
-    from seca_ros.nodes.common import make_executor
+    from seca_ros.nodes.runtime import make_executor
 
     rclpy.init()
     node = rclpy.create_node("bench_parts_relay")
