@@ -21,7 +21,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from seca_ros import topics as T
-from seca_ros.io import cdr, cdr_stamped
+from seca_ros.io import cdr
 from seca_ros.io.bag import BagReader
 from seca_ros.io.msgdefs import full_definition
 from seca_ros.io.session import (
@@ -302,7 +302,7 @@ def test_stamped_decoder_on_every_short_or_odd_payload():
             rows = [i for i, d in enumerate(group) if len(d) == length]
             matrix = np.frombuffer(b"".join(group[i] for i in rows), np.uint8).reshape(
                 len(rows), length)
-            stamp[rows], values[rows], ok[rows] = cdr_stamped.decode_stamped_columns(
+            stamp[rows], values[rows], ok[rows] = cdr.decode_stamped_columns(
                 matrix, count, fields)
         decoded = 0
         for i, data in enumerate(group):

@@ -30,8 +30,8 @@ from seca_ros.io.bag.metadata import (
     ros_distro,
 )
 from seca_ros.io.bag.reader import BagMessage, BagReader
+from seca_ros.io.bag.records import MCAP_MAGIC
 from seca_ros.io.bag.repair import ReindexResult, reindex
-from seca_ros.io.bag.scan import MCAP_MAGIC
 from seca_ros.io.bag.writer import LIBRARY, PROFILE, BagWriter
 
 __all__ = [

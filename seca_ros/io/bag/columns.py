@@ -6,7 +6,7 @@ chunk's message index when :mod:`seca_ros.io.bag.scan` found it sound (else one
 pass over its records, for all channels at once); the payloads of one length form a
 uint8 matrix (a strided view of the chunk where they recur evenly, else a gathered
 copy) decoded by :func:`seca_ros.io.cdr.decode_matrix_into` (JointState) or
-:func:`seca_ros.io.cdr_stamped.decode_stamped_columns` (WrenchStamped, PointStamped: a header
+:func:`seca_ros.io.cdr.decode_stamped_columns` (WrenchStamped, PointStamped: a header
 then doubles); no Python object per message.
 """
 
@@ -16,8 +16,9 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from seca_ros.io import cdr, cdr_stamped
-from seca_ros.io.bag.scan import OP_MESSAGE, REC, U16, Chunk, index_offsets, rows
+from seca_ros.io import cdr
+from seca_ros.io.bag.records import DATA_OFFSET, OP_MESSAGE, REC_LEN, walk
+from seca_ros.io.bag.scan import U16, Chunk, index_offsets, rows
 
 BATCH_FIELDS = ("stamp_ns", "position", "velocity", "effort", "valid")
 
@@ -26,34 +27,27 @@ def channel_offsets(chunk: Chunk, cids: Iterable[int]) -> dict[int, np.ndarray]:
     """Record offsets of each channel's messages in the chunk: from the message index
     where it is sound, else from one walk over the records for all of them."""
     out: dict[int, np.ndarray] = {}
-    walk: dict[int, list[int]] = {}
+    pending: dict[int, list[int]] = {}  # channels found by walking the records
     for cid in cids:
         idx = chunk.indexes.get(cid) if chunk.index_ok else None
         offs = index_offsets(idx) if idx is not None else None
         if offs is not None:
             # an index may list its messages by log time: records in file order, as
-            # chunk_messages() yields them (ties in log time keep that order)
+            # message_records() yields them (ties in log time keep that order)
             out[cid] = offs if (offs[1:] > offs[:-1]).all() else np.sort(offs)
         elif idx is None and chunk.index_ok and chunk.index_complete:
             out[cid] = np.zeros(0, np.int64)  # indexed chunk without this channel: none here
         else:
-            walk[cid] = []
-    if walk:
+            pending[cid] = []
+    if pending:
         buf = chunk.records
-        pos = 0
-        n = len(buf)
-        rec = REC.unpack_from
         u16 = U16.unpack_from
-        while pos + 9 <= n:
-            op, ln = rec(buf, pos)
-            if pos + 9 + ln > n:
-                break
-            if op == OP_MESSAGE and ln >= 22:
-                got = walk.get(u16(buf, pos + 9)[0])
+        for op, pos, end in walk(buf):
+            if op == OP_MESSAGE and end - pos >= DATA_OFFSET:
+                got = pending.get(u16(buf, pos + REC_LEN)[0])
                 if got is not None:
                     got.append(pos)
-            pos += 9 + ln
-        out.update((cid, np.asarray(offs, np.int64)) for cid, offs in walk.items())
+        out.update((cid, np.asarray(offs, np.int64)) for cid, offs in pending.items())
     return out
 
 
@@ -73,13 +67,14 @@ def records(arr: np.ndarray, offs: np.ndarray, width: int) -> np.ndarray:
 
 def _payloads(arr: np.ndarray, offs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(which of the message records at ``offs`` lie whole in the chunk, as
-    :func:`~seca_ros.io.bag.scan.chunk_messages` yields them; their payload lengths and
+    :func:`~seca_ros.io.bag.records.message_records` yields them; their payload lengths and
     log times)."""
-    head = records(arr, offs, 23) if offs.size else np.zeros((0, 23), np.uint8)
+    head = records(arr, offs, DATA_OFFSET) if offs.size else np.zeros((0, DATA_OFFSET),
+                                                                        np.uint8)
     lens = head[:, 1:9].view("<u8")[:, 0].astype(np.int64)
-    keep = (offs + 9 + lens <= arr.size) & (lens >= 22)
-    log_t = head[:, 15:23].view("<u8")[:, 0]
-    return keep, lens[keep] - 22, log_t[keep]
+    keep = (offs + REC_LEN + lens <= arr.size) & (lens >= DATA_OFFSET - REC_LEN)
+    log_t = head[:, REC_LEN + 6 : DATA_OFFSET - 8].view("<u8")[:, 0]  # after id, sequence
+    return keep, lens[keep] - (DATA_OFFSET - REC_LEN), log_t[keep]
 
 
 def chunk_stamped(
@@ -102,15 +97,15 @@ def chunk_stamped(
             out.append(None)
             continue
         if (dlen == dlen[0]).all():
-            stamp, values, ok = cdr_stamped.decode_stamped_columns(
-                records(arr, offs + 31, int(dlen[0])), count, fields)
+            stamp, values, ok = cdr.decode_stamped_columns(
+                records(arr, offs + DATA_OFFSET, int(dlen[0])), count, fields)
         else:
             stamp, values = np.zeros(n, np.int64), np.full((n, len(fields)), np.nan)
             ok = np.zeros(n, bool)
             for width in np.unique(dlen).tolist():
                 sel = np.flatnonzero(dlen == width)
-                stamp[sel], values[sel], ok[sel] = cdr_stamped.decode_stamped_columns(
-                    records(arr, offs[sel] + 31, width), count, fields)
+                stamp[sel], values[sel], ok[sel] = cdr.decode_stamped_columns(
+                    records(arr, offs[sel] + DATA_OFFSET, width), count, fields)
         if not ok.all():
             log_t, stamp, values = log_t[ok], stamp[ok], values[ok]
         out.append((log_t, stamp, values) if stamp.size else None)
@@ -146,16 +141,13 @@ def chunk_joint_states(
     if offs.size == 0:
         return None
     n = offs.size
-    out = cdr.JointStateBatch(
-        np.zeros(n, np.int64), np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan),
-        np.zeros(n, bool),
-    )  # fmt: skip
+    out = cdr.JointStateBatch.empty(n)
     groups = [int(dlen[0])] if (dlen == dlen[0]).all() else [int(x) for x in np.unique(dlen)]
     for width in groups:
         sel = np.arange(n) if len(groups) == 1 else np.flatnonzero(dlen == width)
         if width < 4:
             continue  # too short for a CDR header: stays invalid
-        matrix = records(arr, offs[sel] + 31, width)
+        matrix = records(arr, offs[sel] + DATA_OFFSET, width)
         cdr.decode_matrix_into(matrix, width, sel, joint, out)
     return log_t, out
 

@@ -19,12 +19,13 @@ from typing import Any
 
 import numpy as np
 
-from seca_ros.io import cdr, cdr_stamped
+from seca_ros.io import cdr
 from seca_ros.io.bag import columns
 from seca_ros.io.bag.errors import BagError
 from seca_ros.io.bag.layout import bag_files
 from seca_ros.io.bag.metadata import TopicInfo, parse_qos, qos_list_yaml
-from seca_ros.io.bag.scan import McapFile, chunk_messages
+from seca_ros.io.bag.records import message_records
+from seca_ros.io.bag.scan import McapFile
 
 
 @dataclass(frozen=True, slots=True)
@@ -42,7 +43,7 @@ def count_messages(f: McapFile) -> dict[int, int]:
     """Messages per channel id of a file, by scanning its chunks."""
     counts: dict[int, int] = {}
     for chunk in f.chunks():
-        for _t, cid, _s, _p, _d in chunk_messages(chunk):
+        for _t, cid, _s, _p, _d in message_records(chunk.records):
             counts[cid] = counts.get(cid, 0) + 1
     return counts
 
@@ -173,7 +174,7 @@ class BagReader:
                     t, _, topic, msgtype, data, pub = heapq.heappop(heap)
                     yield topic, msgtype, data, t, pub
                 chans = f.channels
-                for log_t, cid, _seq, pub_t, data in chunk_messages(chunk):
+                for log_t, cid, _seq, pub_t, data in message_records(chunk.records):
                     ch = chans.get(cid)
                     if ch is None or ch.foreign or (wanted is not None and ch.topic not in wanted):
                         continue
@@ -203,7 +204,7 @@ class BagReader:
         """Header-then-doubles topics (WrenchStamped, PointStamped) as columns: for each
         topic, the header stamps [ns] and the doubles at ``fields[topic]`` (indexes into
         force + torque, or into point) of every message that decodes, in log-time order
-        as :meth:`messages` yields them (:func:`seca_ros.io.cdr_stamped.decode_stamped_columns`)."""
+        as :meth:`messages` yields them (:func:`seca_ros.io.cdr.decode_stamped_columns`)."""
         return self.run_columns(None, 0, fields)[2]
 
     def run_columns(
@@ -223,10 +224,10 @@ class BagReader:
             info = self.topics.get(name)
             if info is None:
                 raise BagError(f"bag {self.path} has no topic {name}")
-            if info.msgtype not in cdr_stamped.STAMPED_DOUBLES:
+            if info.msgtype not in cdr.STAMPED_DOUBLES:
                 raise BagError(f"topic {name} has type {info.msgtype}, not one of "
-                               f"{', '.join(cdr_stamped.STAMPED_DOUBLES)}")
-            counts[name] = cdr_stamped.STAMPED_DOUBLES[info.msgtype]
+                               f"{', '.join(cdr.STAMPED_DOUBLES)}")
+            counts[name] = cdr.STAMPED_DOUBLES[info.msgtype]
         # per double count: every field any topic of that count wants, decoded once
         union = {c: sorted({i for n, k in counts.items() if k == c for i in fields[n]})
                  for c in set(counts.values())}

@@ -23,7 +23,8 @@ from seca_ros.io.bag.errors import BagError
 from seca_ros.io.bag.layout import bag_files
 from seca_ros.io.bag.metadata import FileStats, TopicInfo
 from seca_ros.io.bag.reader import foreign_warnings
-from seca_ros.io.bag.scan import McapFile, chunk_messages
+from seca_ros.io.bag.records import message_records
+from seca_ros.io.bag.scan import McapFile
 from seca_ros.io.bag.writer import COMPRESSION, LIBRARY, PROFILE
 from seca_ros.report.outdir import atomic_file
 
@@ -50,7 +51,7 @@ def _scan(f: McapFile) -> tuple[FileStats, dict[int, int]]:
     stats = FileStats(f.path.name)
     counts: dict[int, int] = {}
     for chunk in f.chunks():
-        for log_t, cid, _s, _p, _d in chunk_messages(chunk):
+        for log_t, cid, _s, _p, _d in message_records(chunk.records):
             counts[cid] = counts.get(cid, 0) + 1
             ch = f.channels.get(cid)
             if ch is not None and not ch.foreign:
@@ -88,7 +89,7 @@ def _rewrite_file(src: McapFile, out: BinaryIO) -> None:
         channel(cid)
     unknown = 0
     for chunk in chunks:
-        for log_t, cid, seq, pub_t, data in chunk_messages(chunk):
+        for log_t, cid, seq, pub_t, data in message_records(chunk.records):
             new = channel(cid)
             if new is None:
                 unknown += 1

@@ -31,25 +31,42 @@ from pathlib import Path
 import lz4.frame
 import numpy as np
 import zstandard
+from mcap import records as mcap_records
 
 from seca_ros import inputs
 from seca_ros.io.bag.errors import BagError
+from seca_ros.io.bag.records import (
+    DATA_OFFSET,
+    FOOTER_LEN,
+    MCAP_MAGIC,
+    MSG,
+    MSG_LEN,
+    OP_CHANNEL,
+    OP_CHUNK,
+    OP_DATA_END,
+    OP_FOOTER,
+    OP_HEADER,
+    OP_MESSAGE,
+    OP_MESSAGE_INDEX,
+    OP_SCHEMA,
+    OP_STATISTICS,
+    PARSE_ERRORS,
+    REC,
+    REC_LEN,
+    parse,
+    parse_chunk,
+    record_end,
+    walk,
+)
 from seca_ros.io.msgdefs import MessageDefinitionError, normalize_type
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
-OP_MESSAGE_INDEX, OP_STATISTICS, OP_METADATA, OP_DATA_END = 7, 11, 12, 15
 ROS_SCHEMA_ENCODINGS = ("ros2msg", "ros2idl")
-
+COMPRESSIONS = ("", "zstd", "lz4")
 U16 = struct.Struct("<H")
 U32 = struct.Struct("<I")
 U64 = struct.Struct("<Q")
-REC = struct.Struct("<BQ")  # opcode, record length
-MSG = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-_CHUNK = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed crc
-_FOOTER = struct.Struct("<QQI")
+_CHUNK_HEAD = 8 + 8 + 8 + 4  # start, end, uncompressed size, CRC; then the compression
 _PIECE = 1 << 16  # compressed bytes fed at a time when salvaging a damaged chunk
-_PARSE_ERRORS = (ValueError, struct.error, UnicodeDecodeError, KeyError, IndexError)
 
 
 @dataclass
@@ -78,28 +95,6 @@ class Chunk:
     index_complete: bool = False  # the indexes list every message of the chunk
     index_ok: bool = False  # the indexes agree with the records (checked)
     damaged: bool = False  # salvaged: its records were rebuilt, its indexes do not apply
-
-
-def read_string(buf: bytes | memoryview, pos: int) -> tuple[str, int]:
-    (n,) = U32.unpack_from(buf, pos)
-    pos += 4
-    if pos + n > len(buf):
-        raise ValueError("string runs past its record")
-    return bytes(buf[pos : pos + n]).decode("utf-8"), pos + n
-
-
-def read_map(buf: bytes | memoryview, pos: int) -> tuple[dict[str, str], int]:
-    (n,) = U32.unpack_from(buf, pos)
-    pos += 4
-    end = pos + n
-    if end > len(buf):
-        raise ValueError("map runs past its record")
-    out = {}
-    while pos < end:
-        k, pos = read_string(buf, pos)
-        v, pos = read_string(buf, pos)
-        out[k] = v
-    return out, end
 
 
 def decompress(kind: str, data: bytes | memoryview, size: int) -> bytes:
@@ -165,24 +160,6 @@ def rows(arr: np.ndarray, offs: np.ndarray, width: int) -> np.ndarray:
     return windows[offs]
 
 
-def chunk_messages(chunk: Chunk) -> Iterator[tuple[int, int, int, int, bytes]]:
-    """(log time, channel id, sequence, publish time, data) of every message record."""
-    buf = chunk.records
-    n = len(buf)
-    pos = 0
-    rec = REC.unpack_from
-    msg = MSG.unpack_from
-    while pos + 9 <= n:
-        op, ln = rec(buf, pos)
-        end = pos + 9 + ln
-        if end > n:
-            return
-        if op == OP_MESSAGE and ln >= 22:
-            cid, seq, log_t, pub_t = msg(buf, pos + 9)
-            yield log_t, cid, seq, pub_t, buf[pos + 31 : end]
-        pos = end
-
-
 class McapFile:
     """Record-level scan of one MCAP file that survives truncation and corruption.
 
@@ -209,65 +186,66 @@ class McapFile:
     # -- summary (present when the writer closed the file)
     def _read_summary(self) -> bool:
         d = self.data
-        tail = len(MCAP_MAGIC) + 9 + _FOOTER.size
+        tail = FOOTER_LEN + len(MCAP_MAGIC)
         if len(d) < len(MCAP_MAGIC) + tail or not d.endswith(MCAP_MAGIC):
             return False
         fpos = len(d) - tail
         if d[fpos] != OP_FOOTER:
             return False
-        summary_start, _, _ = _FOOTER.unpack_from(d, fpos + 9)
+        mv = memoryview(d)
+        summary_start = parse(mcap_records.Footer, mv[fpos + REC_LEN : fpos + FOOTER_LEN]
+                              ).summary_start
         if summary_start == 0:
             return True  # a complete file without summary section
         if not len(MCAP_MAGIC) <= summary_start <= fpos:
             return False
         try:
-            for op, body, _ in self._records(summary_start, fpos, top=False):
+            pos = summary_start
+            for op, start, end in walk(d, summary_start, fpos):
+                body = mv[start + REC_LEN : end]
                 if op == OP_SCHEMA:
                     self._schema(body)
                 elif op == OP_CHANNEL:
                     self._channel(body)
                 elif op == OP_STATISTICS:
-                    (n,) = U32.unpack_from(body, 42)
-                    counts = {}
-                    for k in range(46, 46 + n, 10):
-                        counts[U16.unpack_from(body, k)[0]] = U64.unpack_from(body, k + 2)[0]
-                    self.summary_counts = counts
-        except _PARSE_ERRORS:
+                    stats = parse(mcap_records.Statistics, body)
+                    self.summary_counts = dict(stats.channel_message_counts)
+                pos = end
+            if pos != fpos:
+                raise ValueError("a summary record runs past its section")
+        except PARSE_ERRORS:
             self.schemas.clear()
             self.channels.clear()
             self.summary_counts = None
             return False
         return True
 
-    def _records(
-        self, start: int, end: int, top: bool = True
-    ) -> Iterator[tuple[int, memoryview, int]]:
-        """Top-level records in [start, end); on a broken record, warn and resync at
-        the next plausible chunk. A chunk cut short comes as ``-OP_CHUNK`` with the
-        bytes up to the next chunk (or the end)."""
+    def _records(self, start: int, end: int) -> Iterator[tuple[int, memoryview, int]]:
+        """Top-level records in [start, end) (:func:`~seca_ros.io.bag.records.walk`);
+        on a broken record, warn and resync at the next plausible chunk. A chunk cut
+        short comes as ``-OP_CHUNK`` with the bytes up to the next chunk (or the end)."""
         d = self.data
         mv = memoryview(d)
         pos = start
         while pos < end:
-            if pos + 9 > end:
+            for op, rstart, rend in walk(d, pos, end):
+                if op == 0:
+                    break
+                yield op, mv[rstart + REC_LEN : rend], rstart
+                if op == OP_DATA_END:
+                    return
+                pos = rend
+            if pos >= end:
+                return
+            if pos + REC_LEN > end:
                 self._lose(pos, end, "an incomplete record header")
                 return
-            op, ln = REC.unpack_from(d, pos)
-            body_end = pos + 9 + ln
-            if body_end > end or op == 0:
-                if not top:
-                    raise ValueError("record runs past its section")
-                nxt = self._next_chunk(pos + 1, end)
-                if op == OP_CHUNK and nxt - pos > 9 + 40:
-                    yield -OP_CHUNK, mv[pos + 9 : nxt], pos  # salvaged by chunks()
-                else:
-                    self._lose(pos, nxt, "a truncated or corrupt record")
-                pos = nxt
-                continue
-            yield op, mv[pos + 9 : body_end], pos
-            if op == OP_DATA_END and top:
-                return
-            pos = body_end
+            nxt = self._next_chunk(pos + 1, end)
+            if d[pos] == OP_CHUNK and nxt - pos > REC_LEN + _CHUNK_HEAD + 12:
+                yield -OP_CHUNK, mv[pos + REC_LEN : nxt], pos  # salvaged by chunks()
+            else:
+                self._lose(pos, nxt, "a truncated or corrupt record")
+            pos = nxt
 
     def _lose(self, start: int, end: int, what: str) -> None:
         if end > start:
@@ -279,39 +257,32 @@ class McapFile:
     def _next_chunk(self, pos: int, end: int) -> int:
         """Offset of the next record that parses as a chunk header, else ``end``."""
         d = self.data
+        head = REC_LEN + _CHUNK_HEAD
         while True:
             pos = d.find(b"\x06", pos, end)
-            if pos < 0 or pos + 9 + 40 > end:
+            if pos < 0 or pos + head + 12 > end:
                 return end
             ln = U64.unpack_from(d, pos + 1)[0]
-            if pos + 9 + ln <= end and ln >= 40:
-                (clen,) = U32.unpack_from(d, pos + 9 + 28)
+            if pos + REC_LEN + ln <= end and ln >= _CHUNK_HEAD + 12:
+                (clen,) = U32.unpack_from(d, pos + head)
                 if clen <= 4:
-                    comp = d[pos + 9 + 32 : pos + 9 + 32 + clen]
+                    comp = d[pos + head + 4 : pos + head + 4 + clen]
                     if comp in (b"", b"zstd", b"lz4"):
-                        rlen = U64.unpack_from(d, pos + 9 + 32 + clen)[0]
-                        if rlen == ln - 40 - clen:
+                        rlen = U64.unpack_from(d, pos + head + 4 + clen)[0]
+                        if rlen == ln - _CHUNK_HEAD - 12 - clen:
                             return pos
             pos += 1
 
     def _schema(self, body: memoryview) -> None:
-        (sid,) = U16.unpack_from(body, 0)
-        name, p = read_string(body, 2)
-        enc, p = read_string(body, p)
-        (n,) = U32.unpack_from(body, p)
-        if p + 4 + n > len(body):
-            raise ValueError("schema data runs past its record")
-        self.schemas[sid] = (name, enc, bytes(body[p + 4 : p + 4 + n]))
+        sc = parse(mcap_records.Schema, body)
+        self.schemas[sc.id] = (sc.name, sc.encoding, bytes(sc.data))
 
     def _channel(self, body: memoryview) -> None:
-        cid, sid = struct.unpack_from("<HH", body, 0)
-        topic, p = read_string(body, 4)
-        enc, p = read_string(body, p)
-        meta, p = read_map(body, p)
-        schema = self.schemas.get(sid)
+        c = parse(mcap_records.Channel, body)
+        schema = self.schemas.get(c.schema_id)
         msgtype, foreign = schema[0] if schema else "", ""
-        if enc != "cdr":
-            foreign = f"message encoding {enc!r}"
+        if c.message_encoding != "cdr":
+            foreign = f"message encoding {c.message_encoding!r}"
         elif schema is None:
             foreign = "no schema"
         elif schema[1] not in ROS_SCHEMA_ENCODINGS:
@@ -321,8 +292,9 @@ class McapFile:
                 msgtype = normalize_type(schema[0])
             except MessageDefinitionError:
                 foreign = f"type name {schema[0]!r}"
-        self.channels[cid] = Channel(
-            cid, topic, msgtype, meta.get("offered_qos_profiles", ""), sid, meta, enc, foreign
+        self.channels[c.id] = Channel(
+            c.id, c.topic, msgtype, c.metadata.get("offered_qos_profiles", ""), c.schema_id,
+            c.metadata, c.message_encoding, foreign,
         )
 
     # -- data section
@@ -345,19 +317,19 @@ class McapFile:
                 if op in (OP_CHUNK, -OP_CHUNK):
                     pending = self._chunk(body, pos, cut=op < 0)
                 elif op == OP_HEADER:
-                    self.profile, p = read_string(body, 0)
-                    self.library, _ = read_string(body, p)
+                    header = parse(mcap_records.Header, body)
+                    self.profile, self.library = header.profile, header.library
                 elif op == OP_SCHEMA:
                     self._schema(body)
                 elif op == OP_CHANNEL:
                     self._channel(body)
-                elif op == OP_MESSAGE and len(body) >= 22:
+                elif op == OP_MESSAGE and len(body) >= MSG_LEN:
                     loose.append(REC.pack(op, len(body)) + bytes(body))
                     if len(loose) >= 4096:
                         yield self._loose_chunk(loose)
                         loose = []
-            except _PARSE_ERRORS as exc:
-                self._lose(pos, pos + 9 + len(body), f"an unreadable record: {exc}")
+            except PARSE_ERRORS as exc:
+                self._lose(pos, pos + REC_LEN + len(body), f"an unreadable record: {exc}")
         if pending is not None:
             self._chunk_meta(pending)
             yield pending
@@ -370,19 +342,18 @@ class McapFile:
             )
 
     def _loose_chunk(self, records: list[bytes]) -> Chunk:
-        times = [MSG.unpack_from(r, 9)[2] for r in records]
+        times = [MSG.unpack_from(r, REC_LEN)[2] for r in records]
         return Chunk(min(times), max(times), b"".join(records), "")
 
     def _chunk(self, body: memoryview, pos: int, cut: bool = False) -> Chunk:
-        start, end, usize, crc = _CHUNK.unpack_from(body, 0)
-        comp, p = read_string(body, 28)
-        if comp not in ("", "zstd", "lz4"):
+        c = parse_chunk(body)
+        comp, raw, usize = c.compression, c.data, c.uncompressed_size
+        start, end, crc = c.message_start_time, c.message_end_time, c.uncompressed_crc
+        if comp not in COMPRESSIONS:
             raise ValueError(f"unknown chunk compression {comp!r}")
-        (rlen,) = U64.unpack_from(body, p)
-        raw = body[p + 8 : p + 8 + rlen]
         problem = ""
         if cut:
-            problem = f"cut short ({len(raw)} of {rlen} bytes)"
+            problem = f"cut short ({len(raw)} bytes of compressed records left)"
             records = decompress_prefix(comp, raw)
         else:
             try:
@@ -409,43 +380,35 @@ class McapFile:
     def _plausible(self, buf: bytes, pos: int, t0: int, t1: int) -> int:
         """End of the record at ``pos`` if it parses as a chunk record (a schema, a
         channel, or a message of a known channel within [t0, t1]), else 0."""
-        n = len(buf)
-        if pos + 9 > n:
+        end = record_end(buf, pos, len(buf))
+        if not end:
             return 0
-        op, ln = REC.unpack_from(buf, pos)
-        end = pos + 9 + ln
-        if end > n:
-            return 0
+        op = buf[pos]
         if op == OP_MESSAGE:
-            if ln < 22:
+            if end - pos < DATA_OFFSET:
                 return 0
-            cid, _seq, log_t, _pub = MSG.unpack_from(buf, pos + 9)
+            cid, _seq, log_t, _pub = MSG.unpack_from(buf, pos + REC_LEN)
             if cid not in self.channels or (t0 <= t1 and not t0 <= log_t <= t1):
                 return 0
             return end
-        body = memoryview(buf)[pos + 9 : end]
+        body = memoryview(buf)[pos + REC_LEN : end]
         try:
             if op == OP_SCHEMA:
-                # a schema must be its record exactly (no trailing bytes), with a known encoding
-                (sid,) = U16.unpack_from(body, 0)
-                name, p = read_string(body, 2)
-                enc, p = read_string(body, p)
-                (size,) = U32.unpack_from(body, p)
-                ok = sid != 0 and name and p + 4 + size == len(body)
-                ok = ok and (sid not in self.schemas or self.schemas[sid][0] == name)
+                # a schema must be its record exactly (no trailing bytes)
+                sc = parse(mcap_records.Schema, body, whole=True)
+                ok = sc.id != 0 and sc.name
+                ok = ok and (sc.id not in self.schemas or self.schemas[sc.id][0] == sc.name)
                 return end if ok else 0
             if op == OP_CHANNEL:
                 # a channel must not redefine a known id differently (garbage that parses
                 # as a channel would otherwise relabel every later message of that id)
-                cid, sid = struct.unpack_from("<HH", body, 0)
-                topic, p = read_string(body, 4)
-                _enc, p = read_string(body, p)
-                _meta, p = read_map(body, p)
-                known = self.channels.get(cid)
-                ok = p == len(body) and topic.startswith("/") and (sid == 0 or sid in self.schemas)
-                ok = ok and (known is None or (known.topic, known.schema_id) == (topic, sid))
+                c = parse(mcap_records.Channel, body, whole=True)
+                known = self.channels.get(c.id)
+                ok = c.topic.startswith("/") and (c.schema_id == 0 or c.schema_id in self.schemas)
+                ok = ok and (known is None or (known.topic, known.schema_id) == (c.topic,
+                                                                                 c.schema_id))
                 return end if ok else 0
-        except _PARSE_ERRORS:
+        except PARSE_ERRORS:
             return 0
         return 0
 
@@ -454,7 +417,7 @@ class McapFile:
         out: list[bytes] = []
         kept = skipped = 0
         pos, n = 0, len(buf)
-        while pos + 9 <= n:
+        while pos + REC_LEN <= n:
             end = self._plausible(buf, pos, t0, t1)
             # a message is kept only if another record (or the chunk's end) follows it:
             # garbage that starts inside a payload is then caught with that payload;
@@ -465,7 +428,7 @@ class McapFile:
                 op = buf[pos]
                 if op in (OP_SCHEMA, OP_CHANNEL):  # register only what is kept
                     (self._schema if op == OP_SCHEMA else self._channel)(
-                        memoryview(buf)[pos + 9 : end]
+                        memoryview(buf)[pos + REC_LEN : end]
                     )
                 out.append(buf[pos:end])
                 kept += buf[pos] == OP_MESSAGE
@@ -503,21 +466,17 @@ class McapFile:
             regions = [(0, len(buf))]
         mv = memoryview(buf)
         unindexed = 0
-        for pos, stop in regions:
-            while pos + 9 <= stop:
-                op, ln = REC.unpack_from(buf, pos)
-                if pos + 9 + ln > stop:
-                    break
+        for start, stop in regions:
+            for op, pos, end in walk(buf, start, stop):
                 try:
                     if op == OP_SCHEMA:
-                        self._schema(mv[pos + 9 : pos + 9 + ln])
+                        self._schema(mv[pos + REC_LEN : end])
                     elif op == OP_CHANNEL:
-                        self._channel(mv[pos + 9 : pos + 9 + ln])
-                except _PARSE_ERRORS as exc:
+                        self._channel(mv[pos + REC_LEN : end])
+                except PARSE_ERRORS as exc:
                     self.warnings.append(f"{self.path.name}: an unreadable chunk record: {exc}")
                 if op == OP_MESSAGE:
                     unindexed += 1
-                pos += 9 + ln
         # a file cut inside the index records after a chunk leaves some channels unindexed
         chunk.index_complete = chunk.index_ok and unindexed == 0
 
@@ -533,9 +492,9 @@ class McapFile:
             if offs is None:
                 return None
             if offs.size:
-                if offs.min() < 0 or offs.max() + 31 > len(buf):
+                if offs.min() < 0 or offs.max() + DATA_OFFSET > len(buf):
                     return None
-                same = arr[offs + 9].astype(np.int64) | (arr[offs + 10].astype(np.int64) << 8)
+                same = rows(arr, offs + REC_LEN, 2).view("<u2")[:, 0]  # the channel id
                 if not ((arr[offs] == OP_MESSAGE) & (same == cid)).all():
                     return None
             parts.append(offs)
@@ -545,7 +504,7 @@ class McapFile:
         lens = gather_u64(arr, allo + 1)
         if (lens > len(buf)).any():
             return None
-        ends = allo + 9 + lens.astype(np.int64)
+        ends = allo + REC_LEN + lens.astype(np.int64)
         if ends[-1] > len(buf) or (ends[:-1] > allo[1:]).any():
             return None  # overlapping or repeated entries
         starts = np.concatenate(([0], ends))
