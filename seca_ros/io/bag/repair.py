@@ -26,7 +26,7 @@ from seca_ros.io.bag.reader import foreign_warnings
 from seca_ros.io.bag.records import message_records
 from seca_ros.io.bag.scan import McapFile
 from seca_ros.io.bag.writer import COMPRESSION, LIBRARY, PROFILE
-from seca_ros.report.outdir import atomic_file
+from seca_ros.outdir import atomic_file
 
 
 @dataclass
