@@ -39,15 +39,15 @@ def run_once(root: Path, n: int, compression: str) -> dict[str, float]:
     out = {}
     t = time.perf_counter()
     with BagWriter(bag, compression=compression) as w:
-        w.add_topic("/seca/motor/state", "sensor_msgs/msg/JointState")
-        for topic in WRENCH_TOPICS:
-            w.add_topic(topic, "geometry_msgs/msg/WrenchStamped")
+        motor = w.add_topic("/seca/motor/state", "sensor_msgs/msg/JointState")
+        wrenches = [w.add_topic(topic, "geometry_msgs/msg/WrenchStamped")
+                    for topic in WRENCH_TOPICS]
         write = w.write
         for k in range(n):
             tk = T0 + k * 1_000_000
-            write("/seca/motor/state", js[k], tk)
-            for topic in WRENCH_TOPICS:
-                write(topic, ws, tk)
+            write(motor, tk, js[k])
+            for conn in wrenches:
+                write(conn, tk, ws)
     out["writer msgs/s"] = 7 * n / (time.perf_counter() - t)
     out["bag MB"] = sum(p.stat().st_size for p in bag.glob("*.mcap")) / 1e6
 

@@ -71,17 +71,17 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from None
     last_ns = 0
     try:
-        writer.add_topic(MOTOR_STATE, JOINT_STATE)
-        writer.add_topic(DIAGNOSTICS, DIAGNOSTIC_ARRAY)
+        motor = writer.add_topic(MOTOR_STATE, JOINT_STATE)
+        diagnostics = writer.add_topic(DIAGNOSTICS, DIAGNOSTIC_ARRAY)
         for s in read_log(log, decoder, report):
             last_ns = s.stamp_ns
-            writer.write(MOTOR_STATE, encode_joint_state(
+            writer.write(motor, s.stamp_ns, encode_joint_state(
                 s.stamp_ns, MOTOR_FRAME, MOTOR_JOINT, (s.position_rad,),
-                (s.velocity_rad_s,), (s.voltage_v,)), s.stamp_ns)
+                (s.velocity_rad_s,), (s.voltage_v,)))
         counts = decoder.counts
         if counts["samples"]:
-            writer.write(DIAGNOSTICS, encode_diagnostic_array(
-                last_ns, [_summary_status(counts, report)]), last_ns)
+            writer.write(diagnostics, last_ns, encode_diagnostic_array(
+                last_ns, [_summary_status(counts, report)]))
         writer.close()
     except BaseException as exc:
         # no half-written bag is left behind, whatever stopped us; only bad input

@@ -57,6 +57,7 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
                 if topic != T.FUSED_SIGMA or sigma is not None:
                     bag.add_topic(topic, T.WRENCH_STAMPED)
             bag.add_topic(T.FUSED_KISS, T.POINT_STAMPED, LATCHED_QOS)
+        conn = bag.topics  # topic -> the Connection add_topic returned
         last_kiss = {T.TRUTH_KISS: None, T.FUSED_KISS: None}
 
         def latch(topic: str, value: float, stamp: int) -> int:
@@ -64,44 +65,42 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
             if value == last_kiss[topic] or not np.isfinite(value):
                 return 0
             last_kiss[topic] = value
-            bag.write(topic, cdr.encode_point_stamped(stamp, T.CLUTCH_FRAME,
-                                                      (float(value), 0.0, 0.0)), stamp)
+            bag.write(conn[topic], stamp, cdr.encode_point_stamped(stamp, T.CLUTCH_FRAME,
+                                                      (float(value), 0.0, 0.0)))
             return 1
         n = 0
         joint = [T.MOTOR_JOINT]
         ws = cdr.encode_wrench_stamped
         for k, stamp in enumerate(np.asarray(stamps_ns, dtype=np.int64).tolist()):
-            bag.write(T.MOTOR_STATE, cdr.encode_joint_state(
+            bag.write(conn[T.MOTOR_STATE], stamp, cdr.encode_joint_state(
                 stamp, T.MOTOR_FRAME, joint, [float(run.theta_m[k])], [float(run.omega_m[k])],
-                [float(run.u_volts[k])]), stamp)
+                [float(run.u_volts[k])]))
             n += 1
             if has_truth:
-                bag.write(T.TRUTH_LOAD, ws(stamp, T.MOTOR_FRAME,
-                                          torque=(0.0, 0.0, float(run.tau_load[k]))), stamp)
-                bag.write(T.TRUTH_CLUTCH, ws(stamp, T.CLUTCH_FRAME,
+                bag.write(conn[T.TRUTH_LOAD], stamp, ws(stamp, T.MOTOR_FRAME,
+                                          torque=(0.0, 0.0, float(run.tau_load[k]))))
+                bag.write(conn[T.TRUTH_CLUTCH], stamp, ws(stamp, T.CLUTCH_FRAME,
                                             force=(0.0, 0.0, float(run.normal_force[k])),
-                                            torque=(0.0, 0.0, float(run.clutch_torque[k]))),
-                          stamp)
+                                            torque=(0.0, 0.0, float(run.clutch_torque[k]))))
                 n += 2
                 if truth_kiss is not None:
                     n += latch(T.TRUTH_KISS, float(truth_kiss[k]), stamp)
             if reference is not None:
-                bag.write(T.REFERENCE_CLUTCH, ws(stamp, T.CLUTCH_FRAME,
-                                                 torque=(0.0, 0.0, float(reference[k]))), stamp)
+                bag.write(conn[T.REFERENCE_CLUTCH], stamp, ws(stamp, T.CLUTCH_FRAME,
+                                                 torque=(0.0, 0.0, float(reference[k]))))
                 n += 1
             if fused and np.isfinite(est.fused_load[k]):
-                bag.write(T.FUSED_LOAD, ws(stamp, T.MOTOR_FRAME,
-                                           torque=(0.0, 0.0, float(est.fused_load[k]))), stamp)
-                bag.write(T.FUSED_CLUTCH, ws(stamp, T.CLUTCH_FRAME,
+                bag.write(conn[T.FUSED_LOAD], stamp, ws(stamp, T.MOTOR_FRAME,
+                                           torque=(0.0, 0.0, float(est.fused_load[k]))))
+                bag.write(conn[T.FUSED_CLUTCH], stamp, ws(stamp, T.CLUTCH_FRAME,
                                              force=(0.0, 0.0, float(est.fused_normal_force[k])),
-                                             torque=(0.0, 0.0, float(est.fused_clutch[k]))),
-                          stamp)
+                                             torque=(0.0, 0.0, float(est.fused_clutch[k]))))
                 n += 2 + latch(T.FUSED_KISS, float(est.kiss_hat[k]), stamp)
                 if sigma is not None:
-                    bag.write(T.FUSED_SIGMA, ws(
+                    bag.write(conn[T.FUSED_SIGMA], stamp, ws(
                         stamp, T.CLUTCH_FRAME,
                         force=(0.0, 0.0, float(est.fused_normal_force_sigma[k])),
-                        torque=(0.0, 0.0, float(sigma[k]))), stamp)
+                        torque=(0.0, 0.0, float(sigma[k]))))
                     n += 1
             if est is not None and np.isfinite(est.rise_load[k]):
                 for topic, tau, tc, fn in (
@@ -114,7 +113,7 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
                     else:
                         data = ws(stamp, T.CLUTCH_FRAME, force=(0.0, 0.0, float(fn)),
                                   torque=(0.0, 0.0, float(tc)))
-                    bag.write(topic, data, stamp)
+                    bag.write(conn[topic], stamp, data)
                     n += 1
     return n
 
@@ -221,7 +220,7 @@ def _exact_rows(reader: BagReader, topic: str, skipped: dict[str, int]):
     """Slow path: decode every message exactly; valid = has the joint with all three
     values; ``skipped`` counts the others by reason (SKIP_*)."""
     stamps, pos, vel, eff, logs, valid = [], [], [], [], [], []
-    for _topic, _type, data, log_t, _pub in reader.messages([topic]):
+    for _conn, log_t, data, _pub in reader.messages([topic]):
         ok, row, js = False, (np.nan, np.nan, np.nan), None
         try:
             js = cdr.decode_joint_state(data)

@@ -216,9 +216,9 @@ class RecorderNode(common.SecaNode):
         def on_message(data: bytes) -> None:
             t = now_ns()
             try:
-                if topic not in writer.topics:
-                    writer.add_topic(topic, msgtype, *self._offered_qos(topic))
-                writer.write(topic, data, t)
+                conn = writer.topics.get(topic) or writer.add_topic(
+                    topic, msgtype, *self._offered_qos(topic))
+                writer.write(conn, t, data)
             except (BagWriteError, OSError) as exc:
                 self._fail(exc)
                 return

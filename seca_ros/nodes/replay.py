@@ -153,7 +153,7 @@ class ReplayNode(common.SecaNode):
             self._pubs[topic] = self.create_publisher(cls, self._rename(topic), qos)
         self._clock_pub = self.create_publisher(Clock, "/clock", 10) if p.publish_clock else None
         offset_ns = int(p.start_offset_s * 1e9)
-        msgs = [(t, topic, data) for topic, _ty, data, t, _pub in reader.messages(list(self._pubs))]
+        msgs = [(t, c.topic, data) for c, t, data, _pub in reader.messages(list(self._pubs))]
         for warning in reader.warnings:  # after reading: damage inside chunks shows only then
             self.get_logger().warning(warning)
         if msgs and offset_ns:

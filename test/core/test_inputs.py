@@ -171,7 +171,7 @@ def test_a_bag_whose_metadata_is_a_bomb_is_read_from_its_mcap(tmp_path):
     with BagWriter(bag) as w:
         w.add_topic("/t", "std_msgs/msg/Float64")
         for k in range(5):
-            w.write("/t", b"\x00\x01\x00\x00" + bytes(8), 1_000 + k)
+            w.write(w.topics["/t"], 1_000 + k, b"\x00\x01\x00\x00" + bytes(8))
     (bag / "metadata.yaml").write_text(laughs(10))
     t0 = time.perf_counter()
     reader = BagReader(bag)

@@ -248,10 +248,9 @@ def test_analyze_split_bag(simulated, tmp_path):
     src = BagReader(simulated / "bag")
     split = tmp_path / "split"
     with BagWriter(split, split_duration_s=0.5) as w:
-        for name, info in src.topics.items():
-            w.add_topic(name, info.msgtype)
-        for topic, _type, data, log_t, pub_t in src.messages():
-            w.write(topic, data, log_t, pub_t)
+        conns = {c.topic: w.add_topic(c.topic, c.msgtype) for c in src.topics.values()}
+        for c, log_t, data, pub_t in src.messages():  # the reader's order is the writer's
+            w.write(conns[c.topic], log_t, data, pub_t)
     assert len(list(split.glob("*.mcap"))) == 5
     r = seca("analyze", str(split), "--out", str(tmp_path / "rep"), "--scenario", "nominal")
     assert r.returncode == 0, r.stderr
@@ -265,10 +264,9 @@ import os, signal, sys
 from seca_ros.io.bag import BagReader, BagWriter
 src = BagReader(sys.argv[1])
 w = BagWriter(sys.argv[2], chunk_size=20_000, flush_period_s=0.01)
-for name, info in src.topics.items():
-    w.add_topic(name, info.msgtype)
-for i, (topic, _t, data, log_t, pub_t) in enumerate(src.messages()):
-    w.write(topic, data, log_t, pub_t)
+conns = {c.topic: w.add_topic(c.topic, c.msgtype) for c in src.topics.values()}
+for i, (c, log_t, data, pub_t) in enumerate(src.messages()):
+    w.write(conns[c.topic], log_t, data, pub_t)
     if i == 12_000:
         w.flush()
         os.kill(os.getpid(), signal.SIGKILL)

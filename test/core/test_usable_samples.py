@@ -49,8 +49,8 @@ def _write(path: Path, sim, stamps, log_times=None, spoil=None) -> None:
                    [float(sim.u_volts[k])])
             if spoil is not None:
                 msg = spoil(k) or msg
-            bag.write(T.MOTOR_STATE, cdr.encode_joint_state(int(stamps[k]), T.MOTOR_FRAME, *msg),
-                      int(log_times[k]))
+            bag.write(bag.topics[T.MOTOR_STATE], int(log_times[k]),
+                      cdr.encode_joint_state(int(stamps[k]), T.MOTOR_FRAME, *msg))
 
 
 def _stamps() -> np.ndarray:

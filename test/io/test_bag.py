@@ -35,9 +35,9 @@ def _write_demo_bag(path: Path, n: int = 3000, **kw) -> None:
         for k in range(n):
             t = T0 + k * MS
             js = cdr.encode_joint_state(t, "seca_motor", ["seca_motor"], [k * 1e-3], [1.0], [0.5])
-            w.write("/seca/motor/state", js, t + 20_000, t)
+            w.write(w.topics["/seca/motor/state"], t + 20_000, js, t)
             ws = cdr.encode_wrench_stamped(t, "seca_clutch", (0, 0, 2.0 * k), (0, 0, -k))
-            w.write("/seca/truth/clutch", ws, t + 30_000, t)
+            w.write(w.topics["/seca/truth/clutch"], t + 30_000, ws, t)
 
 
 def _rosbags_counts(path: Path) -> dict[str, list]:
@@ -79,9 +79,9 @@ def test_written_bag_is_read_by_rosbags_mcap_ros2_and_us(tmp_path, compression):
         "/seca/truth/clutch": (WS, 3000),
     }
     msgs = list(reader.messages())
-    times = [m[3] for m in msgs]
+    times = [m.log_time_ns for m in msgs]
     assert len(msgs) == 6000 and times == sorted(times)
-    assert msgs[0][2] == cdr.encode_joint_state(
+    assert msgs[0].data == cdr.encode_joint_state(
         T0, "seca_motor", ["seca_motor"], [0.0], [1.0], [0.5]
     )
     batch, log_t = reader.joint_states("/seca/motor/state")
@@ -169,7 +169,7 @@ def test_independent_writers_are_read(tmp_path):
         w.finish()
     reader = BagReader(single)
     assert reader.topics["/seca/truth/clutch"].count == 200
-    got = [cdr.decode_wrench_stamped(m[2]) for m in reader.messages()]
+    got = [cdr.decode_wrench_stamped(m.data) for m in reader.messages()]
     assert [g.torque[2] for g in got] == [float(k) for k in range(200)]
     assert got[3].stamp_ns == NS_1 + 3
 
@@ -277,11 +277,12 @@ def test_disk_full_gives_one_line_error_and_keeps_written_chunks(tmp_path):
     with pytest.raises(DiskFullError) as err:
         for k in range(100_000):
             t = T0 + k * MS
-            w.write("/seca/motor/state", cdr.encode_joint_state(t, "m", ["m"], [k], [0], [0]), t)
+            w.write(w.topics["/seca/motor/state"], t,
+                    cdr.encode_joint_state(t, "m", ["m"], [k], [0], [0]))
     msg = str(err.value)
     assert "\n" not in msg and "disk full" in msg
     with pytest.raises(DiskFullError):
-        w.write("/seca/motor/state", b"\x00\x01\x00\x00", T0)
+        w.write(w.topics["/seca/motor/state"], T0, b"\x00\x01\x00\x00")
     with pytest.raises(DiskFullError):
         w.close()
     batch, _ = BagReader(bag).joint_states()
@@ -295,7 +296,8 @@ def test_flush_period_makes_data_readable_before_close(tmp_path):
     w.add_topic("/seca/motor/state", JS)
     for k in range(50):
         t = T0 + k * MS
-        w.write("/seca/motor/state", cdr.encode_joint_state(t, "m", ["m"], [k], [0], [0]), t)
+        w.write(w.topics["/seca/motor/state"], t,
+                cdr.encode_joint_state(t, "m", ["m"], [k], [0], [0]))
     time.sleep(0.15)
     assert w.flush_if_due() is True
     assert BagReader(bag).topics["/seca/motor/state"].count == 50  # no summary yet, scanned
@@ -327,8 +329,9 @@ def test_clear_errors(tmp_path):
     with pytest.raises(BagError, match="compression"):
         BagWriter(tmp_path / "x", compression="gzip")
     w = BagWriter(tmp_path / "y")
+    other = BagWriter(tmp_path / "z").add_topic("/nope", "std_msgs/msg/Float64")
     with pytest.raises(BagError, match="not added"):
-        w.write("/nope", b"", 0)
+        w.write(other, 0, b"")  # another bag's connection
     w.close()
 
 

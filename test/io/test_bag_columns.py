@@ -145,7 +145,8 @@ def rosbags_reference(path: Path) -> dict[str, list[tuple[int, tuple[float, ...]
 def exact_reference(reader: BagReader) -> dict[str, list[tuple[int, tuple[float, ...]]]]:
     """The same from :meth:`BagReader.messages` and the one-message decoders."""
     out: dict[str, list] = {}
-    for topic, _type, data, _log, _pub in reader.messages([*WRENCHES, *POINTS]):
+    for conn, _log, data, _pub in reader.messages([*WRENCHES, *POINTS]):
+        topic = conn.topic
         try:
             if topic in POINTS:
                 p = cdr.decode_point_stamped(data)
@@ -204,7 +205,7 @@ def test_columns_equal_rosbags_on_a_record_like_bag(tmp_path, compression, index
     ref = rosbags_reference(bag)
     n = assert_columns_equal(reader, ref)
     assert n > 8 * 1500 * 0.9  # nearly every message is compared
-    assert len({len(m[2]) for m in reader.messages()}) > 4  # payload lengths do mix
+    assert len({len(m.data) for m in reader.messages()}) > 4  # payload lengths do mix
     # and the motor-state samples as rosbags reads them
     batch, log_t = reader.joint_states(T.MOTOR_STATE, T.MOTOR_JOINT)
     np.testing.assert_array_equal(np.rint(batch.position / 1e-3), np.arange(1500))
@@ -216,7 +217,7 @@ def test_columns_equal_the_exact_decoders_on_broken_payloads(tmp_path, compressi
                           broken=True, seed=5)
     reader = BagReader(bag)
     ref = exact_reference(reader)
-    written = sum(1 for m in reader.messages() if m[0] != T.MOTOR_STATE)
+    written = sum(1 for m in reader.messages() if m.connection.topic != T.MOTOR_STATE)
     n = assert_columns_equal(reader, ref)
     assert 0.95 * written < n < written  # some payloads are cut, the rest decode
     assert n == sum(len(v) for v in rosbags_reference(bag).values())

@@ -41,8 +41,8 @@ def write_bag(path: Path, n: int = 4000, **kw) -> Path:
         w.add_topic(MOTOR, JS)
         for k in range(n):
             t = T0 + k * MS
-            w.write(MOTOR, cdr.encode_joint_state(t, "seca_motor", ["seca_motor"], [k * 1e-3],
-                                                  [1.0], [0.5]), t)  # fmt: skip
+            w.write(w.topics[MOTOR], t, cdr.encode_joint_state(
+                t, "seca_motor", ["seca_motor"], [k * 1e-3], [1.0], [0.5]))
     return path
 
 
@@ -50,7 +50,7 @@ def samples(reader: BagReader) -> np.ndarray:
     """Sample numbers read back (fast column path), checked against the exact path."""
     batch, log_t = reader.joint_states(MOTOR)
     k = np.rint(batch.position / 1e-3).astype(np.int64)
-    exact = [cdr.decode_joint_state(m[2]).position[0] for m in reader.messages([MOTOR])]
+    exact = [cdr.decode_joint_state(m.data).position[0] for m in reader.messages([MOTOR])]
     np.testing.assert_array_equal(np.rint(np.array(exact) / 1e-3).astype(np.int64), k)
     np.testing.assert_array_equal(log_t, T0 + k * MS)
     return k
@@ -436,9 +436,9 @@ def test_writer_errors_are_one_line_bag_errors(tmp_path):
     shutil.rmtree(bag)  # the output folder disappears before the first message
     data = cdr.encode_joint_state(T0, "seca_motor", ["seca_motor"], [0.0], [0.0], [0.0])
     with pytest.raises(BagError, match="cannot create .*vanish_0.mcap"):
-        w.write(MOTOR, data, T0)
+        w.write(w.topics[MOTOR], T0, data)
     with pytest.raises(BagError, match="cannot create"):  # every later call: the same error
-        w.write(MOTOR, data, T0 + 1)
+        w.write(w.topics[MOTOR], T0 + 1, data)
     assert w.errors == 1
 
 

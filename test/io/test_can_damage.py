@@ -275,12 +275,12 @@ def test_bad_lines_are_counted_warned_and_skipped(tmp_path, suffix, capsys):
     from rclpy.serialization import deserialize_message
 
     with BagReader(out) as reader:
-        msgs = list(reader.read_messages())
-    states = [m for m in msgs if m.topic == "/seca/motor/state"]
+        msgs = list(reader.messages())
+    states = [m for m in msgs if m.connection.topic == "/seca/motor/state"]
     assert len(states) == 247
     assert decode_joint_state(states[-1].data).position[0] == pytest.approx(
         249 * STEP * 2 * math.pi / CPR, rel=1e-12)
-    diag = deserialize_message([m for m in msgs if m.topic == "/diagnostics"][0].data,
+    diag = deserialize_message([m for m in msgs if m.connection.topic == "/diagnostics"][0].data,
                                DiagnosticArray)
     values = {kv.key: kv.value for kv in diag.status[0].values}
     assert values["bad_lines"] == "3" and values["bad_blocks"] == "0"

@@ -165,9 +165,9 @@ def test_can_decode_writes_bag_and_summary(tmp_path, capsys):
     assert f"{N - 9} samples" in out and "bad_crc=1" in out
     bag = tmp_path / "drive_bag"  # default: next to the log
     with BagReader(bag) as reader:
-        msgs = list(reader.read_messages())
-    states = [m for m in msgs if m.topic == "/seca/motor/state"]
-    diags = [m for m in msgs if m.topic == "/diagnostics"]
+        msgs = list(reader.messages())
+    states = [m for m in msgs if m.connection.topic == "/seca/motor/state"]
+    diags = [m for m in msgs if m.connection.topic == "/diagnostics"]
     assert len(states) == N - 9 and len(diags) == 1
     ks = [k for k in range(N) if k not in MISSING]
     first = decode_joint_state(states[0].data).stamp_ns

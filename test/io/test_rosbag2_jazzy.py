@@ -194,13 +194,12 @@ def test_split_reindexed_bag_is_what_rosbag2_jazzy_reads(tmp_path):
     w.add_topic("/seca/motor/state", "sensor_msgs/msg/JointState")
     w.add_topic("/seca/fused/kiss_point", "geometry_msgs/msg/PointStamped",
                 qos_profile_yaml(durability="transient_local", depth=1))  # fmt: skip
-    w.write("/seca/fused/kiss_point", cdr.encode_point_stamped(T0, "seca_clutch", (1.5e-3, 0, 0)),
-            T0)  # fmt: skip
+    w.write(w.topics["/seca/fused/kiss_point"], T0,
+            cdr.encode_point_stamped(T0, "seca_clutch", (1.5e-3, 0, 0)))
     for k in range(3000):
         t = T0 + k * MS
-        w.write("/seca/motor/state",
-                cdr.encode_joint_state(t, "seca_motor", ["seca_motor"], [k * 1e-3], [1.0], [0.5]),
-                t)  # fmt: skip
+        w.write(w.topics["/seca/motor/state"], t,
+                cdr.encode_joint_state(t, "seca_motor", ["seca_motor"], [k * 1e-3], [1.0], [0.5]))
     w.flush()
     files = sorted(bag.glob("*.mcap"), key=lambda p: int(p.stem.rsplit("_", 1)[1]))
     assert len(files) > 3

@@ -48,7 +48,7 @@ def test_kiss_point_state_file_survives_a_restart(ros_env, tmp_path):
             assert stop(rec) == 0, rec.stderr.read() if rec.stderr else ""
         assert stop(procs["observer2"]) == 0, log_of(tmp_path, "observer2")
     reader = BagReader(bag)
-    points = [decode_point_stamped(d) for _t, _y, d, _l, _p in reader.messages([T.FUSED_KISS])]
+    points = [decode_point_stamped(d) for _c, _l, d, _p in reader.messages([T.FUSED_KISS])]
     assert [p.point[0] for p in points] == [learned]
     assert "transient_local" in reader.topics[T.FUSED_KISS].qos
     assert "from" in log_of(tmp_path, "observer2") and str(state) in log_of(tmp_path,

@@ -404,7 +404,7 @@ def test_demo_live_relays_the_bags_bytes(ros_env, tmp_path):
             stop_process(demo, 10.0, 5.0, 5.0)
     assert demo.returncode == 0, stderr
     assert f"ws://localhost:{port}" in stderr
-    bag = [data for _t, _y, data, _l, _p in BagReader(out / "bag").messages(
+    bag = [data for _c, _l, data, _p in BagReader(out / "bag").messages(
         ["/seca/fused/clutch"])]
     assert len(bag) == 2500
     # subscribed once the plant ran: a tail of the run, byte for byte, in order

@@ -52,8 +52,8 @@ def _small_bag(path: Path) -> Path:
         w.add_topic("/seca/motor/state", "sensor_msgs/msg/JointState")
         for k in range(5):
             t = 1_700_000_000_000_000_000 + k * 1_000_000
-            w.write("/seca/motor/state", cdr.encode_joint_state(
-                t, "seca_motor", ["seca_motor"], [float(k)], [0.0], [0.0]), t)
+            w.write(w.topics["/seca/motor/state"], t, cdr.encode_joint_state(
+                t, "seca_motor", ["seca_motor"], [float(k)], [0.0], [0.0]))
     return path
 
 
@@ -347,8 +347,8 @@ def test_replay_stops_on_sigterm_mid_bag_within_a_slice(ros_env, tmp_path):
         w.add_topic("/seca/motor/state", "sensor_msgs/msg/JointState")
         for k in range(20_000):  # 20 s at 1 kHz
             t = 1_700_000_000_000_000_000 + k * 1_000_000
-            w.write("/seca/motor/state", cdr.encode_joint_state(
-                t, "seca_motor", ["seca_motor"], [float(k)], [0.0], [0.0]), t)
+            w.write(w.topics["/seca/motor/state"], t, cdr.encode_joint_state(
+                t, "seca_motor", ["seca_motor"], [float(k)], [0.0], [0.0]))
     rep = subprocess.Popen(node_cmd("replay", "-p", f"bag:={bag}",
                                     "-p", "wait_for_subscribers_s:=0.0"),
                            env=ros_env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,

@@ -216,7 +216,8 @@ def test_demo_nominal_bag_counts_and_live_equals_offline(ros_env, tmp_path):
     for topic in STREAMS:
         assert reader.topics[topic].count == 2500, topic
     msgs: dict[str, list] = {t: [] for t in STREAMS}
-    for topic, _type, data, _log, _pub in reader.messages(list(STREAMS)):
+    for conn, _log, data, _pub in reader.messages(list(STREAMS)):
+        topic = conn.topic
         dec = decode_joint_state if topic == T.MOTOR_STATE else decode_wrench_stamped
         msgs[topic].append(dec(data))
     state = msgs[T.MOTOR_STATE]
@@ -253,7 +254,7 @@ def test_demo_nominal_bag_counts_and_live_equals_offline(ros_env, tmp_path):
     assert np.all(tc_fused[np.array([m.force[2] for m in truth]) == 0.0][:600] == 0.0)
     # latched kiss points: the plant's (one value, nominal) and the learned one (the
     # configured value at start, then the learned one: at start and on change)
-    kiss = {t_: [decode_point_stamped(d) for _t, _y, d, _l, _p in reader.messages([t_])]
+    kiss = {t_: [decode_point_stamped(d) for _c, _l, d, _p in reader.messages([t_])]
             for t_ in T.KISS_TOPICS}
     assert [p.point[0] for p in kiss[T.TRUTH_KISS]] == [1.5e-3]
     learned = kiss[T.FUSED_KISS]

@@ -34,8 +34,9 @@ def _bag(path: Path, n: int) -> Path:
         for k in range(n):
             t = T0 + k * MS
             js = cdr.encode_joint_state(t, "seca_motor", ["seca_motor"], [float(k)], [0.0], [0.0])
-            w.write("/seca/motor/state", js, t)
-            w.write("/seca/truth/clutch", cdr.encode_wrench_stamped(t, "seca_clutch"), t + 1000)
+            w.write(w.topics["/seca/motor/state"], t, js)
+            w.write(w.topics["/seca/truth/clutch"], t + 1000,
+                    cdr.encode_wrench_stamped(t, "seca_clutch"))
     return path
 
 

@@ -159,12 +159,17 @@ def _parse_qos_list(value: Any) -> list[dict[str, Any]]:
     return out
 
 
-@dataclass
-class TopicInfo:
-    """One topic of a bag: ROS type (``pkg/msg/Type``), message count, the
-    publishers' QoS (the per-channel YAML string) and the type's RIHS01 hash."""
+@dataclass(eq=False)
+class Connection:
+    """One topic of a bag, as rosbags' ``Connection``: what
+    :meth:`~seca_ros.io.bag.BagWriter.add_topic` returns and
+    :meth:`~seca_ros.io.bag.BagWriter.write` takes, and what
+    :meth:`~seca_ros.io.bag.BagReader.messages` yields with each message. ROS type
+    (``pkg/msg/Type``), message count, the publishers' QoS (the per-channel YAML
+    string) and the type's RIHS01 hash. Compared by identity (one object a topic of
+    one bag)."""
 
-    name: str
+    topic: str
     msgtype: str
     count: int = 0
     qos: str = ""
@@ -195,7 +200,7 @@ class FileStats:
 
 
 def metadata_dict(
-    topics: Iterable[TopicInfo],
+    topics: Iterable[Connection],
     files: list[FileStats],
     custom: dict[str, str] | None = None,
     compression_format: str = "",
@@ -215,7 +220,7 @@ def metadata_dict(
         "topics_with_message_count": [
             {
                 "topic_metadata": {
-                    "name": t.name,
+                    "name": t.topic,
                     "type": t.msgtype,
                     "serialization_format": t.serialization_format,
                     "offered_qos_profiles": t.qos_profiles,

@@ -13,9 +13,8 @@ from __future__ import annotations
 import heapq
 import os
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -23,19 +22,20 @@ from seca_ros.io import cdr
 from seca_ros.io.bag import columns
 from seca_ros.io.bag.errors import BagError
 from seca_ros.io.bag.layout import bag_files
-from seca_ros.io.bag.metadata import TopicInfo, parse_qos, qos_list_yaml
+from seca_ros.io.bag.metadata import Connection, parse_qos, qos_list_yaml
 from seca_ros.io.bag.records import message_records
-from seca_ros.io.bag.scan import McapFile
+from seca_ros.io.bag.scan import Channel, McapFile
 
 
-@dataclass(frozen=True, slots=True)
-class BagMessage:
-    """One message as stored: CDR bytes and times in ns."""
+class BagMessage(NamedTuple):
+    """One message as stored, in the argument order of
+    :meth:`~seca_ros.io.bag.BagWriter.write` (``writer.write(*message)`` copies it) and
+    of what rosbags' reader yields: its topic's :class:`Connection`, the log time [ns],
+    the CDR bytes, the publish time [ns]."""
 
-    topic: str
-    msgtype: str
-    data: bytes
+    connection: Connection
     log_time_ns: int
+    data: bytes
     publish_time_ns: int
 
 
@@ -46,6 +46,12 @@ def count_messages(f: McapFile) -> dict[int, int]:
         for _t, cid, _s, _p, _d in message_records(chunk.records):
             counts[cid] = counts.get(cid, 0) + 1
     return counts
+
+
+def new_connection(ch: Channel) -> Connection:
+    """A connection for a channel's topic, no messages counted yet."""
+    return Connection(ch.topic, ch.msgtype, 0, ch.qos, "cdr",
+                      ch.metadata.get("topic_type_hash", ""))
 
 
 def foreign_warnings(f: McapFile, counts: dict[int, int]) -> list[str]:
@@ -64,7 +70,7 @@ def foreign_warnings(f: McapFile, counts: dict[int, int]) -> list[str]:
 class BagReader:
     """Read a rosbag2 directory (all its ``.mcap`` files, in split order) or one ``.mcap``.
 
-    ``topics`` maps name to :class:`TopicInfo` (ROS 2 CDR channels only);
+    ``topics`` maps name to :class:`Connection` (ROS 2 CDR channels only);
     ``warnings`` lists what could not be read or was skipped, one line each,
     naming the file and counting what was lost; :class:`BagError` only when
     nothing is readable.
@@ -76,7 +82,7 @@ class BagReader:
         self.paths = found.files
         self.metadata: dict[str, Any] | None = found.metadata
         self.warnings: list[str] = list(found.warnings)
-        self.topics: dict[str, TopicInfo] = {}
+        self.topics: dict[str, Connection] = {}
         self.complete = True  # every file closed properly
         self._files: list[McapFile] = []
         self._pending_warnings: list[McapFile] = []
@@ -114,14 +120,15 @@ class BagReader:
 
     def _merge_topics(self, f: McapFile) -> None:
         for cid, ch in f.channels.items():
-            if ch.foreign:
-                continue
-            info = self.topics.get(ch.topic)
-            if info is None:
-                info = self.topics[ch.topic] = TopicInfo(
-                    ch.topic, ch.msgtype, 0, ch.qos, "cdr", ch.metadata.get("topic_type_hash", "")
-                )
-            info.count += (f.summary_counts or {}).get(cid, 0)
+            if not ch.foreign:
+                self._connection(ch).count += (f.summary_counts or {}).get(cid, 0)
+
+    def _connection(self, ch: Channel) -> Connection:
+        """The connection of a channel's topic (one for all files and channels of it)."""
+        info = self.topics.get(ch.topic)
+        if info is None:
+            info = self.topics[ch.topic] = new_connection(ch)
+        return info
 
     def _qos_from_metadata(self) -> None:
         """Fill QoS and type hash missing from the channels from ``metadata.yaml``."""
@@ -158,37 +165,31 @@ class BagReader:
     def message_count(self) -> int:
         return sum(t.count for t in self.topics.values())
 
-    def messages(
-        self, topics: Iterable[str] | None = None
-    ) -> Iterator[tuple[str, str, bytes, int, int]]:
-        """Yield ``(topic, msgtype, data, log_time_ns, publish_time_ns)`` in log-time
-        order (ties keep file order). Chunks are merged as they stream: a message is
-        held back only while a later chunk could still start before it."""
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+        """Yield every message of ``topics`` (names; all if ``None``) as
+        :class:`BagMessage` ``(connection, log_time_ns, data, publish_time_ns)`` in
+        log-time order (ties keep file order). Chunks are merged as they stream: a
+        message is held back only while a later chunk could still start before it."""
         wanted = None if topics is None else set(topics)
-        heap: list[tuple[int, int, str, str, bytes, int]] = []
+        heap: list[tuple[int, int, BagMessage]] = []
+        push, pop = heapq.heappush, heapq.heappop
         order = 0
         for f0 in self._files:
             f = self._open(f0)
             for chunk in f.chunks():
                 while heap and heap[0][0] < chunk.start_ns:
-                    t, _, topic, msgtype, data, pub = heapq.heappop(heap)
-                    yield topic, msgtype, data, t, pub
-                chans = f.channels
+                    yield pop(heap)[2]
+                # per chunk: a chunk may define channels
+                conns = {cid: self._connection(ch) for cid, ch in f.channels.items()
+                         if not ch.foreign and (wanted is None or ch.topic in wanted)}
                 for log_t, cid, _seq, pub_t, data in message_records(chunk.records):
-                    ch = chans.get(cid)
-                    if ch is None or ch.foreign or (wanted is not None and ch.topic not in wanted):
-                        continue
-                    order += 1
-                    heapq.heappush(heap, (log_t, order, ch.topic, ch.msgtype, bytes(data), pub_t))
+                    conn = conns.get(cid)
+                    if conn is not None:
+                        order += 1
+                        push(heap, (log_t, order, BagMessage(conn, log_t, data, pub_t)))
         self._collect_warnings()
         while heap:
-            t, _, topic, msgtype, data, pub = heapq.heappop(heap)
-            yield topic, msgtype, data, t, pub
-
-    def read_messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
-        """:meth:`messages` as :class:`BagMessage` objects."""
-        for m in self.messages(topics):
-            yield BagMessage(*m)
+            yield pop(heap)[2]
 
     def joint_states(
         self, topic: str = "/seca/motor/state", joint: int | str = 0

@@ -21,8 +21,8 @@ from mcap.writer import Writer
 from seca_ros.io.bag import metadata
 from seca_ros.io.bag.errors import BagError
 from seca_ros.io.bag.layout import bag_files
-from seca_ros.io.bag.metadata import FileStats, TopicInfo
-from seca_ros.io.bag.reader import foreign_warnings
+from seca_ros.io.bag.metadata import Connection, FileStats
+from seca_ros.io.bag.reader import foreign_warnings, new_connection
 from seca_ros.io.bag.records import message_records
 from seca_ros.io.bag.scan import McapFile
 from seca_ros.io.bag.writer import COMPRESSION, LIBRARY, PROFILE
@@ -40,10 +40,6 @@ class ReindexResult:
     lost_bytes: int
     warnings: list[str] = field(default_factory=list)
     metadata_path: Path | None = None  # the metadata.yaml written (a directory bag)
-
-
-def _topic(ch) -> TopicInfo:
-    return TopicInfo(ch.topic, ch.msgtype, 0, ch.qos, "cdr", ch.metadata.get("topic_type_hash", ""))
 
 
 def _scan(f: McapFile) -> tuple[FileStats, dict[int, int]]:
@@ -64,7 +60,7 @@ def _rewrite_file(src: McapFile, out: BinaryIO) -> None:
     written to ``out``, with the ``rosbag2`` metadata record of that file."""
     chunks = list(src.chunks())
     compression = next((c.compression for c in chunks if c.compression), "")
-    topics: dict[str, TopicInfo] = {}
+    topics: dict[str, Connection] = {}
     stats = FileStats(src.path.name)
     w = Writer(out, compression=COMPRESSION[compression])
     w.start(src.profile or PROFILE, src.library or LIBRARY)
@@ -97,7 +93,7 @@ def _rewrite_file(src: McapFile, out: BinaryIO) -> None:
             w.add_message(new, log_t, bytes(data), pub_t, seq)
             ch = src.channels[cid]
             if not ch.foreign:
-                topics.setdefault(ch.topic, _topic(ch)).count += 1
+                topics.setdefault(ch.topic, new_connection(ch)).count += 1
                 stats.add(log_t)
     if unknown:
         src.warnings.append(
@@ -114,7 +110,7 @@ def reindex(path: str | os.PathLike[str]) -> ReindexResult:
     :class:`BagError` (one line) when no file is readable."""
     found = bag_files(path)
     path = found.path  # the bag itself (a directory holding one bag names it)
-    topics: dict[str, TopicInfo] = {}
+    topics: dict[str, Connection] = {}
     all_stats: list[FileStats] = []
     rewritten: list[str] = []
     warnings = list(found.warnings)
@@ -135,7 +131,7 @@ def reindex(path: str | os.PathLike[str]) -> ReindexResult:
         all_stats.append(stats)
         for cid, ch in f.channels.items():
             if not ch.foreign:
-                topics.setdefault(ch.topic, _topic(ch)).count += counts.get(cid, 0)
+                topics.setdefault(ch.topic, new_connection(ch)).count += counts.get(cid, 0)
     if not all_stats:
         raise BagError(f"bag {path} has no readable file: {'; '.join(warnings)}")
     total = sum(st.count for st in all_stats)

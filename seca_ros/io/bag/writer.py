@@ -33,7 +33,7 @@ from mcap.writer import CompressionType, Writer
 from seca_ros import __version__
 from seca_ros.io.bag import metadata
 from seca_ros.io.bag.errors import BagError, BagWriteError, DiskFullError
-from seca_ros.io.bag.metadata import DEFAULT_QOS, FileStats, TopicInfo
+from seca_ros.io.bag.metadata import DEFAULT_QOS, Connection, FileStats
 from seca_ros.io.msgdefs import full_definition, normalize_type, type_description_hash
 
 PROFILE = "ros2"
@@ -149,7 +149,7 @@ class BagWriter:
         self._split_ns = None if split_duration_s is None else int(split_duration_s * 1e9)
         self._split_bytes = split_size_bytes
         self._opener = opener or _default_opener
-        self.topics: dict[str, TopicInfo] = {}
+        self.topics: dict[str, Connection] = {}
         self.topic_bytes: dict[str, int] = {}
         self.files: list[FileStats] = []
         self.flushes = 0
@@ -183,16 +183,16 @@ class BagWriter:
             self._register(self._file, info)
         return self._file
 
-    def _register(self, f: _OpenFile, info: TopicInfo) -> None:
+    def _register(self, f: _OpenFile, info: Connection) -> None:
         sid = f.schemas.get(info.msgtype)
         if sid is None:
             text = full_definition(info.msgtype).encode("utf-8")
             sid = f.schemas[info.msgtype] = self._guard(
                 f.writer.register_schema, info.msgtype, "ros2msg", text
             )
-        f.channels[info.name] = self._guard(
+        f.channels[info.topic] = self._guard(
             f.writer.register_channel,
-            info.name,
+            info.topic,
             "cdr",
             sid,
             {"offered_qos_profiles": info.qos, "topic_type_hash": info.type_description_hash},
@@ -236,8 +236,10 @@ class BagWriter:
         msgtype: str,
         qos_yaml: str | None = None,
         type_hash: str | None = None,
-    ) -> None:
-        """Declare a topic before writing to it. ``msgtype`` is ``pkg/msg/Type``;
+    ) -> Connection:
+        """Declare a topic before writing to it; returns its :class:`Connection`, what
+        :meth:`write` takes (the same one again for a topic added before with the same
+        type). ``msgtype`` is ``pkg/msg/Type``;
         ``qos_yaml`` the publishers' offered QoS (the per-channel YAML string of
         :func:`~seca_ros.io.bag.metadata.qos_list_yaml`; default: one reliable,
         volatile keep-last-10 publisher); ``type_hash`` the type's RIHS01 hash as
@@ -249,9 +251,9 @@ class BagWriter:
         if old is not None:
             if old.msgtype != msgtype:
                 raise BagError(f"topic {topic} already has type {old.msgtype}, not {msgtype}")
-            return
+            return old
         full_definition(msgtype)  # fail here, not at the first message, on an unknown type
-        info = TopicInfo(
+        info = Connection(
             topic,
             msgtype,
             0,
@@ -264,19 +266,23 @@ class BagWriter:
         self._sequence[topic] = 0
         if self._file is not None:
             self._register(self._file, info)
+        return info
 
     def write(
         self,
-        topic: str,
-        data: bytes,
+        connection: Connection,
         log_time_ns: int,
+        data: bytes,
         publish_time_ns: int | None = None,
     ) -> None:
-        """Append one serialized message; ``log_time_ns`` is the receive time [ns]."""
+        """Append one serialized message of ``connection`` (:meth:`add_topic`), in the
+        order of rosbags' ``write`` and of what :meth:`BagReader.messages` yields;
+        ``log_time_ns`` is the receive time [ns], ``publish_time_ns`` defaults to it."""
         if self._failed is not None:
             raise self._failed
+        topic = connection.topic
         info = self.topics.get(topic)
-        if info is None:
+        if info is not connection:
             if self._closed:
                 raise BagError(f"bag {self.path} is closed")
             raise BagError(f"topic {topic} was not added to bag {self.path}")
