@@ -13,6 +13,11 @@ Workloads:
 - a campaign: ``seca analyze`` of ``--bags`` copies of that bag on 2 local workers;
 - bag writing: ``write_run_bag`` of that bag's samples in a fresh process of each side
   (the time printed by the child, without its start-up);
+- ``alltopics``: ``seca analyze`` of a recorder-like bag of every topic (``seca simulate``
+  of the nominal scenario lasting ``--minutes``, written by the after side: nine messages
+  a sample), and ``read``: that bag read by each side's ``BagReader`` in a fresh process,
+  every message (``messages()``) and the analysis columns (``run_columns``), the times
+  printed by the child;
 - ``--recorder``: each side's ``bench/bench_recorder.py`` at ``--recorder-rate`` msgs/s
   (lossless or not, and its receive CPU per message).
 
@@ -42,7 +47,7 @@ from seca_ros.scenario.rig import run_scenario
 from seca_ros.scenario.scenarios import get_scenario
 
 REPO = Path(__file__).resolve().parent.parent
-WORKLOADS = ("simulate", "analyze", "campaign", "write")
+WORKLOADS = ("simulate", "analyze", "campaign", "write", "alltopics", "read")
 
 WRITE_CHILD = """
 import sys, time
@@ -65,6 +70,35 @@ t0 = time.perf_counter()
 write_run_bag(sys.argv[1], stamps, m)
 print("WRITE", time.perf_counter() - t0)
 """
+
+
+READ_CHILD = """
+import sys, time
+from seca_ros import topics as T
+from seca_ros.io.bag import BagReader
+t0 = time.perf_counter()
+n = sum(1 for _ in BagReader(sys.argv[1]).messages())
+t1 = time.perf_counter()
+r = BagReader(sys.argv[1])
+fields = {t: [5] for t in r.topics if t != T.MOTOR_STATE
+          and r.topics[t].msgtype == "geometry_msgs/msg/WrenchStamped"}
+batch = r.run_columns(T.MOTOR_STATE, T.MOTOR_JOINT, fields)[0]
+t2 = time.perf_counter()
+print("READ", n, t1 - t0, len(batch), t2 - t1)
+"""
+
+
+def make_alltopics_bag(side: Side, root: Path, minutes: float) -> Path:
+    """A bag of every topic: ``seca simulate`` of nominal lasting ``minutes``."""
+    text = (side.tree / "config" / "seca_params.yaml").read_text()
+    new, k = re.subn(r"(?m)^(\s+duration:\s*)[0-9.eE+-]+", rf"\g<1>{minutes * 60:.1f}", text)
+    if k != 1:
+        sys.exit("config/seca_params.yaml: no single scenario duration to set")
+    params = root / "alltopics.yaml"
+    params.write_text(new)
+    side.run("-m", "seca_ros.cli", "simulate", "--params", str(params), "--out",
+             str(root / "alltopics"), "--overwrite", timeout=3600)
+    return root / "alltopics" / "bag"
 
 
 class _Motor:
@@ -178,6 +212,27 @@ def main() -> None:
         if "write" in args.workloads:
             compare(f"bag writing, write_run_bag of {n:,} samples (wall: the write alone)",
                     sides, args.runs, write)
+
+        if "alltopics" in args.workloads or "read" in args.workloads:
+            every = make_alltopics_bag(sides[1], root, args.minutes)
+            print(f"all-topics bag: {every} "
+                  f"({sum(f.stat().st_size for f in every.glob('*.mcap')) / 1e6:.0f} MB)")
+        if "alltopics" in args.workloads:
+            compare(f"seca analyze of the all-topics bag ({args.minutes:g} min)", sides,
+                    args.runs, lambda s, i: s.run("-m", "seca_ros.cli", "analyze", str(every),
+                                                  "--out", str(root / f"all_{s.name}"),
+                                                  "--overwrite")[:2])
+
+        def read(s: Side, i: int, part: int) -> tuple[float, float]:
+            _w, cpu, text = s.run("-c", READ_CHILD, str(every))
+            got = text.split("READ", 1)[1].split()
+            return float(got[part]), cpu
+        if "read" in args.workloads:
+            compare("BagReader.messages() of the all-topics bag, every message (wall: the "
+                    "read alone)", sides, args.runs, lambda s, i: read(s, i, 1))
+            compare("BagReader.run_columns of the all-topics bag, motor state and every "
+                    "WrenchStamped (wall: the read alone)", sides, args.runs,
+                    lambda s, i: read(s, i, 3))
 
     if args.recorder:
         for s in sides:

@@ -91,6 +91,68 @@ def test_written_bag_is_read_by_rosbags_mcap_ros2_and_us(tmp_path, compression):
     np.testing.assert_array_equal(log_t, T0 + np.arange(3000) * MS + 20_000)
 
 
+def test_reader_yields_what_the_writer_takes(tmp_path):
+    """One Connection and one argument order both ways, as rosbags: a bag copied message
+    by message with ``write(connection, *rest)`` of what ``messages()`` yields is the same
+    bag for rosbags (every message, log time and publish time, in order)."""
+    _write_demo_bag(tmp_path / "a", 500)
+    src = BagReader(tmp_path / "a")
+    with BagWriter(tmp_path / "b") as w:
+        conns = {c.topic: w.add_topic(c.topic, c.msgtype, c.qos, c.type_description_hash)
+                 for c in src.topics.values()}
+        assert w.add_topic("/seca/motor/state", JS) is conns["/seca/motor/state"]
+        for m in src.messages():
+            w.write(conns[m.connection.topic], *m[1:])
+    got = list(BagReader(tmp_path / "b").messages())
+    want = list(src.messages())
+    assert len(got) == len(want) == 1000
+    assert [(m.connection.topic, *m[1:]) for m in got] == [
+        (m.connection.topic, *m[1:]) for m in want]
+    assert {m.publish_time_ns - m.log_time_ns for m in got} == {-20_000, -30_000}
+    with RosbagsReader(tmp_path / "b") as rb:
+        theirs = [(c.topic, t, bytes(raw)) for c, t, raw in rb.messages()]
+    assert theirs == [(m.connection.topic, m.log_time_ns, m.data) for m in want]
+
+
+def test_record_walk_equals_mcap_stream_reader(tmp_path):
+    """records.walk over a written file finds the records mcap's StreamReader reads, and
+    message_records the messages mcap's reader yields, in order."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    from seca_ros.io.bag import records
+    from seca_ros.io.bag.scan import decompress
+
+    _write_demo_bag(tmp_path / "a", 3000, chunk_size=20_000)
+    path = next((tmp_path / "a").glob("*.mcap"))
+    data = path.read_bytes()
+    ours = list(records.walk(data, len(records.MCAP_MAGIC), len(data) - len(records.MCAP_MAGIC)))
+    theirs = list(StreamReader(str(path), emit_chunks=True).records)
+    assert [op for op, _s, _e in ours] == [_opcode(r) for r in theirs]
+    chunks = [r for r in theirs if isinstance(r, Chunk)]
+    assert len(chunks) > 5
+    mine = []
+    for op, start, end in ours:
+        if op == records.OP_CHUNK:
+            c = records.parse_chunk(data[start + records.REC_LEN : end])
+            mine += [(cid, seq, log_t, pub_t, d) for log_t, cid, seq, pub_t, d
+                     in records.message_records(decompress(c.compression, c.data,
+                                                           c.uncompressed_size))]
+    ref = [(m.channel_id, m.sequence, m.log_time, m.publish_time, m.data)
+           for c in chunks for m in breakup_chunk(c) if type(m).__name__ == "Message"]
+    assert len(mine) == 6000 and mine == ref
+
+
+def _opcode(record) -> int:
+    from mcap.opcode import Opcode
+
+    name = {"DataEnd": "DATA_END", "MessageIndex": "MESSAGE_INDEX", "ChunkIndex":
+            "CHUNK_INDEX", "SummaryOffset": "SUMMARY_OFFSET", "MetadataIndex":
+            "METADATA_INDEX", "AttachmentIndex": "ATTACHMENT_INDEX"}.get(
+        type(record).__name__, type(record).__name__.upper())
+    return int(Opcode[name])
+
+
 def test_metadata_yaml_has_jazzy_layout(tmp_path):
     bag = tmp_path / "bag"
     _write_demo_bag(bag, 500)

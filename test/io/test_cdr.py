@@ -267,3 +267,37 @@ def test_batch_decoder_reads_rclpy_bytes():
     np.testing.assert_array_equal(batch.position, np.arange(50) * 0.5)
     np.testing.assert_array_equal(batch.effort, np.arange(50) * 2.0)
     np.testing.assert_array_equal(batch.stamp_ns, np.arange(50) * 1_000_000)
+
+
+def test_one_layout_for_encoder_and_decoder_on_rclpy_bytes():
+    """The layout description read back by the one Reader: a DiagnosticArray serialized
+    by rclpy decodes field by field, and every cut of every message type raises
+    CdrError (never a struct error or a wrong value)."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    from seca_ros.io.cdr import layout
+    from seca_ros.io.cdr.decode import Reader
+
+    ref = DiagnosticArray()
+    ref.header.stamp = Time(sec=12, nanosec=34)
+    ref.header.frame_id = "f"
+    ref.status = [DiagnosticStatus(level=b"\x02", name="αβ", message="m", hardware_id="hw",
+                                   values=[KeyValue(key="k", value="v"), KeyValue(key="x")]),
+                  DiagnosticStatus(level=b"\x00", name="n")]
+    theirs = bytes(serialize_message(ref))
+    stamp, frame, statuses = Reader(theirs).fields(layout.DIAGNOSTIC_ARRAY)
+    assert (stamp, frame) == (12 * NS + 34, "f")
+    assert statuses == [[2, "αβ", "m", "hw", [["k", "v"], ["x", ""]]], [0, "n", "", "", []]]
+    cases = [
+        (layout.DIAGNOSTIC_ARRAY, theirs),
+        (layout.JOINT_STATE, cdr.encode_joint_state(5, "ab", ["j", "k"], [1, 2], [3], [])),
+        (layout.WRENCH_STAMPED, cdr.encode_wrench_stamped(5, "abc", (1, 2, 3), (4, 5, 6))),
+        (layout.POINT_STAMPED, cdr.encode_point_stamped(5, "", (1, 2, 3))),
+        (layout.CLOCK, cdr.encode_clock(5)),
+        (layout.FLOAT64, cdr.encode_float64(2.5)),
+    ]
+    for lay, full in cases:
+        Reader(full).fields(lay)
+        for cut in range(len(full)):
+            with pytest.raises(cdr.CdrError):
+                Reader(full[:cut]).fields(lay)
