@@ -114,6 +114,23 @@ def test_reader_yields_what_the_writer_takes(tmp_path):
     assert theirs == [(m.connection.topic, m.log_time_ns, m.data) for m in want]
 
 
+def test_messages_merge_overlapping_chunks_with_ties_in_file_order(tmp_path):
+    """Chunks that overlap in log time (and share log times) come out stably sorted."""
+    chunks = [[10, 20, 30], [20, 25], [25, 40], [40, 41], [50, 60], [70]]
+    with BagWriter(tmp_path / "b") as w:
+        c = w.add_topic("/t", "std_msgs/msg/Float64")
+        k = 0
+        for times in chunks:
+            for t in times:
+                w.write(c, T0 + t, cdr.encode_float64(k))
+                k += 1
+            w.flush()  # one chunk each
+    got = [(m.log_time_ns - T0, cdr.decode_float64(m.data))
+           for m in BagReader(tmp_path / "b").messages()]
+    flat = [(t, float(i)) for i, t in enumerate(t for times in chunks for t in times)]
+    assert got == sorted(flat, key=lambda m: m[0])
+
+
 def test_record_walk_equals_mcap_stream_reader(tmp_path):
     """records.walk over a written file finds the records mcap's StreamReader reads, and
     message_records the messages mcap's reader yields, in order."""

@@ -197,6 +197,39 @@ def aligned_reference(motor: np.ndarray, msgs: list, index: int, hold: bool) -> 
     return out
 
 
+@pytest.mark.parametrize("shuffled", [True, False])
+def test_messages_in_log_time_order_ties_in_file_order(tmp_path, shuffled):
+    """BagReader.messages() is mcap's reader's file order sorted stably by log time,
+    whether chunks overlap (arrival order, the heap merge) or come in order (a run)."""
+    path = record_like_bag(tmp_path / "b.mcap", "zstd", True, n=800)
+    if not shuffled:  # the same messages rewritten in log-time order
+        with path.open("rb") as f:
+            msgs = sorted(((m.log_time, c.topic, m.data) for _s, c, m in
+                           make_reader(f).iter_messages(log_time_order=False)),
+                          key=lambda m: m[0])
+        path = tmp_path / "sorted.mcap"
+        with path.open("wb") as f:
+            w = Writer(f, chunk_size=4096)
+            w.start("ros2", "rosbag2")
+            chans = {}
+            for msgtype, topics in ((T.JOINT_STATE, [T.MOTOR_STATE]),
+                                    (T.WRENCH_STAMPED, WRENCHES), (T.POINT_STAMPED, POINTS)):
+                sid = w.register_schema(msgtype, "ros2msg", full_definition(msgtype).encode())
+                for topic in topics:
+                    chans[topic] = w.register_channel(topic, "cdr", sid, {})
+            for seq, (log_t, topic, data) in enumerate(msgs):
+                w.add_message(chans[topic], log_time=log_t, data=data, publish_time=log_t,
+                              sequence=seq)
+            w.finish()
+    with path.open("rb") as f:
+        ref = [(c.topic, m.log_time, m.data) for _s, c, m in
+               make_reader(f).iter_messages(log_time_order=False)]
+    ref.sort(key=lambda m: m[1])  # stable: ties keep file order
+    got = [(m.connection.topic, m.log_time_ns, m.data) for m in BagReader(path).messages()]
+    assert len(got) == len(ref) > 5000
+    assert got == ref
+
+
 @pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
 @pytest.mark.parametrize("indexed", [True, False])
 def test_columns_equal_rosbags_on_a_record_like_bag(tmp_path, compression, indexed):

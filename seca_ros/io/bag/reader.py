@@ -169,25 +169,47 @@ class BagReader:
         """Yield every message of ``topics`` (names; all if ``None``) as
         :class:`BagMessage` ``(connection, log_time_ns, data, publish_time_ns)`` in
         log-time order (ties keep file order). Chunks are merged as they stream: a
-        message is held back only while a later chunk could still start before it."""
+        message is held back only while a later chunk could still start before it.
+        Chunks in order (each sorted, none starting before the last one held) pass as
+        a list; others are merged through a heap."""
         wanted = None if topics is None else set(topics)
-        heap: list[tuple[int, int, BagMessage]] = []
+        run: list[BagMessage] = []  # sorted by (log time, file order); run[:at] yielded
+        at = 0
+        heap: list[tuple[int, int, BagMessage]] = []  # only while chunks overlap
         push, pop = heapq.heappush, heapq.heappop
         order = 0
         for f0 in self._files:
             f = self._open(f0)
             for chunk in f.chunks():
-                while heap and heap[0][0] < chunk.start_ns:
+                start = chunk.start_ns
+                while at < len(run) and run[at][1] < start:
+                    yield run[at]
+                    at += 1
+                while heap and heap[0][0] < start:
                     yield pop(heap)[2]
                 # per chunk: a chunk may define channels
                 conns = {cid: self._connection(ch) for cid, ch in f.channels.items()
                          if not ch.foreign and (wanted is None or ch.topic in wanted)}
+                batch: list[BagMessage] = []
+                in_order, last = True, -1
                 for log_t, cid, _seq, pub_t, data in message_records(chunk.records):
                     conn = conns.get(cid)
                     if conn is not None:
-                        order += 1
-                        push(heap, (log_t, order, BagMessage(conn, log_t, data, pub_t)))
+                        in_order = in_order and log_t >= last
+                        last = log_t
+                        batch.append(BagMessage(conn, log_t, data, pub_t))
+                if not batch:
+                    continue
+                if not heap and in_order and (at == len(run) or run[-1][1] <= batch[0][1]):
+                    run = run[at:] + batch if at < len(run) else batch
+                    at = 0
+                    continue
+                for m in (*run[at:], *batch):  # file order: the held run came first
+                    order += 1
+                    push(heap, (m[1], order, m))
+                run, at = [], 0
         self._collect_warnings()
+        yield from run[at:]
         while heap:
             yield pop(heap)[2]
 
