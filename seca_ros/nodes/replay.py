@@ -154,7 +154,7 @@ class ReplayNode(SecaNode):
             except (ImportError, AttributeError, ValueError):
                 missing.append(topic)
         offset_ns = int(p.start_offset_s * 1e9)
-        msgs = [(t, topic, data) for topic, _ty, data, t, _pub in reader.messages(list(classes))]
+        msgs = [(t, c.topic, data) for c, t, data, _pub in reader.messages(list(classes))]
         if msgs and offset_ns:
             first = msgs[0][0]
             msgs = [m for m in msgs if m[0] - first >= offset_ns]

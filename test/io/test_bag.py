@@ -35,9 +35,9 @@ def _write_demo_bag(path: Path, n: int = 3000, **kw) -> None:
         for k in range(n):
             t = T0 + k * MS
             js = cdr.encode_joint_state(t, "seca_motor", ["seca_motor"], [k * 1e-3], [1.0], [0.5])
-            w.write("/seca/motor/state", js, t + 20_000, t)
+            w.write(w.topics["/seca/motor/state"], t + 20_000, js, t)
             ws = cdr.encode_wrench_stamped(t, "seca_clutch", (0, 0, 2.0 * k), (0, 0, -k))
-            w.write("/seca/truth/clutch", ws, t + 30_000, t)
+            w.write(w.topics["/seca/truth/clutch"], t + 30_000, ws, t)
 
 
 def _rosbags_counts(path: Path) -> dict[str, list]:
@@ -79,9 +79,9 @@ def test_written_bag_is_read_by_rosbags_mcap_ros2_and_us(tmp_path, compression):
         "/seca/truth/clutch": (WS, 3000),
     }
     msgs = list(reader.messages())
-    times = [m[3] for m in msgs]
+    times = [m.log_time_ns for m in msgs]
     assert len(msgs) == 6000 and times == sorted(times)
-    assert msgs[0][2] == cdr.encode_joint_state(
+    assert msgs[0].data == cdr.encode_joint_state(
         T0, "seca_motor", ["seca_motor"], [0.0], [1.0], [0.5]
     )
     batch, log_t = reader.joint_states("/seca/motor/state")
@@ -89,6 +89,85 @@ def test_written_bag_is_read_by_rosbags_mcap_ros2_and_us(tmp_path, compression):
     np.testing.assert_allclose(batch.position, np.arange(3000) * 1e-3)
     np.testing.assert_array_equal(batch.stamp_ns, T0 + np.arange(3000) * MS)
     np.testing.assert_array_equal(log_t, T0 + np.arange(3000) * MS + 20_000)
+
+
+def test_reader_yields_what_the_writer_takes(tmp_path):
+    """One Connection and one argument order both ways, as rosbags: a bag copied message
+    by message with ``write(connection, *rest)`` of what ``messages()`` yields is the same
+    bag for rosbags (every message, log time and publish time, in order)."""
+    _write_demo_bag(tmp_path / "a", 500)
+    src = BagReader(tmp_path / "a")
+    with BagWriter(tmp_path / "b") as w:
+        conns = {c.topic: w.add_topic(c.topic, c.msgtype, c.qos, c.type_description_hash)
+                 for c in src.topics.values()}
+        assert w.add_topic("/seca/motor/state", JS) is conns["/seca/motor/state"]
+        for m in src.messages():
+            w.write(conns[m.connection.topic], *m[1:])
+    got = list(BagReader(tmp_path / "b").messages())
+    want = list(src.messages())
+    assert len(got) == len(want) == 1000
+    assert [(m.connection.topic, *m[1:]) for m in got] == [
+        (m.connection.topic, *m[1:]) for m in want]
+    assert {m.publish_time_ns - m.log_time_ns for m in got} == {-20_000, -30_000}
+    with RosbagsReader(tmp_path / "b") as rb:
+        theirs = [(c.topic, t, bytes(raw)) for c, t, raw in rb.messages()]
+    assert theirs == [(m.connection.topic, m.log_time_ns, m.data) for m in want]
+
+
+def test_messages_merge_overlapping_chunks_with_ties_in_file_order(tmp_path):
+    """Chunks that overlap in log time (and share log times) come out stably sorted."""
+    chunks = [[10, 20, 30], [20, 25], [25, 40], [40, 41], [50, 60], [70]]
+    with BagWriter(tmp_path / "b") as w:
+        c = w.add_topic("/t", "std_msgs/msg/Float64")
+        k = 0
+        for times in chunks:
+            for t in times:
+                w.write(c, T0 + t, cdr.encode_float64(k))
+                k += 1
+            w.flush()  # one chunk each
+    got = [(m.log_time_ns - T0, cdr.decode_float64(m.data))
+           for m in BagReader(tmp_path / "b").messages()]
+    flat = [(t, float(i)) for i, t in enumerate(t for times in chunks for t in times)]
+    assert got == sorted(flat, key=lambda m: m[0])
+
+
+def test_record_walk_equals_mcap_stream_reader(tmp_path):
+    """records.walk over a written file finds the records mcap's StreamReader reads, and
+    message_records the messages mcap's reader yields, in order."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    from seca_ros.io.bag import records
+    from seca_ros.io.bag.scan import decompress
+
+    _write_demo_bag(tmp_path / "a", 3000, chunk_size=20_000)
+    path = next((tmp_path / "a").glob("*.mcap"))
+    data = path.read_bytes()
+    ours = list(records.walk(data, len(records.MCAP_MAGIC), len(data) - len(records.MCAP_MAGIC)))
+    theirs = list(StreamReader(str(path), emit_chunks=True).records)
+    assert [op for op, _s, _e in ours] == [_opcode(r) for r in theirs]
+    chunks = [r for r in theirs if isinstance(r, Chunk)]
+    assert len(chunks) > 5
+    mine = []
+    for op, start, end in ours:
+        if op == records.OP_CHUNK:
+            c = records.parse_chunk(data[start + records.REC_LEN : end])
+            mine += [(cid, seq, log_t, pub_t, d) for log_t, cid, seq, pub_t, d
+                     in records.message_records(decompress(c.compression, c.data,
+                                                           c.uncompressed_size))]
+    ref = [(m.channel_id, m.sequence, m.log_time, m.publish_time, m.data)
+           for c in chunks for m in breakup_chunk(c) if type(m).__name__ == "Message"]
+    assert len(mine) == 6000 and mine == ref
+
+
+def _opcode(record) -> int:
+    from mcap.opcode import Opcode
+
+    name = {"DataEnd": "DATA_END", "MessageIndex": "MESSAGE_INDEX", "ChunkIndex":
+            "CHUNK_INDEX", "SummaryOffset": "SUMMARY_OFFSET", "MetadataIndex":
+            "METADATA_INDEX", "AttachmentIndex": "ATTACHMENT_INDEX"}.get(
+        type(record).__name__, type(record).__name__.upper())
+    return int(Opcode[name])
 
 
 def test_metadata_yaml_has_jazzy_layout(tmp_path):
@@ -169,7 +248,7 @@ def test_independent_writers_are_read(tmp_path):
         w.finish()
     reader = BagReader(single)
     assert reader.topics["/seca/truth/clutch"].count == 200
-    got = [cdr.decode_wrench_stamped(m[2]) for m in reader.messages()]
+    got = [cdr.decode_wrench_stamped(m.data) for m in reader.messages()]
     assert [g.torque[2] for g in got] == [float(k) for k in range(200)]
     assert got[3].stamp_ns == NS_1 + 3
 
@@ -277,11 +356,12 @@ def test_disk_full_gives_one_line_error_and_keeps_written_chunks(tmp_path):
     with pytest.raises(DiskFullError) as err:
         for k in range(100_000):
             t = T0 + k * MS
-            w.write("/seca/motor/state", cdr.encode_joint_state(t, "m", ["m"], [k], [0], [0]), t)
+            w.write(w.topics["/seca/motor/state"], t,
+                    cdr.encode_joint_state(t, "m", ["m"], [k], [0], [0]))
     msg = str(err.value)
     assert "\n" not in msg and "disk full" in msg
     with pytest.raises(DiskFullError):
-        w.write("/seca/motor/state", b"\x00\x01\x00\x00", T0)
+        w.write(w.topics["/seca/motor/state"], T0, b"\x00\x01\x00\x00")
     with pytest.raises(DiskFullError):
         w.close()
     batch, _ = BagReader(bag).joint_states()
@@ -295,7 +375,8 @@ def test_flush_period_makes_data_readable_before_close(tmp_path):
     w.add_topic("/seca/motor/state", JS)
     for k in range(50):
         t = T0 + k * MS
-        w.write("/seca/motor/state", cdr.encode_joint_state(t, "m", ["m"], [k], [0], [0]), t)
+        w.write(w.topics["/seca/motor/state"], t,
+                cdr.encode_joint_state(t, "m", ["m"], [k], [0], [0]))
     time.sleep(0.15)
     assert w.flush_if_due() is True
     assert BagReader(bag).topics["/seca/motor/state"].count == 50  # no summary yet, scanned
@@ -327,8 +408,9 @@ def test_clear_errors(tmp_path):
     with pytest.raises(BagError, match="compression"):
         BagWriter(tmp_path / "x", compression="gzip")
     w = BagWriter(tmp_path / "y")
+    other = BagWriter(tmp_path / "z").add_topic("/nope", "std_msgs/msg/Float64")
     with pytest.raises(BagError, match="not added"):
-        w.write("/nope", b"", 0)
+        w.write(other, 0, b"")  # another bag's connection
     w.close()
 
 

@@ -21,7 +21,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from seca_ros import topics as T
-from seca_ros.io import cdr, cdr_stamped
+from seca_ros.io import cdr
 from seca_ros.io.bag import BagReader
 from seca_ros.io.msgdefs import full_definition
 from seca_ros.io.session import (
@@ -145,7 +145,8 @@ def rosbags_reference(path: Path) -> dict[str, list[tuple[int, tuple[float, ...]
 def exact_reference(reader: BagReader) -> dict[str, list[tuple[int, tuple[float, ...]]]]:
     """The same from :meth:`BagReader.messages` and the one-message decoders."""
     out: dict[str, list] = {}
-    for topic, _type, data, _log, _pub in reader.messages([*WRENCHES, *POINTS]):
+    for conn, _log, data, _pub in reader.messages([*WRENCHES, *POINTS]):
+        topic = conn.topic
         try:
             if topic in POINTS:
                 p = cdr.decode_point_stamped(data)
@@ -196,6 +197,39 @@ def aligned_reference(motor: np.ndarray, msgs: list, index: int, hold: bool) -> 
     return out
 
 
+@pytest.mark.parametrize("shuffled", [True, False])
+def test_messages_in_log_time_order_ties_in_file_order(tmp_path, shuffled):
+    """BagReader.messages() is mcap's reader's file order sorted stably by log time,
+    whether chunks overlap (arrival order, the heap merge) or come in order (a run)."""
+    path = record_like_bag(tmp_path / "b.mcap", "zstd", True, n=800)
+    if not shuffled:  # the same messages rewritten in log-time order
+        with path.open("rb") as f:
+            msgs = sorted(((m.log_time, c.topic, m.data) for _s, c, m in
+                           make_reader(f).iter_messages(log_time_order=False)),
+                          key=lambda m: m[0])
+        path = tmp_path / "sorted.mcap"
+        with path.open("wb") as f:
+            w = Writer(f, chunk_size=4096)
+            w.start("ros2", "rosbag2")
+            chans = {}
+            for msgtype, topics in ((T.JOINT_STATE, [T.MOTOR_STATE]),
+                                    (T.WRENCH_STAMPED, WRENCHES), (T.POINT_STAMPED, POINTS)):
+                sid = w.register_schema(msgtype, "ros2msg", full_definition(msgtype).encode())
+                for topic in topics:
+                    chans[topic] = w.register_channel(topic, "cdr", sid, {})
+            for seq, (log_t, topic, data) in enumerate(msgs):
+                w.add_message(chans[topic], log_time=log_t, data=data, publish_time=log_t,
+                              sequence=seq)
+            w.finish()
+    with path.open("rb") as f:
+        ref = [(c.topic, m.log_time, m.data) for _s, c, m in
+               make_reader(f).iter_messages(log_time_order=False)]
+    ref.sort(key=lambda m: m[1])  # stable: ties keep file order
+    got = [(m.connection.topic, m.log_time_ns, m.data) for m in BagReader(path).messages()]
+    assert len(got) == len(ref) > 5000
+    assert got == ref
+
+
 @pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
 @pytest.mark.parametrize("indexed", [True, False])
 def test_columns_equal_rosbags_on_a_record_like_bag(tmp_path, compression, indexed):
@@ -204,7 +238,7 @@ def test_columns_equal_rosbags_on_a_record_like_bag(tmp_path, compression, index
     ref = rosbags_reference(bag)
     n = assert_columns_equal(reader, ref)
     assert n > 8 * 1500 * 0.9  # nearly every message is compared
-    assert len({len(m[2]) for m in reader.messages()}) > 4  # payload lengths do mix
+    assert len({len(m.data) for m in reader.messages()}) > 4  # payload lengths do mix
     # and the motor-state samples as rosbags reads them
     batch, log_t = reader.joint_states(T.MOTOR_STATE, T.MOTOR_JOINT)
     np.testing.assert_array_equal(np.rint(batch.position / 1e-3), np.arange(1500))
@@ -216,7 +250,7 @@ def test_columns_equal_the_exact_decoders_on_broken_payloads(tmp_path, compressi
                           broken=True, seed=5)
     reader = BagReader(bag)
     ref = exact_reference(reader)
-    written = sum(1 for m in reader.messages() if m[0] != T.MOTOR_STATE)
+    written = sum(1 for m in reader.messages() if m.connection.topic != T.MOTOR_STATE)
     n = assert_columns_equal(reader, ref)
     assert 0.95 * written < n < written  # some payloads are cut, the rest decode
     assert n == sum(len(v) for v in rosbags_reference(bag).values())
@@ -302,7 +336,7 @@ def test_stamped_decoder_on_every_short_or_odd_payload():
             rows = [i for i, d in enumerate(group) if len(d) == length]
             matrix = np.frombuffer(b"".join(group[i] for i in rows), np.uint8).reshape(
                 len(rows), length)
-            stamp[rows], values[rows], ok[rows] = cdr_stamped.decode_stamped_columns(
+            stamp[rows], values[rows], ok[rows] = cdr.decode_stamped_columns(
                 matrix, count, fields)
         decoded = 0
         for i, data in enumerate(group):

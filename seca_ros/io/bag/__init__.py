@@ -22,7 +22,7 @@ from seca_ros.io.bag.layout import BagFiles, bag_files, find_bags, is_bag_dir
 from seca_ros.io.bag.metadata import (
     DEFAULT_QOS,
     METADATA_VERSION,
-    TopicInfo,
+    Connection,
     parse_qos,
     qos_list_yaml,
     qos_profile,
@@ -30,8 +30,8 @@ from seca_ros.io.bag.metadata import (
     ros_distro,
 )
 from seca_ros.io.bag.reader import BagMessage, BagReader
+from seca_ros.io.bag.records import MCAP_MAGIC
 from seca_ros.io.bag.repair import ReindexResult, reindex
-from seca_ros.io.bag.scan import MCAP_MAGIC
 from seca_ros.io.bag.writer import LIBRARY, PROFILE, BagWriter
 
 __all__ = [
@@ -46,9 +46,9 @@ __all__ = [
     "BagReader",
     "BagWriteError",
     "BagWriter",
+    "Connection",
     "DiskFullError",
     "ReindexResult",
-    "TopicInfo",
     "bag_files",
     "find_bags",
     "is_bag_dir",

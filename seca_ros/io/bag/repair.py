@@ -21,9 +21,10 @@ from mcap.writer import Writer
 from seca_ros.io.bag import metadata
 from seca_ros.io.bag.errors import BagError
 from seca_ros.io.bag.layout import bag_files
-from seca_ros.io.bag.metadata import FileStats, TopicInfo
-from seca_ros.io.bag.reader import foreign_warnings
-from seca_ros.io.bag.scan import McapFile, chunk_messages
+from seca_ros.io.bag.metadata import Connection, FileStats
+from seca_ros.io.bag.reader import foreign_warnings, new_connection
+from seca_ros.io.bag.records import message_records
+from seca_ros.io.bag.scan import McapFile
 from seca_ros.io.bag.writer import COMPRESSION, LIBRARY, PROFILE
 from seca_ros.outdir import atomic_file
 
@@ -41,16 +42,12 @@ class ReindexResult:
     metadata_path: Path | None = None  # the metadata.yaml written (a directory bag)
 
 
-def _topic(ch) -> TopicInfo:
-    return TopicInfo(ch.topic, ch.msgtype, 0, ch.qos, "cdr", ch.metadata.get("topic_type_hash", ""))
-
-
 def _scan(f: McapFile) -> tuple[FileStats, dict[int, int]]:
     """Messages per channel and the ROS 2 messages' log-time range of ``f``."""
     stats = FileStats(f.path.name)
     counts: dict[int, int] = {}
     for chunk in f.chunks():
-        for log_t, cid, _s, _p, _d in chunk_messages(chunk):
+        for log_t, cid, _s, _p, _d in message_records(chunk.records):
             counts[cid] = counts.get(cid, 0) + 1
             ch = f.channels.get(cid)
             if ch is not None and not ch.foreign:
@@ -63,7 +60,7 @@ def _rewrite_file(src: McapFile, out: BinaryIO) -> None:
     written to ``out``, with the ``rosbag2`` metadata record of that file."""
     chunks = list(src.chunks())
     compression = next((c.compression for c in chunks if c.compression), "")
-    topics: dict[str, TopicInfo] = {}
+    topics: dict[str, Connection] = {}
     stats = FileStats(src.path.name)
     w = Writer(out, compression=COMPRESSION[compression])
     w.start(src.profile or PROFILE, src.library or LIBRARY)
@@ -88,7 +85,7 @@ def _rewrite_file(src: McapFile, out: BinaryIO) -> None:
         channel(cid)
     unknown = 0
     for chunk in chunks:
-        for log_t, cid, seq, pub_t, data in chunk_messages(chunk):
+        for log_t, cid, seq, pub_t, data in message_records(chunk.records):
             new = channel(cid)
             if new is None:
                 unknown += 1
@@ -96,7 +93,7 @@ def _rewrite_file(src: McapFile, out: BinaryIO) -> None:
             w.add_message(new, log_t, bytes(data), pub_t, seq)
             ch = src.channels[cid]
             if not ch.foreign:
-                topics.setdefault(ch.topic, _topic(ch)).count += 1
+                topics.setdefault(ch.topic, new_connection(ch)).count += 1
                 stats.add(log_t)
     if unknown:
         src.warnings.append(
@@ -113,7 +110,7 @@ def reindex(path: str | os.PathLike[str]) -> ReindexResult:
     :class:`BagError` (one line) when no file is readable."""
     found = bag_files(path)
     path = found.path  # the bag itself (a directory holding one bag names it)
-    topics: dict[str, TopicInfo] = {}
+    topics: dict[str, Connection] = {}
     all_stats: list[FileStats] = []
     rewritten: list[str] = []
     warnings = list(found.warnings)
@@ -134,7 +131,7 @@ def reindex(path: str | os.PathLike[str]) -> ReindexResult:
         all_stats.append(stats)
         for cid, ch in f.channels.items():
             if not ch.foreign:
-                topics.setdefault(ch.topic, _topic(ch)).count += counts.get(cid, 0)
+                topics.setdefault(ch.topic, new_connection(ch)).count += counts.get(cid, 0)
     if not all_stats:
         raise BagError(f"bag {path} has no readable file: {'; '.join(warnings)}")
     total = sum(st.count for st in all_stats)
