@@ -27,9 +27,10 @@ from pathlib import Path
 
 import can
 
-from seca_ros.io.can_codec import MotorFrameDecoder
+from seca_ros.io.can_bus import BusReader, open_bus
+from seca_ros.io.can_decoder import MotorFrameDecoder
 from seca_ros.io.can_emitter import CanEmitter
-from seca_ros.io.can_source import BusReader, open_bus, read_log
+from seca_ros.io.can_log import read_log
 
 CAN_BOUND_FPS = 7400.0  # 1 Mbit/s / 135 bits: worst-case stuffed 8-byte standard frames
 TARGET = 3.0 * CAN_BOUND_FPS

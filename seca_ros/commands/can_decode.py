@@ -12,12 +12,14 @@ from pathlib import Path
 
 from seca_ros import outdir
 from seca_ros import topics as T
-from seca_ros.errors import CommandError, SecaError, one_line
+from seca_ros.errors import CanLogError, CommandError, SecaError, one_line
 from seca_ros.inputs import check_file
 from seca_ros.io import can_diag
 from seca_ros.io.bag import BagError, BagWriter
-from seca_ros.io.can_codec import MotorCodec, MotorFrameDecoder
-from seca_ros.io.can_source import LOG_SUFFIXES, CanLogError, LogReport, read_log
+from seca_ros.io.can_codec import MotorCodec
+from seca_ros.io.can_decoder import MotorFrameDecoder
+from seca_ros.io.can_log import LOG_SUFFIXES, read_log
+from seca_ros.io.can_log_report import LogReport
 from seca_ros.io.cdr import encode_diagnostic_array, encode_joint_state
 from seca_ros.params import load_params
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from seca_ros.io.can_codec import FAULT_REASONS, FRAME_BUCKETS, SAMPLE_COUNTS
+from seca_ros.io.can_decoder import FAULT_REASONS, FRAME_BUCKETS, SAMPLE_COUNTS
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
 

@@ -1,14 +1,14 @@
 """``can_bridge``: the rig's motor controller on CAN -> ``/seca/motor/state``.
 
-A thin shell around :class:`~seca_ros.io.can_source.BusReader` (receive thread,
-reconnection with backoff) and :class:`~seca_ros.io.can_codec.MotorFrameDecoder`
+A thin shell around :class:`~seca_ros.io.can_bus.BusReader` (receive thread,
+reconnection with backoff) and :class:`~seca_ros.io.can_decoder.MotorFrameDecoder`
 (pairing, unwrapping, stamps): each decoded sample is published as a
 ``sensor_msgs/JointState`` (INTERFACES.md) from the receive thread, with no queue in
 between; ``/diagnostics`` carries the decoder's counts about once a second and at
 once on every bus connect/disconnect.
 
 Listen-only by default: the node never transmits, and ``listen_only: true`` makes
-the interface passive where python-can can (see ``seca_ros/io/can_source.py``).
+the interface passive where python-can can (see ``seca_ros/io/can_bus.py``).
 
 Parameters (``/**/can_bridge:`` section of a params file, e.g.
 ``config/can_bridge.yaml``): ``interface`` (socketcan), ``channel`` (can0),
@@ -34,8 +34,9 @@ from sensor_msgs.msg import JointState
 from seca_ros import topics as T
 from seca_ros.errors import CanConfigError, ParamError
 from seca_ros.io import can_diag
-from seca_ros.io.can_codec import MotorCodec, MotorFrameDecoder, MotorSample
-from seca_ros.io.can_source import BusReader, BusStatus, listen_only_supported, open_bus
+from seca_ros.io.can_bus import BusReader, BusStatus, listen_only_supported, open_bus
+from seca_ros.io.can_codec import MotorCodec
+from seca_ros.io.can_decoder import CanSample, MotorFrameDecoder
 from seca_ros.nodes import common
 from seca_ros.params import BOOL, INTEGER, STRING, rule_field
 
@@ -141,7 +142,7 @@ class CanBridgeNode(common.SecaNode):
         self.reader.start()
 
     # -- receive thread -------------------------------------------------------------
-    def _publish_samples(self, samples: list[MotorSample]) -> None:
+    def _publish_samples(self, samples: list[CanSample]) -> None:
         for s in samples:
             msg = JointState()
             sec, nsec = divmod(s.stamp_ns, 1_000_000_000)

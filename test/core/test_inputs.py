@@ -150,8 +150,9 @@ def test_error_lines_name_the_file_within_300_bytes(tmp_path):
 
 def test_bag_can_log_and_metadata_inputs(tmp_path):
     from seca_ros.io.bag import BagError, BagReader
-    from seca_ros.io.can_codec import MotorCodec, MotorFrameDecoder
-    from seca_ros.io.can_source import read_log
+    from seca_ros.io.can_codec import MotorCodec
+    from seca_ros.io.can_decoder import MotorFrameDecoder
+    from seca_ros.io.can_log import read_log
 
     fifo = tmp_path / "rec.mcap"
     os.mkfifo(fifo)

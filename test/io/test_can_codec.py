@@ -13,13 +13,13 @@ import struct
 import cantools
 import pytest
 
-from seca_ros.io import can_codec
+from seca_ros.io import can_decoder
 from seca_ros.io.can_codec import (
     INT32_MAX,
     MotorCodec,
-    MotorFrameDecoder,
     crc8_sae_j1850,
 )
+from seca_ros.io.can_decoder import MotorFrameDecoder
 from seca_ros.io.can_emitter import CanEmitter, FaultPlan
 
 ENC_ID, VOLT_ID = 0x181, 0x281
@@ -107,7 +107,7 @@ def check_samples(samples, *, offset: int = 0, step: int = 3, k0: int = 0, seq0:
 
 def accounted(d: MotorFrameDecoder) -> bool:
     c = d.counts
-    return c["frames"] == sum(c[b] for b in can_codec.FRAME_BUCKETS) + d.pending_frames
+    return c["frames"] == sum(c[b] for b in can_decoder.FRAME_BUCKETS) + d.pending_frames
 
 
 # ------------------------------------------------------------------------- CRC, DBC
@@ -280,7 +280,7 @@ def test_fault_bits_reject_the_sample(bit, reason):
     d, s = decode(frames)
     c = d.counts
     assert c[reason] == 4 and c["fault"] == 4
-    assert sum(c[r] for r in can_codec.FAULT_REASONS) == 4
+    assert sum(c[r] for r in can_decoder.FAULT_REASONS) == 4
     assert c["partner_rejected"] == 2
     assert {x.seq for x in s}.isdisjoint({20, 30, 40}) and len(s) == 97
     assert c["lost_samples"] == 3

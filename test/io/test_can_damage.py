@@ -18,8 +18,10 @@ import pytest
 
 from seca_ros.cli import main
 from seca_ros.io.bag import BagReader
-from seca_ros.io.can_codec import FRAME_BUCKETS, MotorFrameDecoder
-from seca_ros.io.can_source import BusReader, LogReport, read_log
+from seca_ros.io.can_bus import BusReader
+from seca_ros.io.can_decoder import FRAME_BUCKETS, MotorFrameDecoder
+from seca_ros.io.can_log import read_log
+from seca_ros.io.can_log_report import LogReport
 from seca_ros.io.cdr import decode_joint_state
 
 T = 1e-3

@@ -18,8 +18,8 @@ from seca_ros.cli import CommandError
 from seca_ros.commands import can_decode
 from seca_ros.io import can_diag
 from seca_ros.io.bag import BagReader
-from seca_ros.io.can_codec import MotorFrameDecoder
-from seca_ros.io.can_source import read_log
+from seca_ros.io.can_decoder import MotorFrameDecoder
+from seca_ros.io.can_log import read_log
 from seca_ros.io.cdr import decode_joint_state, encode_diagnostic_array
 
 T = 1e-3

@@ -28,8 +28,8 @@ from pathlib import Path
 import can
 import pytest
 
+from seca_ros.io.can_bus import open_bus
 from seca_ros.io.can_emitter import CanEmitter, FaultPlan
-from seca_ros.io.can_source import open_bus
 
 pytestmark = pytest.mark.ros
 
