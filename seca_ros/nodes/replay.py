@@ -10,7 +10,8 @@ where ``t_start`` is the moment every publisher has ``min_subscribers`` matched
 subscriptions (bounded by ``wait_for_subscribers_s``). Pacing: ``time.sleep`` to
 ~0.5 ms before the target, then a busy-wait, because a plain sleep overshoots by
 0.1-1 ms on these machines and at 1 kHz that is the whole budget (p99 |actual -
-scheduled| <= 1 ms is the target). The whole bag is loaded first so that no
+scheduled| <= 1 ms is the target); the schedule is
+:class:`seca_ros.sources.pacing.Paced`'s. The whole bag is loaded first so that no
 chunk decompression (milliseconds) happens between two scheduled messages.
 
 The node runs on the common runtime (:func:`seca_ros.nodes.common.run_node`) in
@@ -35,6 +36,7 @@ from __future__ import annotations
 import os
 import time
 from dataclasses import dataclass
+from operator import itemgetter
 from typing import Any
 
 from rclpy.duration import Duration
@@ -47,6 +49,7 @@ from seca_ros.io.bag import BagReader, parse_qos
 from seca_ros.nodes import common
 from seca_ros.nodes.recorder import message_class
 from seca_ros.params import BOOL, INTEGER, NONNEGATIVE, STRING, STRINGS, rule_field
+from seca_ros.sources.pacing import Paced
 
 
 @dataclass(frozen=True)
@@ -90,7 +93,6 @@ class ReplayConfig:
             raise ParamError("bag: required (the bag directory or .mcap file to replay)")
 
 
-SPIN_S = 0.0005  # busy-wait this close to a target: a sleep overshoots ~0.07 ms (p90)
 SUBSCRIBER_POLL_S = 0.01  # graph polling while waiting for subscribers [s]
 
 
@@ -112,16 +114,6 @@ def qos_from_yaml(text: str | list, depth: int) -> QoSProfile:
         history=HistoryPolicy.KEEP_LAST,
         depth=depth,
     )
-
-
-def wait_until(target: float) -> None:
-    """Sleep, then spin, until ``time.monotonic() >= target``."""
-    while True:
-        left = target - time.monotonic()
-        if left <= 0:
-            return
-        if left > SPIN_S:
-            time.sleep(left - SPIN_S)
 
 
 class ReplayNode(common.SecaNode):
@@ -160,6 +152,7 @@ class ReplayNode(common.SecaNode):
             first = msgs[0][0]
             msgs = [m for m in msgs if m[0] - first >= offset_ns]
         self._messages = msgs
+        self._paced = Paced(msgs, itemgetter(0), p.rate)
         self.published = 0
         self.loops = 0
         self.late_max_s = 0.0
@@ -168,8 +161,6 @@ class ReplayNode(common.SecaNode):
         # state of step(): waiting for subscribers -> playing -> finished
         self._state = "waiting"
         self._wait_deadline = time.monotonic() + p.wait_for_subscribers_s
-        self._k = 0
-        self._start = 0.0
         self._last_clock: int | None = None
         self._next_diag = time.monotonic() + p.diagnostics_period_s
         self._clock_step = int(1e9 / p.clock_rate_hz)
@@ -201,7 +192,7 @@ class ReplayNode(common.SecaNode):
         """SCHED_FIFO for the pacing loop, if asked and allowed. On a loaded machine
         the scheduler otherwise preempts the replay for 3-10 ms (a time slice),
         bursts that no sleep/busy-wait scheme can hide. The loop sleeps except
-        for the last SPIN_S before each message, so it cannot starve the machine."""
+        for the last pacing.SPIN_S before each message, so it cannot starve the machine."""
         prio = self.cfg.realtime_priority
         if prio <= 0:
             return
@@ -227,40 +218,31 @@ class ReplayNode(common.SecaNode):
                 return SUBSCRIBER_POLL_S
             self._set_priority()
             self._state = "playing"
-            self._begin_pass()
-        msgs = self._messages
+            self._last_clock = None
+        paced = self._paced
         margin = common.STEP_MARGIN_S
         # back to the runtime at least every slice (signals), even in a dense bag
         slice_end = time.monotonic() + common.SPIN_SLICE_S
-        while self._k < len(msgs):
-            t, topic, data = msgs[self._k]
-            target = self._start + (t - self._first) / 1e9 / self.cfg.rate
-            now = time.monotonic()
-            left = target - now
+        while (left := paced.time_left()) is not None:
             if left > margin:
                 return left
+            now = time.monotonic()
             if now >= self._next_diag:  # ahead of this message's target: no timer needed
                 self.diagnostics.publish()
                 self._next_diag = now + self.cfg.diagnostics_period_s
             if now >= slice_end:
                 return 0.0
+            target, (t, topic, data) = next(paced)     # waits the last < margin
             self._publish(target, t, topic, data)
-            self._k += 1
         self.loops += 1
-        if self.cfg.loop and msgs:
-            self._begin_pass()
+        if self.cfg.loop and self._messages:
+            paced.restart()
+            self._last_clock = None
             return 0.0
         self._finish()
         return None
 
-    def _begin_pass(self) -> None:
-        self._k = 0
-        self._first = self._messages[0][0] if self._messages else 0
-        self._start = time.monotonic() + 0.05  # margin: the first publishes allocate
-        self._last_clock = None
-
     def _publish(self, target: float, t: int, topic: str, data: bytes) -> None:
-        wait_until(target)
         clock_pub = self._clock_pub
         if clock_pub is not None and (self._last_clock is None
                                       or t - self._last_clock >= self._clock_step):
