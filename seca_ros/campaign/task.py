@@ -22,6 +22,7 @@ from seca_ros.errors import SecaError
 from seca_ros.errors import one_line as line
 from seca_ros.io.bag.layout import is_bag_dir
 from seca_ros.pipeline.analyze import Analysis, BagOptions, analyze_run
+from seca_ros.sources.registry import is_can_log
 
 OK, FAILED, INTERRUPTED = "ok", "failed", "interrupted"
 ESTIMATORS = ("rise", "pi", "fused")
@@ -57,7 +58,7 @@ class BagResult:
 
 
 def _bag_stem(path: Path) -> str:
-    return path.stem if path.suffix == ".mcap" else path.name
+    return path.stem if path.suffix == ".mcap" or is_can_log(path) else path.name
 
 
 def report_dir_name(index: int, count: int, bag: str | Path) -> str:
@@ -189,7 +190,8 @@ def find_bags(paths: list[str | Path]) -> list[str]:
     A path that is a file is a bag (a non-MCAP file fails when read, with its reason); a
     directory is one bag by :func:`seca_ros.io.bag.layout.is_bag_dir` (``metadata.yaml``,
     or ``.mcap`` files of one stem ``<stem>_<n>.mcap``, a recorder that died); any other
-    directory is searched for bags (sorted by name, hidden entries skipped). A path that
+    directory is searched for bags and CAN logs (sorted by name, hidden entries skipped).
+    A path that
     does not exist, or a directory holding no bag, stays in the list as itself so its
     row says why (where :func:`seca_ros.io.bag.find_bags` would refuse the whole list).
     """
@@ -236,6 +238,6 @@ def _search(d: Path, shown: str) -> list[str]:
                 out.append(name)
             else:
                 out.extend(_search(child, name))
-        elif child.suffix == ".mcap" and child.is_file():
+        elif (child.suffix == ".mcap" or is_can_log(child)) and child.is_file():
             out.append(name)
     return out

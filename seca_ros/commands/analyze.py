@@ -44,8 +44,8 @@ class CampaignArgumentError(CommandError):
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("bag", nargs="+", metavar="BAG",
-                   help="rosbag2 directory, .mcap file, or a folder holding bags; more than "
-                        "one bag is a campaign")
+                   help="rosbag2 directory, .mcap file, CAN log (.log, .asc, .blf), or a "
+                        "folder holding them; more than one is a campaign")
     p.add_argument("--out", default=None,
                    help="report directory (default: <BAG>_analysis; a campaign: "
                         "<first BAG>_campaign)")
@@ -59,6 +59,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--kiss-state", default=None, metavar="FILE",
                    help="start the fused estimator from this kiss-point state file (the "
                         "observer's fusion.state_file); default: the configured x_kiss")
+    p.add_argument("--dbc", default=None, metavar="FILE",
+                   help="CAN logs: DBC of the motor controller (default: config/seca_motor.dbc)")
     p.add_argument("--format", default="csv", choices=FORMATS, dest="fmt",
                    help="estimates file: estimates.csv or estimates.parquet (%(default)s)")
     p.add_argument("--per-bag", action="store_true",
@@ -79,6 +81,10 @@ def run(args: argparse.Namespace) -> int:
     check_format(args.fmt)
     if args.kiss_state:
         load_kiss_state(args.kiss_state)          # one line now, not once per bag
+    if args.dbc:
+        from seca_ros.io.can_codec import MotorCodec  # cantools: only for CAN logs
+
+        MotorCodec(args.dbc)                      # a bad DBC: one line now, not once per log
     if args.workers is not None and args.workers < 1:
         raise CampaignArgumentError(f"--workers {args.workers}: must be at least 1")
     if args.scheduler is None and args.scheduler_timeout is not None:
@@ -91,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
         check_scheduler(args.scheduler, args.scheduler_timeout)
     options = BagOptions(params_file=tuple(args.params) if args.params else None,
                          topic=args.topic, scenario=args.scenario,
-                         kiss_state=args.kiss_state, fmt=args.fmt)
+                         kiss_state=args.kiss_state, fmt=args.fmt, dbc=args.dbc)
     bags = find_bags(args.bag)
     if len(bags) == 1:
         return _single(bags[0], args, options, t_start)
@@ -108,9 +114,11 @@ def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: fl
     out = Path(args.out) if args.out else Path(bag.rstrip("/") + "_analysis")
 
     def read():      # in the child, while this process imports numba
-        from seca_ros.io.session import read_run
+        from seca_ros.params import load_params
+        from seca_ros.sources.registry import read_run
 
-        return read_run(bag, options.topic)
+        return read_run(bag, options.topic, sensor=load_params(options.params_file).sensor,
+                        dbc=options.dbc)
 
     # A child forked before any thread (the progress bar's starts below): it reads the bag,
     # then imports matplotlib and renders the figure while this process estimates.
@@ -199,7 +207,7 @@ def _campaign(bags: list[str], args: argparse.Namespace, options: BagOptions,
     options = replace(options, keep_going=True,
                       params_file=(tuple(os.path.abspath(p) for p in options.params_file)
                                    if options.params_file else None),
-                      kiss_state=_absolute(options.kiss_state))
+                      kiss_state=_absolute(options.kiss_state), dbc=_absolute(options.dbc))
     jobs = runner.make_jobs(bags, out, args.per_bag)
     workers = args.workers or os.cpu_count() or 1
     err = Console(stderr=True)

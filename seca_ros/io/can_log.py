@@ -14,14 +14,14 @@ from seca_ros import inputs
 from seca_ros.errors import CanLogError
 from seca_ros.io.can_blf import blf_messages
 from seca_ros.io.can_decoder import CanSample, MotorFrameDecoder
-from seca_ros.io.can_log_report import LogReport
+from seca_ros.io.can_log_report import LOG_SUFFIXES, LogReport
 from seca_ros.io.can_text_log import text_messages
 
-#: suffix -> the reader of its frames (each confines damage to where it is)
+#: suffix (one of LOG_SUFFIXES) -> the reader of its frames (each confines damage to
+#: where it is)
 MESSAGE_READERS: dict[str, Callable[[Path, LogReport], Iterator[can.Message]]] = {
     ".log": text_messages, ".asc": text_messages, ".blf": blf_messages,
 }
-LOG_SUFFIXES = tuple(MESSAGE_READERS)
 
 
 def read_log(path: str | Path, decoder: MotorFrameDecoder,

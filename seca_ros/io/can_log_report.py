@@ -9,6 +9,9 @@ from pathlib import Path
 
 from seca_ros.errors import one_line
 
+#: The CAN log formats read (candump, Vector ASC, Vector BLF), by file suffix. Here, in
+#: a module without python-can, so that choosing a reader by suffix costs no import.
+LOG_SUFFIXES = (".log", ".asc", ".blf")
 MAX_WARNINGS = 20  # per log; the rest are counted, not printed
 
 

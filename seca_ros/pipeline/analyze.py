@@ -14,12 +14,13 @@ import numpy as np
 from seca_ros import topics as T
 from seca_ros.estimation import kiss_state
 from seca_ros.estimation.bank import EstimatorBank
-from seca_ros.io.session import check_usable, read_run
+from seca_ros.io.session import check_usable
 from seca_ros.params import load_params
 from seca_ros.report.fusion_metrics import fused_fields
 from seca_ros.report.metrics import EstimateSeries, ReportMeta, compute_metrics
 from seca_ros.report.report import write_report
 from seca_ros.scenario.scenarios import get_scenario
+from seca_ros.sources.registry import read_run
 
 
 @dataclass(frozen=True)
@@ -31,6 +32,7 @@ class BagOptions:
     scenario: str | None = None
     kiss_state: str | None = None
     fmt: str = "csv"
+    dbc: str | None = None           # a CAN log's DBC (None: the shipped one)
     keep_going: bool = False         # campaign: a failure becomes a failed row, not a raise
 
 
@@ -100,7 +102,7 @@ def analyze_run(path: Path, options: BagOptions, report_dir=None, title: str | N
     t0 = time.perf_counter()
     tell("reading bag")
     if run is None:
-        run = read_run(path, options.topic)
+        run = read_run(path, options.topic, sensor=params.sensor, dbc=options.dbc)
     timings["read_decode_s"] = time.perf_counter() - t0
     n = len(run.stamps_ns)
     tell(f"estimating {n} samples")

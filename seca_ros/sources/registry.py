@@ -7,21 +7,28 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from seca_ros import topics as T
-from seca_ros.io.can_log import LOG_SUFFIXES
+from seca_ros.io.can_log_report import LOG_SUFFIXES
 from seca_ros.io.session import RunData
 from seca_ros.params import SensorParams
 from seca_ros.sources.bag import BagSource
 from seca_ros.sources.base import MotorStateSource
-from seca_ros.sources.can import CanLogSource
+
+if TYPE_CHECKING:
+    from seca_ros.sources.can import CanLogSource
 
 #: A reader: (path, motor topic, sensor parameters, DBC file) -> an open source.
 Reader = Callable[[Path, str, SensorParams | None, str | Path | None], MotorStateSource]
 
 
 def _can_log(path: Path, _topic: str, sensor: SensorParams | None,
-             dbc: str | Path | None) -> MotorStateSource:
+             dbc: str | Path | None) -> CanLogSource:
+    # python-can and cantools cost 0.3-0.6 s of import (python -X importtime): paid by
+    # the commands that read a CAN log, not by every `seca analyze` of a bag
+    from seca_ros.sources.can import CanLogSource
+
     return CanLogSource(path, sensor=sensor, dbc=dbc)
 
 
@@ -54,5 +61,5 @@ def read_run(path: str | Path, topic: str = T.MOTOR_STATE, *,
     would read from the bag ``seca can-decode`` writes of it."""
     p = Path(path)
     if is_can_log(p):
-        return CanLogSource(p, sensor=sensor, dbc=dbc).run_data()
+        return _can_log(p, topic, sensor, dbc).run_data()
     return BagSource(p, topic).run_data()
