@@ -9,7 +9,7 @@
     interface: socketcan      # python-can interface: socketcan, pcan, kvaser, vector, slcan, virtual
     channel: can0
     bitrate: 1000000          # [bit/s]; socketcan takes it from the link (ip link set ... bitrate)
-    listen_only: true         # never ACK or transmit where the interface allows (see can_source.py)
+    listen_only: true         # never ACK or transmit where the interface allows (see io/can_bus.py)
     dbc_file: ""              # '' = the shipped config/seca_motor.dbc
     reanchor_threshold: 0.005 # [s] drift between stamps and receive times before re-anchoring
     reanchor_frames: 50       # encoder frames a late drift must persist (ignores stalls)
@@ -19,3 +19,5 @@
     stale_timeout: 0.5        # [s] without frames -> WARN
     reconnect_min: 0.1        # [s] first retry after a bus failure, doubling up to
     reconnect_max: 2.0        # [s]
+    reference_message: ""     # a torque sensor's DBC message on this bus -> reference/clutch
+    reference_signal: ""      # its signal carrying the clutch torque [N m] ('' '' = off)

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -82,18 +82,23 @@ class BusReader:
     are retried with exponential backoff from ``backoff_min_s`` to ``backoff_max_s``;
     the thread never dies of a bus problem. ``on_samples`` and ``on_status`` run in
     the receive thread; ``on_status`` is called on every connect and disconnect so a
-    short outage is reported even between two periodic diagnostics.
+    short outage is reported even between two periodic diagnostics. ``handlers``:
+    (arbitration id, extended) -> a callable that takes those data frames instead of
+    the decoder (another device on the same bus: a torque sensor), in the same thread.
     """
 
     def __init__(self, open_bus: Callable[[], can.BusABC], decoder: MotorFrameDecoder,
                  on_samples: Callable[[list[CanSample]], None], *,
                  on_status: Callable[[BusStatus], None] | None = None,
+                 handlers: Mapping[tuple[int, bool], Callable[[can.Message], None]]
+                 | None = None,
                  backoff_min_s: float = 0.1, backoff_max_s: float = 2.0,
                  recv_timeout_s: float = 0.05) -> None:
         self._open_bus = open_bus
         self.decoder = decoder
         self._on_samples = on_samples
         self._on_status = on_status
+        self._handlers = dict(handlers or {})
         self.backoff_min_s = backoff_min_s
         self.backoff_max_s = backoff_max_s
         self.recv_timeout_s = recv_timeout_s
@@ -164,6 +169,11 @@ class BusReader:
             if msg.is_error_frame:
                 self._error_frames += 1
                 self._bus_errors += 1
+            elif self._handlers and not msg.is_remote_frame:
+                handler = self._handlers.get((msg.arbitration_id, msg.is_extended_id))
+                if handler is not None:
+                    handler(msg)
+                    continue
             with self.lock:
                 samples = self.decoder.feed_message(msg)
             if samples:

@@ -16,6 +16,7 @@ frame of a 1 Mbit/s bus.
 
 from __future__ import annotations
 
+import math
 import os
 import struct
 from pathlib import Path
@@ -221,3 +222,40 @@ def _saturate16(raw: int) -> int:
 def wrap_int32(value: int) -> int:
     """``value`` modulo 2³² in [-2³¹, 2³¹): what an int32 counter shows."""
     return ((int(value) - INT32_MIN) % INT32_SPAN) + INT32_MIN
+
+
+class DbcSignal:
+    """One scaled signal of one message of the codec's DBC, beside the motor frames on
+    the same bus: a rig's torque sensor (``can_bridge``'s ``reference_message`` and
+    ``reference_signal``). Decoded by cantools with the DBC's scale and offset, in the
+    DBC's unit (N·m for a clutch torque); :class:`~seca_ros.errors.CanConfigError`
+    with one line if the DBC lacks the message or the signal."""
+
+    def __init__(self, codec: MotorCodec, message: str, signal: str) -> None:
+        where = f"DBC {codec.dbc_path}"
+        if message in (ENCODER_MESSAGE, VOLTAGE_MESSAGE):
+            raise CanConfigError(f"{where}: {message} is a motor frame, not a sensor's")
+        try:
+            self.message = codec.db.get_message_by_name(message)
+        except KeyError:
+            raise CanConfigError(f"{where} has no message {message!r}") from None
+        names = [s.name for s in self.message.signals]
+        if signal not in names:
+            raise CanConfigError(f"{where}: message {message} has no signal {signal!r} "
+                                 f"(it has {', '.join(names) or 'none'})")
+        self.signal = signal
+        self.frame_id: int = self.message.frame_id
+        self.is_extended: bool = bool(self.message.is_extended_frame)
+        self.length: int = self.message.length
+
+    def decode(self, data: bytes | bytearray) -> float | None:
+        """The signal's value; None for a frame that does not decode (another length,
+        bits cantools rejects) or a non-finite value."""
+        if len(data) != self.length:
+            return None
+        try:
+            value = self.message.decode(bytes(data), decode_choices=False)[self.signal]
+        except cantools.database.DecodeError:
+            return None
+        value = float(value)
+        return value if math.isfinite(value) else None

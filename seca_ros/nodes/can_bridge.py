@@ -16,7 +16,12 @@ Parameters (``/**/can_bridge:`` section of a params file, e.g.
 ``seca_motor.dbc``), ``sensor.encoder_counts`` and ``sensor.sample_period`` [s]
 (shared with ``seca_params.yaml``), ``reanchor_threshold`` [s], ``reanchor_frames``,
 ``pair_window`` [samples], ``qos_depth``, ``diagnostics_period`` [s],
-``stale_timeout`` [s], ``reconnect_min``/``reconnect_max`` [s].
+``stale_timeout`` [s], ``reconnect_min``/``reconnect_max`` [s];
+``reference_message``/``reference_signal`` ('' = off): a torque sensor's signal in the
+DBC, published as the measured clutch torque on ``reference/clutch`` (``torque.z``
+[N·m]), stamped with the newest motor sample's stamp (the controller's clock), so that
+``seca analyze`` and ``seca calibrate`` align it with that sample (a torque frame before
+the first sample, or one that does not decode, is counted on ``/diagnostics``).
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import can
+from geometry_msgs.msg import WrenchStamped
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
@@ -35,7 +41,7 @@ from seca_ros import topics as T
 from seca_ros.errors import CanConfigError, ParamError
 from seca_ros.io import can_diag
 from seca_ros.io.can_bus import BusReader, BusStatus, listen_only_supported, open_bus
-from seca_ros.io.can_codec import MotorCodec
+from seca_ros.io.can_codec import DbcSignal, MotorCodec
 from seca_ros.io.can_decoder import CanSample, MotorFrameDecoder
 from seca_ros.nodes import common
 from seca_ros.params import BOOL, INTEGER, STRING, rule_field
@@ -85,9 +91,17 @@ class BridgeConfig:
                                       doc="first reconnection delay")
     reconnect_max: float = rule_field(unit="s", lo=0.001, hi=3600.0, default=2.0,
                                       doc="longest reconnection delay")
+    reference_message: str = rule_field(STRING, default="",
+                                        doc="DBC message of a torque sensor on the same bus; "
+                                            "empty: none")
+    reference_signal: str = rule_field(STRING, default="",
+                                       doc="its signal carrying the clutch torque [N m]")
     hardware_id: str = common.hardware_id_field()
 
     def check(self) -> None:
+        if bool(self.reference_message) != bool(self.reference_signal):
+            raise ParamError("reference_message, reference_signal: give both (a torque "
+                             "sensor's DBC message and its signal) or neither")
         if not self.interface:
             raise ParamError("interface: must name a python-can interface (e.g. socketcan, "
                              "virtual), got ''")
@@ -116,6 +130,11 @@ class CanBridgeNode(common.SecaNode):
             codec = MotorCodec(cfg.dbc_file or None)
         except CanConfigError as exc:  # name the parameter
             raise ParamError(f"dbc_file: {exc}") from None
+        try:
+            self.reference = (DbcSignal(codec, cfg.reference_message, cfg.reference_signal)
+                              if cfg.reference_message else None)
+        except CanConfigError as exc:
+            raise ParamError(f"reference_message: {exc}") from None
         self.decoder = MotorFrameDecoder(
             codec, counts_per_rev=cfg.encoder_counts, sample_period_s=cfg.sample_period,
             reanchor_threshold_s=cfg.reanchor_threshold, reanchor_frames=cfg.reanchor_frames,
@@ -124,6 +143,11 @@ class CanBridgeNode(common.SecaNode):
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=cfg.qos_depth,
                          reliability=ReliabilityPolicy.RELIABLE)
         self.state_pub = self.create_publisher(JointState, MOTOR_STATE_TOPIC, qos)
+        self.reference_pub = (self.create_publisher(WrenchStamped,
+                                                    common.TOPIC_REFERENCE_CLUTCH, qos)
+                              if self.reference is not None else None)
+        self.reference_counts = {"published": 0, "rejected": 0, "before_motor": 0}
+        self._last_stamp_ns: int | None = None    # newest published sample (receive thread)
         self._bus_name = f"{cfg.interface}:{cfg.channel}"
         self._last_diag = (time.monotonic(), 0)  # (time, rejected) at the last report
         self.diag = common.NodeDiagnostics(
@@ -133,6 +157,7 @@ class CanBridgeNode(common.SecaNode):
                                                      c.listen_only))
         self.reader = BusReader(lambda: factory(cfg), self.decoder, self._publish_samples,
                                 on_status=self._on_bus_status,
+                                handlers=self._frame_handlers(),
                                 backoff_min_s=cfg.reconnect_min, backoff_max_s=cfg.reconnect_max)
         if cfg.listen_only and not listen_only_supported(cfg.interface):
             self.get_logger().info(
@@ -141,7 +166,27 @@ class CanBridgeNode(common.SecaNode):
                 f"listen-only on' makes the link passive)")
         self.reader.start()
 
+    def _frame_handlers(self) -> dict[tuple[int, bool], Callable[[can.Message], None]]:
+        ref = self.reference
+        return {} if ref is None else {(ref.frame_id, ref.is_extended): self._on_reference}
+
     # -- receive thread -------------------------------------------------------------
+    def _on_reference(self, msg: can.Message) -> None:
+        ref, pub = self.reference, self.reference_pub
+        if ref is None or pub is None:
+            return
+        value = ref.decode(msg.data)
+        if value is None:
+            self.reference_counts["rejected"] += 1
+            return
+        stamp_ns = self._last_stamp_ns
+        if stamp_ns is None:
+            # no motor sample yet whose stamp (the controller's clock) it could carry
+            self.reference_counts["before_motor"] += 1
+            return
+        pub.publish(common.wrench(common.ns_to_stamp(stamp_ns), common.FRAME_CLUTCH, value))
+        self.reference_counts["published"] += 1
+
     def _publish_samples(self, samples: list[CanSample]) -> None:
         for s in samples:
             msg = JointState()
@@ -154,6 +199,8 @@ class CanBridgeNode(common.SecaNode):
             msg.velocity = [s.velocity_rad_s]
             msg.effort = [s.voltage_v]
             self.state_pub.publish(msg)
+        if samples:
+            self._last_stamp_ns = samples[-1].stamp_ns
         self.diag.note_input(len(samples))
         self.diag.processed += len(samples)
 
@@ -199,6 +246,8 @@ class CanBridgeNode(common.SecaNode):
                    ("bus_error_frames", str(bus.error_frames)),
                    ("bus_reconnects", str(bus.reconnects)), ("bus_last_error", bus.last_error),
                    ("listen_only", str(self.config.listen_only).lower())]
+        if self.reference is not None:
+            values += [(f"reference_{key}", str(n)) for key, n in self.reference_counts.items()]
         return values
 
     def diagnostic_status(self) -> Any:

@@ -1,5 +1,6 @@
-"""Test helper, run as its own process: subscribes to ``<ns>/motor/state`` (the
-bridge's QoS: reliable, keep-last 1000) and ``/diagnostics`` and prints one JSON
+"""Test helper, run as its own process: subscribes to ``<ns>/motor/state`` and
+``<ns>/reference/clutch`` (the bridge's QoS: reliable, keep-last 1000) and
+``/diagnostics`` and prints one JSON
 line per message, so the test sees what really went over DDS between processes.
 Prints ``{"ready": true}`` once subscribed; exits after ``--timeout`` seconds at
 the latest, or on SIGINT/SIGTERM."""
@@ -14,6 +15,7 @@ import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -63,7 +65,12 @@ def main() -> int:
                 }
             )
 
+    def on_reference(m: WrenchStamped) -> None:
+        emit({"ref": [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
+                      m.header.frame_id, m.wrench.torque.z]})
+
     node.create_subscription(JointState, f"{args.ns}/motor/state", on_state, qos)
+    node.create_subscription(WrenchStamped, f"{args.ns}/reference/clutch", on_reference, qos)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
     try:
         from rclpy.experimental import EventsExecutor

@@ -51,6 +51,7 @@ class Listener:
         )
         self.states: list[list] = []
         self.diags: list[dict] = []
+        self.references: list[list] = []
         self.ready = threading.Event()
         self._thread = threading.Thread(target=self._read, daemon=True)
         self._thread.start()
@@ -62,6 +63,8 @@ class Listener:
                 self.states.append(obj["js"])
             elif "diag" in obj:
                 self.diags.append(obj["diag"])
+            elif "ref" in obj:
+                self.references.append(obj["ref"])
             elif obj.get("ready"):
                 self.ready.set()
 
@@ -322,6 +325,143 @@ def test_bridge_bad_parameter_is_one_line_error(ros_env, arg, expect):
     res = subprocess.run(
         _bridge_cmd("-p", arg), env=ros_env, capture_output=True, text=True, timeout=30
     )
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert lines[-1].startswith(expect), res.stderr
+    assert sum("error" in line for line in lines) == 1
+
+
+# A torque sensor on the motor controller's bus (issue 19): CANopen TPDO1 of node 3,
+# the clutch torque as int32 at 0.01 N m/bit.
+TORQUE_DBC = """
+BO_ 387 CLUTCH_TORQUE: 8 SECA_TS
+ SG_ ClutchTorque : 0|32@1- (0.01,0) [-21474836.48|21474836.47] "N.m" SECA_BRIDGE
+"""
+
+
+# 5 ms a sample: at the controller's 1 ms (3 datagrams a millisecond) the bridge's UDP
+# socket buffer overflowed on this shared 2-core machine (180 of 400 samples arrived)
+PERIOD = 5e-3
+
+
+def torque_raw(k: int) -> int:
+    return 15_000 + 7 * k          # 150 N m and up: unique per sample
+
+
+def _multicast_group() -> str:
+    """A multicast group of this test run (python-can's ``udp_multicast`` interface:
+    the one python-can bus that connects processes without a kernel CAN device)."""
+    return f"239.74.{os.getpid() % 250 + 1}.{int(time.monotonic()) % 250 + 1}"
+
+
+def _multicast_loops_back(group: str) -> bool:
+    a = can.Bus(interface="udp_multicast", channel=group, receive_own_messages=False)
+    b = can.Bus(interface="udp_multicast", channel=group, receive_own_messages=False)
+    try:
+        a.send(can.Message(arbitration_id=0x7FF, data=b"probe", is_extended_id=False))
+        return b.recv(2.0) is not None
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
+def test_bridge_process_publishes_the_torque_sensor(ros_env, listeners, config_dir, tmp_path):
+    """The real can_bridge process with ``reference_message``/``reference_signal``: the
+    torque sensor's frames on the same bus become ``reference/clutch`` (torque.z in N m,
+    frame seca_clutch), each stamped with the newest motor sample published before it
+    (the sample it follows on the bus); a torque frame that does not decode, or that
+    comes before the first motor sample (sample 0 is released with sample 1: the decoder
+    confirms a stream's start over 4 frames), is counted, not published. UDP multicast
+    drops datagrams when the receiving process is descheduled for long (this machine is
+    shared), like frames lost on a bus: the checks hold for whatever arrived."""
+    group = _multicast_group()
+    if not _multicast_loops_back(group):
+        pytest.skip("udp_multicast does not loop back on this machine")
+    dbc = tmp_path / "rig.dbc"
+    text = (config_dir / "seca_motor.dbc").read_text().replace(
+        "BU_: SECA_MC SECA_BRIDGE", "BU_: SECA_MC SECA_BRIDGE SECA_TS")
+    dbc.write_text(text + TORQUE_DBC)
+    listener = listeners()
+    proc = subprocess.Popen(
+        _bridge_cmd("-p", "interface:=udp_multicast", "-p", f"channel:={group}",
+                    "-p", f"dbc_file:={dbc}", "-p", "reference_message:=CLUTCH_TORQUE",
+                    "-p", "reference_signal:=ClutchTorque", "-p", "diagnostics_period:=0.3",
+                    "-p", "reanchor_threshold:=0.05", "-p", f"sensor.sample_period:={PERIOD}"),
+        env=ros_env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    tx = can.Bus(interface="udp_multicast", channel=group, receive_own_messages=False)
+
+    def values() -> dict:
+        mine = [d for d in listener.diags if d["name"] == "can_bridge: CAN motor frames"]
+        return mine[-1]["values"] if mine else {}
+
+    try:
+        wait_for(lambda: "reference_published" in values(), 20, "the bridge's diagnostics")
+        time.sleep(0.5)                       # its publishers matched by the listener too
+        emitter = CanEmitter(tx)
+        n, bad = 300, 100
+        start = time.perf_counter()
+        for k in range(n):
+            while (now := time.perf_counter()) < start + k * PERIOD:
+                time.sleep(min(2e-4, start + k * PERIOD - now))
+            count, u, i_a = truth(k)
+            emitter.emit(k, time.time(), count * 2 * math.pi / CPR, u, i_a)
+            data = torque_raw(k).to_bytes(4, "little", signed=True) + bytes(4)
+            tx.send(can.Message(arbitration_id=0x183, is_extended_id=False,
+                                data=data[:7] if k == bad else data))
+        time.sleep(0.5)                       # the bridge's receive thread has all of it
+        wait_for(lambda: values().get("samples_published") == str(len(listener.states))
+                 and values().get("reference_published") == str(len(listener.references)),
+                 10, "diagnostics that count what the listener received")
+        v = values()
+        states, refs = listener.states, listener.references
+        assert len(states) >= n // 2, v                     # most of it came through
+        # the motor path as without the sensor: on the counter's grid, values of their k
+        ks = [round((js[0] - states[0][0]) / (PERIOD * 1e9)) for js in states]
+        assert ks == sorted(set(ks)) and ks[-1] <= n - 1
+        for js, k in zip(states, ks, strict=True):
+            assert js[0] - states[0][0] == round(k * PERIOD * 1e9)
+            assert js[3][0] == pytest.approx(truth(k)[0] * 2 * math.pi / CPR, rel=1e-12)
+        assert v["rejected.unknown_id"] == "0"      # the torque frames went to the sensor
+        # each torque carries its frame's value and the stamp of the newest sample
+        # published before it: its own (k), or an earlier one if k's frames were lost
+        k_of = {js[0]: k for js, k in zip(states, ks, strict=True)}
+        exact = 0
+        for stamp, frame, tz in refs:
+            assert frame == "seca_clutch" and stamp in k_of
+            j = round(tz / 0.01) - torque_raw(0)
+            assert j % 7 == 0 and tz == pytest.approx(torque_raw(j // 7) * 0.01, abs=1e-9)
+            k, j = k_of[stamp], j // 7
+            later = [x for x in ks if x > k]
+            assert k <= j < (later[0] if later else n), (k, j)
+            exact += j == k
+        assert exact >= len(states) // 2
+        # every torque frame that arrived is in one count: published, the bad one, the
+        # one(s) before the first sample
+        counted = sum(int(v[f"reference_{key}"]) for key in ("published", "rejected",
+                                                             "before_motor"))
+        assert len(refs) <= counted <= n and int(v["reference_rejected"]) <= 1
+        assert int(v["reference_before_motor"]) <= 1 + ks[0]
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(10) == 0
+    finally:
+        tx.shutdown()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+
+
+@pytest.mark.parametrize("args,expect", [
+    (("reference_message:=CLUTCH_TORQUE",),
+     "can_bridge: error: reference_message, reference_signal: give both"),
+    (("reference_message:=NOPE", "reference_signal:=X"),
+     "can_bridge: error: reference_message: DBC "),
+    (("reference_message:=MOTOR_ENCODER", "reference_signal:=EncoderCount"),
+     "can_bridge: error: reference_message: DBC "),
+])
+def test_bridge_bad_torque_signal_is_one_line_error(ros_env, args, expect):
+    argv = [a for arg in args for a in ("-p", arg)]
+    res = subprocess.run(_bridge_cmd("-p", "interface:=virtual", *argv), env=ros_env,
+                         capture_output=True, text=True, timeout=30)
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert lines[-1].startswith(expect), res.stderr
