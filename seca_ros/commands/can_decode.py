@@ -16,12 +16,10 @@ from seca_ros.errors import CanLogError, CommandError, SecaError, one_line
 from seca_ros.inputs import check_file
 from seca_ros.io import can_diag
 from seca_ros.io.bag import BagError, BagWriter
-from seca_ros.io.can_codec import MotorCodec
-from seca_ros.io.can_decoder import MotorFrameDecoder
-from seca_ros.io.can_log import LOG_SUFFIXES, read_log
-from seca_ros.io.can_log_report import LogReport
+from seca_ros.io.can_log_report import LOG_SUFFIXES, LogReport
 from seca_ros.io.cdr import encode_diagnostic_array, encode_joint_state
 from seca_ros.params import load_params
+from seca_ros.sources.can import CanLogSource
 
 HELP = ("decode a CAN log (candump .log, Vector .asc, .blf) into a bag with "
         "/seca/motor/state")
@@ -56,10 +54,8 @@ def run(args: argparse.Namespace) -> int:
     if log.suffix.lower() not in LOG_SUFFIXES:
         raise CommandError(f"{log}: unknown CAN log format {log.suffix!r} "
                            f"(expected one of {', '.join(LOG_SUFFIXES)})")
-    sensor = load_params(args.params).sensor
-    decoder = MotorFrameDecoder(MotorCodec(args.dbc), counts_per_rev=sensor.encoder_counts,
-                                sample_period_s=sensor.sample_period)
-    report = LogReport(log)
+    source = CanLogSource(log, sensor=load_params(args.params).sensor, dbc=args.dbc)
+    decoder, report = source.decoder, source.report
     out: Path = args.out if args.out is not None else log.with_name(f"{log.stem}_bag")
     try:
         # an existing bag: refused unless --overwrite; links resolved once
@@ -75,11 +71,11 @@ def run(args: argparse.Namespace) -> int:
     try:
         writer.add_topic(MOTOR_STATE, JOINT_STATE)
         writer.add_topic(DIAGNOSTICS, DIAGNOSTIC_ARRAY)
-        for s in read_log(log, decoder, report):
+        for s in source:
             last_ns = s.stamp_ns
             writer.write(MOTOR_STATE, encode_joint_state(
-                s.stamp_ns, MOTOR_FRAME, MOTOR_JOINT, (s.position_rad,),
-                (s.velocity_rad_s,), (s.voltage_v,)), s.stamp_ns)
+                s.stamp_ns, MOTOR_FRAME, MOTOR_JOINT, (s.theta_m,), (s.omega_m,),
+                (s.u_volts,)), s.stamp_ns)
         counts = decoder.counts
         if counts["samples"]:
             writer.write(DIAGNOSTICS, encode_diagnostic_array(
@@ -100,11 +96,7 @@ def run(args: argparse.Namespace) -> int:
     if not counts["samples"]:
         if not existed:
             outdir.remove_tree(out, ignore_errors=True)
-        what = ("no CAN frames" if not counts["frames"] else
-                f"no motor samples (ids 0x{decoder.codec.encoder_id:X}/"
-                f"0x{decoder.codec.voltage_id:X}) among {counts['frames']} frames")
-        first = f" (first: {report.warnings[0]})" if report.warnings else ""
-        raise CommandError(f"{log}: {what}; {summary}{first}")
+        raise CommandError(source.no_samples())
     for warning in report.warnings:
         print(f"seca: warning: {warning}", file=sys.stderr)
     print(f"{log}: {summary}")

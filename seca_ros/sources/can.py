@@ -20,7 +20,7 @@ from pathlib import Path
 import can
 import numpy as np
 
-from seca_ros.errors import CanLogError
+from seca_ros.errors import CanLogError, one_line
 from seca_ros.io.can_bus import BusReader
 from seca_ros.io.can_codec import MotorCodec
 from seca_ros.io.can_decoder import CanSample, MotorFrameDecoder
@@ -85,20 +85,27 @@ class CanLogSource(MotorStateSource):
         """The decoder's counts and the damage skipped, in one line (as can-decode prints)."""
         return summary_line(self.decoder.counts, self.report.bad_lines, self.report.bad_blocks)
 
+    def no_samples(self) -> str:
+        """Why a log that was read gave no sample: the error line of can-decode and analyze."""
+        counts, codec = self.decoder.counts, self.decoder.codec
+        what = ("no CAN frames" if not counts["frames"] else
+                f"no motor samples (ids 0x{codec.encoder_id:X}/0x{codec.voltage_id:X}) "
+                f"among {counts['frames']} frames")
+        first = f" (first: {self.report.warnings[0]})" if self.report.warnings else ""
+        return f"{self.path}: {what}; {self.summary()}{first}"
+
     def run_data(self, size: int = CHUNK_SAMPLES) -> RunData:
         """The whole log as :class:`~seca_ros.io.session.RunData`, exactly what
         ``seca analyze`` reads from the bag ``seca can-decode`` writes of it: the same
         columns, in header-stamp order, log time = the stamp, no other topic; the
         report's warnings as the run's. No sample at all is one line
         (:class:`~seca_ros.errors.CanLogError`)."""
-        parts = list(self.chunks(size))
-        counts = self.decoder.counts
-        if not counts["samples"]:
-            what = ("no CAN frames" if not counts["frames"] else
-                    f"no motor samples (ids 0x{self.decoder.codec.encoder_id:X}/"
-                    f"0x{self.decoder.codec.voltage_id:X}) among {counts['frames']} frames")
-            first = f" (first: {self.report.warnings[0]})" if self.report.warnings else ""
-            raise CanLogError(f"{self.path}: {what}; {self.summary()}{first}")
+        try:
+            parts = list(self.chunks(size))
+        except OSError as exc:       # a read error of the file is bad input, as in can-decode
+            raise CanLogError(f"{self.path}: cannot read CAN log: {one_line(exc)}") from None
+        if not self.decoder.counts["samples"]:
+            raise CanLogError(self.no_samples())
         stamps, theta, omega, u = (np.concatenate([getattr(c, name) for c in parts])
                                    for name in ("stamps_ns", "theta_m", "omega_m", "u_volts"))
         del parts
