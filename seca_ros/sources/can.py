@@ -81,6 +81,23 @@ class CanLogSource(MotorStateSource):
     def chunks(self, size: int = CHUNK_SAMPLES) -> Iterator[MotorChunk]:
         return _blocks(read_log(self.path, self.decoder, self.report), size)
 
+    # After the chunks, what a bag's chunked reading (io.session) also tells: messages
+    # that gave no sample (none: a log's frames that give none are the decoder's counts),
+    # by reason, the samples read, and the warnings (damage skipped).
+    invalid = 0
+
+    @property
+    def skipped(self) -> dict[str, int]:
+        return dict.fromkeys(SKIP_WORDS, 0)
+
+    @property
+    def messages(self) -> int:
+        return self.decoder.counts["samples"]
+
+    @property
+    def warnings(self) -> list[str]:
+        return list(self.report.warnings)
+
     def summary(self) -> str:
         """The decoder's counts and the damage skipped, in one line (as can-decode prints)."""
         return summary_line(self.decoder.counts, self.report.bad_lines, self.report.bad_blocks)
@@ -113,9 +130,8 @@ class CanLogSource(MotorStateSource):
             # the bag's reader orders by header stamp (a counter restart in the log)
             order = np.argsort(stamps, kind="stable")
             stamps, theta, omega, u = (a[order] for a in (stamps, theta, omega, u))
-        return RunData(stamps, theta, omega, u, stamps.copy(), 0,
-                       warnings=list(self.report.warnings),
-                       skipped=dict.fromkeys(SKIP_WORDS, 0))
+        return RunData(stamps, theta, omega, u, stamps.copy(), self.invalid,
+                       warnings=self.warnings, skipped=self.skipped)
 
 
 class CanBusSource(MotorStateSource):
