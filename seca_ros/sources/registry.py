@@ -32,6 +32,15 @@ def _can_log(path: Path, _topic: str, sensor: SensorParams | None,
     return CanLogSource(path, sensor=sensor, dbc=dbc)
 
 
+def check_dbc(path: str | Path) -> None:
+    """A DBC file ``seca`` can decode the motor frames with; else
+    :class:`~seca_ros.errors.CanConfigError` with one line (cantools imported here only:
+    the cost named above)."""
+    from seca_ros.io.can_codec import MotorCodec
+
+    MotorCodec(path)
+
+
 def _bag(path: Path, topic: str, _sensor: SensorParams | None,
          _dbc: str | Path | None) -> MotorStateSource:
     return BagSource(path, topic)
