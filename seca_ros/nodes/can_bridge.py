@@ -1,14 +1,14 @@
 """``can_bridge``: the rig's motor controller on CAN -> ``/seca/motor/state``.
 
-A thin shell around :class:`~seca_ros.io.can_source.BusReader` (receive thread,
-reconnection with backoff) and :class:`~seca_ros.io.can_codec.MotorFrameDecoder`
+A thin shell around :class:`~seca_ros.io.can_bus.BusReader` (receive thread,
+reconnection with backoff) and :class:`~seca_ros.io.can_decoder.MotorFrameDecoder`
 (pairing, unwrapping, stamps): each decoded sample is published as a
 ``sensor_msgs/JointState`` (INTERFACES.md) from the receive thread, with no queue in
 between; ``/diagnostics`` carries the decoder's counts about once a second and at
 once on every bus connect/disconnect.
 
 Listen-only by default: the node never transmits, and ``listen_only: true`` makes
-the interface passive where python-can can (see ``seca_ros/io/can_source.py``).
+the interface passive where python-can can (see ``seca_ros/io/can_bus.py``).
 
 Parameters (``/**/can_bridge:`` section of a params file, e.g.
 ``config/can_bridge.yaml``): ``interface`` (socketcan), ``channel`` (can0),
@@ -16,7 +16,12 @@ Parameters (``/**/can_bridge:`` section of a params file, e.g.
 ``seca_motor.dbc``), ``sensor.encoder_counts`` and ``sensor.sample_period`` [s]
 (shared with ``seca_params.yaml``), ``reanchor_threshold`` [s], ``reanchor_frames``,
 ``pair_window`` [samples], ``qos_depth``, ``diagnostics_period`` [s],
-``stale_timeout`` [s], ``reconnect_min``/``reconnect_max`` [s].
+``stale_timeout`` [s], ``reconnect_min``/``reconnect_max`` [s];
+``reference_message``/``reference_signal`` ('' = off): a torque sensor's signal in the
+DBC, published as the measured clutch torque on ``reference/clutch`` (``torque.z``
+[N·m]), stamped with the newest motor sample's stamp (the controller's clock), so that
+``seca analyze`` and ``seca calibrate`` align it with that sample (a torque frame before
+the first sample, or one that does not decode, is counted on ``/diagnostics``).
 """
 
 from __future__ import annotations
@@ -28,17 +33,24 @@ from dataclasses import dataclass
 from typing import Any
 
 import can
+from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
 
 from seca_ros.errors import CanConfigError, ParamError
 from seca_ros.io import can_diag
-from seca_ros.io.can_codec import MotorCodec, MotorFrameDecoder, MotorSample
-from seca_ros.io.can_source import BusReader, BusStatus, listen_only_supported, open_bus
+from seca_ros.io.can_bus import BusReader, BusStatus, listen_only_supported, open_bus
+from seca_ros.io.can_codec import DbcSignal, MotorCodec
+from seca_ros.io.can_decoder import CanSample, MotorFrameDecoder
 from seca_ros.nodes.base import SecaNode
 from seca_ros.nodes.diagnostics import DIAG_TASKS, ERROR, OK, WARN, NodeDiagnostics
-from seca_ros.nodes.messages import joint_state, ns_to_stamp
+from seca_ros.nodes.messages import joint_state, ns_to_stamp, wrench
 from seca_ros.nodes.parameters import NodeSettings, diagnostics_period_field, hardware_id_field
-from seca_ros.nodes.qos import TOPIC_MOTOR_STATE, stream_qos
+from seca_ros.nodes.qos import (
+    FRAME_CLUTCH,
+    TOPIC_MOTOR_STATE,
+    TOPIC_REFERENCE_CLUTCH,
+    stream_qos,
+)
 from seca_ros.nodes.runtime import run_node
 from seca_ros.params import BOOL, INTEGER, STRING, rule_field
 
@@ -83,9 +95,17 @@ class BridgeConfig:
                                       doc="first reconnection delay")
     reconnect_max: float = rule_field(unit="s", lo=0.001, hi=3600.0, default=2.0,
                                       doc="longest reconnection delay")
+    reference_message: str = rule_field(STRING, default="",
+                                        doc="DBC message of a torque sensor on the same bus; "
+                                            "empty: none")
+    reference_signal: str = rule_field(STRING, default="",
+                                       doc="its signal carrying the clutch torque [N m]")
     hardware_id: str = hardware_id_field()
 
     def check(self) -> None:
+        if bool(self.reference_message) != bool(self.reference_signal):
+            raise ParamError("reference_message, reference_signal: give both (a torque "
+                             "sensor's DBC message and its signal) or neither")
         if not self.interface:
             raise ParamError("interface: must name a python-can interface (e.g. socketcan, "
                              "virtual), got ''")
@@ -114,15 +134,26 @@ class CanBridgeNode(SecaNode):
             codec = MotorCodec(settings.config.dbc_file or None)
         except CanConfigError as exc:  # name the parameter
             raise ParamError(f"dbc_file: {exc}") from None
+        given = settings.config
+        try:
+            reference = (DbcSignal(codec, given.reference_message, given.reference_signal)
+                         if given.reference_message else None)
+        except CanConfigError as exc:
+            raise ParamError(f"reference_message: {exc}") from None
         super().__init__(settings, **node_kwargs)
         self.config = cfg = self.cfg
+        self.reference = reference
         self.decoder = MotorFrameDecoder(
             codec, counts_per_rev=cfg.encoder_counts, sample_period_s=cfg.sample_period,
             reanchor_threshold_s=cfg.reanchor_threshold, reanchor_frames=cfg.reanchor_frames,
             pair_window=cfg.pair_window)
         # reliable and deep: a 1 s backlog at 1 kHz survives a subscriber's GC pause
-        self.state_pub = self.create_publisher(JointState, TOPIC_MOTOR_STATE,
-                                               stream_qos(cfg.qos_depth))
+        qos = stream_qos(cfg.qos_depth)
+        self.state_pub = self.create_publisher(JointState, TOPIC_MOTOR_STATE, qos)
+        self.reference_pub = (self.create_publisher(WrenchStamped, TOPIC_REFERENCE_CLUTCH, qos)
+                              if self.reference is not None else None)
+        self.reference_counts = {"published": 0, "rejected": 0, "before_motor": 0}
+        self._last_stamp_ns: int | None = None    # newest published sample (receive thread)
         self._bus_name = f"{cfg.interface}:{cfg.channel}"
         self._last_diag = (time.monotonic(), 0)  # (time, rejected) at the last report
         self.diag = NodeDiagnostics(
@@ -132,6 +163,7 @@ class CanBridgeNode(SecaNode):
                                                      c.listen_only))
         self.reader = BusReader(lambda: factory(cfg), self.decoder, self._publish_samples,
                                 on_status=self._on_bus_status,
+                                handlers=self._frame_handlers(),
                                 backoff_min_s=cfg.reconnect_min, backoff_max_s=cfg.reconnect_max)
         if cfg.listen_only and not listen_only_supported(cfg.interface):
             self.get_logger().info(
@@ -140,11 +172,33 @@ class CanBridgeNode(SecaNode):
                 f"listen-only on' makes the link passive)")
         self.reader.start()
 
+    def _frame_handlers(self) -> dict[tuple[int, bool], Callable[[can.Message], None]]:
+        ref = self.reference
+        return {} if ref is None else {(ref.frame_id, ref.is_extended): self._on_reference}
+
     # -- receive thread -------------------------------------------------------------
-    def _publish_samples(self, samples: list[MotorSample]) -> None:
+    def _on_reference(self, msg: can.Message) -> None:
+        ref, pub = self.reference, self.reference_pub
+        if ref is None or pub is None:
+            return
+        value = ref.decode(msg.data)
+        if value is None:
+            self.reference_counts["rejected"] += 1
+            return
+        stamp_ns = self._last_stamp_ns
+        if stamp_ns is None:
+            # no motor sample yet whose stamp (the controller's clock) it could carry
+            self.reference_counts["before_motor"] += 1
+            return
+        pub.publish(wrench(ns_to_stamp(stamp_ns), FRAME_CLUTCH, value))
+        self.reference_counts["published"] += 1
+
+    def _publish_samples(self, samples: list[CanSample]) -> None:
         for s in samples:
             self.state_pub.publish(joint_state(ns_to_stamp(s.stamp_ns), s.position_rad,
                                                s.velocity_rad_s, s.voltage_v))
+        if samples:
+            self._last_stamp_ns = samples[-1].stamp_ns
         self.diag.note_input(len(samples))
         self.diag.processed += len(samples)
 
@@ -190,6 +244,8 @@ class CanBridgeNode(SecaNode):
                    ("bus_error_frames", str(bus.error_frames)),
                    ("bus_reconnects", str(bus.reconnects)), ("bus_last_error", bus.last_error),
                    ("listen_only", str(self.config.listen_only).lower())]
+        if self.reference is not None:
+            values += [(f"reference_{key}", str(n)) for key, n in self.reference_counts.items()]
         return values
 
     def diagnostic_status(self) -> Any:
