@@ -19,7 +19,7 @@ from seca_ros.scenario.scenarios import get_scenario
 from seca_ros.sources.bag import BagSource
 from seca_ros.sources.base import MotorChunk, MotorSample
 from seca_ros.sources.can import CanBusSource, CanLogSource
-from seca_ros.sources.pacing import Paced, paced_samples
+from seca_ros.sources.pacing import START_MARGIN_S, Paced, paced_samples
 from seca_ros.sources.registry import open_source
 from seca_ros.sources.simulator import SimulatorSource
 
@@ -137,10 +137,14 @@ def test_paced_keeps_the_recorded_intervals():
 def test_paced_samples_of_a_source(nominal):
     sc, _run = nominal
     samples, times = [], []
+    t0 = time.monotonic()
     for s in paced_samples(SimulatorSource(sc, truth=False), rate=25.0):
         samples.append(s)
         times.append(time.monotonic())
         if len(samples) == 250:            # 249 ms of the run at 25x: 9.96 ms
             break
-    assert 1.0 <= (times[-1] - times[0]) / (0.249 / 25.0) < 10.0
+    # never early: the last is due START_MARGIN_S + 9.96 ms after the first fetch (after
+    # t0); a late first sample (the machine busy) is caught up, so no bound between them
+    due = START_MARGIN_S + 0.249 / 25.0
+    assert 1.0 <= (times[-1] - t0) / due < 10.0
     assert [s.stamp_ns for s in samples[:3]] == [0, 1_000_000, 2_000_000]
