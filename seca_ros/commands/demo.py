@@ -22,12 +22,26 @@ import time
 from pathlib import Path
 
 import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+from rich import progress as rp
+from rich.console import Console
 
 from seca_ros import outdir
 from seca_ros import topics as T
 from seca_ros.errors import SecaError
+from seca_ros.estimation.bank import EstimatorBank
+from seca_ros.io.session import read_run
+from seca_ros.nodes.diagnostics import diagnostic_values, level_of, status_name
+from seca_ros.nodes.qos import DIAGNOSTICS_QOS
 from seca_ros.params import default_params_file, load_params
 from seca_ros.procs import stop_process
+from seca_ros.report.fusion_metrics import fused_fields_from_topics
+from seca_ros.report.metrics import EstimateSeries, ReportMeta
+from seca_ros.report.report import write_report
+from seca_ros.report.tables import print_summary
 from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
 
 HELP = "run plant_sim, observer and recorder as ROS processes and report the live estimates"
@@ -126,15 +140,6 @@ class DiagnosticsWatch:
     """This process's own rclpy node: the latest ``/diagnostics`` values per status."""
 
     def __init__(self) -> None:
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
-
-        from seca_ros.nodes.diagnostics import diagnostic_values, level_of
-        from seca_ros.nodes.qos import DIAGNOSTICS_QOS
-
-        self._rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node("seca_demo", context=self.context)
@@ -168,7 +173,7 @@ class DiagnosticsWatch:
     def close(self) -> None:
         self.executor.shutdown()
         self.node.destroy_node()
-        self._rclpy.try_shutdown(context=self.context)
+        rclpy.try_shutdown(context=self.context)
 
 
 def _wait(watch: DiagnosticsWatch, procs: Processes, cond, timeout: float, what: str,
@@ -187,9 +192,6 @@ def run_processes(out: Path, scenario_name: str, n_samples: int, params_files: l
                   ns: str = "/seca", live_port: int | None = None) -> dict[str, int | None]:
     """Start, run and stop the three nodes (and a ``live_view`` on ``live_port``);
     the bag ends up in ``out/bag``."""
-    from rich import progress as rp
-    from rich.console import Console
-
     env = ros_env()
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
@@ -202,8 +204,6 @@ def run_processes(out: Path, scenario_name: str, n_samples: int, params_files: l
               "-p", "diagnostics_period_s:=0.25"]
     watch = DiagnosticsWatch()
     procs = Processes(log_dir, env)
-    from seca_ros.nodes.diagnostics import status_name
-
     plant, observer, recorder = (status_name(n) for n in ("plant_sim", "observer", "recorder"))
     progress = rp.Progress(rp.TextColumn("{task.description}"), rp.BarColumn(),
                            rp.MofNCompleteColumn(), rp.TimeElapsedColumn(),
@@ -262,13 +262,6 @@ def run_processes(out: Path, scenario_name: str, n_samples: int, params_files: l
 
 
 def run(args: argparse.Namespace) -> int:
-    from seca_ros.estimation.bank import EstimatorBank
-    from seca_ros.io.session import read_run
-    from seca_ros.report.fusion_metrics import fused_fields_from_topics
-    from seca_ros.report.metrics import EstimateSeries, ReportMeta
-    from seca_ros.report.report import write_report
-    from seca_ros.report.tables import print_summary
-
     t_start = time.perf_counter()
     params_files = [Path(p) for p in args.params] if args.params else [default_params_file()]
     params = load_params(params_files)                   # ParamError: one line, exit 2
