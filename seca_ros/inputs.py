@@ -26,6 +26,7 @@ Plain Python (no rclpy): the commands, the campaign workers and the nodes (their
 
 from __future__ import annotations
 
+import mmap
 import os
 import re
 import stat
@@ -135,6 +136,43 @@ def read_bytes(path: str | os.PathLike[str], what: str, max_bytes: int | None,
     if max_bytes is not None and len(data) > max_bytes:     # grew after the stat
         raise error(f"{named(what, path)}: more than the {_size(max_bytes)} allowed")
     return data
+
+
+def map_bytes(path: str | os.PathLike[str], what: str,
+              error: type[Exception] = InputError) -> mmap.mmap | bytes:
+    """The regular file ``path`` mapped read-only (bytes-like; an empty file is ``b""``),
+    checked as :func:`read_bytes` checks it: a bag of any size is read page by page, and
+    :func:`release_pages` gives back what was read."""
+    check_file(path, what, error)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        raise error(f"{named(what, path)}: cannot read it ({exc.strerror or exc})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise error(f"{named(what, path)}: not a regular file")
+        if st.st_size == 0:
+            return b""
+        return mmap.mmap(fd, 0, access=mmap.ACCESS_READ)
+    except OSError as exc:
+        raise error(f"{named(what, path)}: cannot read it ({exc.strerror or exc})") from None
+    finally:
+        os.close(fd)
+
+
+def release_pages(data: mmap.mmap | bytes, start: int, end: int) -> int:
+    """Drop the resident pages of ``data[start:end]`` (a :func:`map_bytes` mapping;
+    page-aligned inward) from this process: read again they come back from the file, so
+    a sequential reader's memory stays at what it is reading. Returns the new start."""
+    if not isinstance(data, mmap.mmap):
+        return start
+    lo = -(-start // mmap.PAGESIZE) * mmap.PAGESIZE
+    hi = (end // mmap.PAGESIZE) * mmap.PAGESIZE
+    if hi > lo:
+        data.madvise(mmap.MADV_DONTNEED, lo, hi - lo)
+        return hi
+    return start
 
 
 def read_text(path: str | os.PathLike[str], what: str, max_bytes: int | None,

@@ -44,11 +44,10 @@ __all__ = ["ParamError", "SecaParams", "GROUPS", "load_params", "params_from_dic
            "BOOL", "CHOICE", "FINITE", "FLOATS", "INTEGER", "NONNEGATIVE", "POSITIVE",
            "STRING", "STRINGS", "coerce", "describe", "limits", "rule_field"]
 
-# Most samples a run may have (scenario.duration / sensor.sample_period). Why: the
-# in-process run holds every sample in memory, measured at about 0.52 kB per sample
-# (peak RSS of `seca simulate` for 1,000 s at 1 kHz: 771 MB against 250 MB at 2.5 s),
-# so 5e6 samples (83 min at 1 kHz) need about 2.6 GB; more would end in a MemoryError.
-MAX_SAMPLES = 5_000_000
+# Most samples a run may have (scenario.duration / sensor.sample_period): 24 h at 1 kHz.
+# Memory no longer bounds it (simulate and analyze stream in chunks, bench/bench_memory.py);
+# time does: a day of samples is about a day of CPU for the simulated rig.
+MAX_SAMPLES = 86_400_000
 # Approach, engagement and release of one cycle (scenario/profile.py CycleTiming) [s].
 CYCLE_MOVES_S = 2.0
 
@@ -428,7 +427,7 @@ def validate(params: SecaParams) -> None:
         what = f"{sc.cycles!r} cycles" if sc.cycles > 1 else f"{sc.duration!r} s"
         raise ParamError(f"{key}: {what} is up to {n_samples:.3g} samples at "
                          f"sensor.sample_period {ts!r} s, above the limit of {MAX_SAMPLES} "
-                         f"(about 0.5 kB of memory each)")
+                         f"(24 h at 1 kHz)")
     check_gains(params.observer, ts)
     check_plant_step(pl, params.simulation.internal_rate_hz)
     fu = params.fusion

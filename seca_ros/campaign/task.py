@@ -16,8 +16,6 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from seca_ros.errors import SecaError
 from seca_ros.errors import one_line as line
 from seca_ros.io.bag.layout import is_bag_dir
@@ -107,31 +105,16 @@ def interrupted_row(bag: str) -> dict:
     return row
 
 
-def engagement_rows(bag: str, metrics: dict, t: np.ndarray,
-                    fused_clutch: np.ndarray | None) -> list[dict]:
-    """One row per entry of ``fusion.per_engagement``. ``tc_peak`` is the peak of the
-    fused T̂c from that engagement's contact to the next one's (or the end), unless the
-    metrics carry it."""
+def engagement_rows(bag: str, metrics: dict, tc_peaks: list[float | None]) -> list[dict]:
+    """One row per entry of ``fusion.per_engagement``; ``tc_peaks``: the peak of the fused
+    T̂c from each engagement's contact to the next one's (or the end)."""
     per = (metrics.get("fusion") or {}).get("per_engagement") or []
     rows = []
-    starts = [_num(e.get("t_contact_s")) for e in per]
-    t = np.asarray(t, float)
-    ordered = bool(np.all(t[1:] >= t[:-1]))   # then a window is a slice, not an O(n) mask
     for i, e in enumerate(per):
-        peak = _num(e.get("tc_peak"))
-        t0 = starts[i]
-        if peak is None and fused_clutch is not None and t0 is not None:
-            t1 = next((s for s in starts[i + 1:] if s is not None), math.inf)
-            if ordered:
-                window = slice(*np.searchsorted(t, [t0, t1], side="left").tolist())
-            else:
-                window = (t >= t0) & (t < t1)
-            vals = np.asarray(fused_clutch, float)[window]
-            vals = vals[np.isfinite(vals)]
-            peak = float(vals.max()) if vals.size else None
-        rows.append({"bag": bag, "index": i, "t_contact_s": t0,
+        rows.append({"bag": bag, "index": i, "t_contact_s": _num(e.get("t_contact_s")),
                      "kiss_hat": _num(e.get("kiss_hat_m")), "mu_hat": _num(e.get("mu_hat_mean")),
-                     "tc_peak": peak, "tc_peak_true": _num(e.get("tc_peak_true")),
+                     "tc_peak": _num(tc_peaks[i]) if i < len(tc_peaks) else None,
+                     "tc_peak_true": _num(e.get("tc_peak_true")),
                      "mu_true": _num(e.get("mu_true_mean")),
                      "kiss_true": _num(e.get("kiss_true_m")),
                      "fused_clutch_engaged_rms": _num(e.get("fused_clutch_engaged_rms"))})
@@ -140,15 +123,14 @@ def engagement_rows(bag: str, metrics: dict, t: np.ndarray,
 
 def analyze_bag(path: str | Path, options: BagOptions, report_dir: str | Path | None = None,
                 title: str | None = None, label: str | None = None,
-                progress=None, figure=None, run=None) -> BagResult:
+                progress=None, figure=None) -> BagResult:
     """The whole per-bag work of ``seca analyze``.
 
     ``label`` is the bag as the user named it (the ``bag`` column; default ``path``);
     ``report_dir``: write the per-bag report files there (None: metrics only);
     ``progress``: a callable(description) told of each stage; ``figure``: a started
     :class:`~seca_ros.report.background.BackgroundFigure` to render the figure in
-    (the caller waits for it); ``run``: the bag's RunData if already read (by
-    :func:`seca_ros.io.session.read_run` with ``options.topic``). With
+    (the caller waits for it). With
     ``options.keep_going`` any failure becomes a ``failed`` result with the one-line
     message; otherwise it is raised, so the CLI tells bad input from a bug.
     """
@@ -156,7 +138,7 @@ def analyze_bag(path: str | Path, options: BagOptions, report_dir: str | Path | 
     worker = {"pid": os.getpid(), "rclpy": "rclpy" in sys.modules}
     try:
         result = _result(label, analyze_run(Path(path), options, report_dir, title, label,
-                                            progress, figure, run), report_dir)
+                                            progress, figure), report_dir)
     except Exception as exc:  # noqa: BLE001 - campaign: the bag's row says why, the rest goes on
         if not options.keep_going:
             raise
@@ -178,7 +160,7 @@ def one_line(exc: BaseException) -> str:
 def _result(label: str, a: Analysis, report_dir) -> BagResult:
     return BagResult(
         bag=label, status=OK, row=campaign_row(label, a.metrics, a.start_ns, a.duration_s),
-        engagements=engagement_rows(label, a.metrics, a.series.t, a.series.fused_clutch),
+        engagements=engagement_rows(label, a.metrics, a.tc_peaks),
         metrics=a.metrics, lines=a.lines, warnings=a.warnings, timings=a.timings,
         report_dir=None if report_dir is None else str(report_dir))
 

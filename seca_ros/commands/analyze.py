@@ -107,14 +107,9 @@ def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: fl
     check_bag_path(bag, "bag", BagError)      # a FIFO or a device: told now, unopened
     out = Path(args.out) if args.out else Path(bag.rstrip("/") + "_analysis")
 
-    def read():      # in the child, while this process imports numba
-        from seca_ros.io.session import read_run
-
-        return read_run(bag, options.topic)
-
-    # A child forked before any thread (the progress bar's starts below): it reads the bag,
-    # then imports matplotlib and renders the figure while this process estimates.
-    figure = BackgroundFigure().start(prefetch=read)
+    # A child forked before any thread (the progress bar's starts below): it imports
+    # matplotlib and draws the empty figure while this process reads and estimates.
+    figure = BackgroundFigure().start()
     try:
         out = outdir.prepare(out, args.overwrite)     # links resolved once
         code = _single_run(bag, out, args, options, t_start, figure)
@@ -151,16 +146,9 @@ def _single_run(bag: str, out: Path, args: argparse.Namespace, options: BagOptio
             if not show and what.startswith("estimating") and int(what.split()[1]) >= LONG_BAG:
                 print(f"analyzing {what.split()[1]} samples ...", file=sys.stderr)
 
-        load_kernels(csv=args.fmt == "csv")      # numba's cache, while the child reads
-
-        t_read = time.perf_counter()
-        _ok, run = figure.prefetched()
-        waited = time.perf_counter() - t_read
+        load_kernels(csv=args.fmt == "csv")      # numba's cache, before the first chunk
         res = analyze_bag(bag, options, report_dir=out, label=bag, progress=tell,
-                          title=f"seca analyze {Path(bag.rstrip('/')).name}", figure=figure,
-                          run=run)
-        if run is not None:   # read beside numba's start-up: what this process waited for it
-            res.timings["read_decode_s"] += waited
+                          title=f"seca analyze {Path(bag.rstrip('/')).name}", figure=figure)
         progress.update(task, completed=3)
     figure.wait()                 # estimates.png is complete before the summary says so
     for w in res.warnings:

@@ -6,16 +6,10 @@ import argparse
 import time
 from pathlib import Path
 
-import numpy as np
-
 from seca_ros import outdir
-from seca_ros.estimation.observers import theorem1_check
-from seca_ros.io.session import write_run_bag
 from seca_ros.params import load_params
-from seca_ros.pipeline.simulate import simulate
+from seca_ros.pipeline.simulate import THEOREM1_SPAN_S, simulate_report
 from seca_ros.report.background import BackgroundFigure
-from seca_ros.report.metrics import ReportMeta, ramp_lag
-from seca_ros.report.report import write_report
 from seca_ros.report.tables import print_summary
 from seca_ros.scenario.scenarios import SCENARIO_NAMES, get_scenario
 
@@ -40,30 +34,24 @@ def run(args: argparse.Namespace) -> int:
     try:
         # Checked before the run; with --overwrite a stale bag/ goes even with --no-bag, so
         # a report never sits beside the bag of another run.
-        get_scenario(args.scenario, load_params(args.params))   # bad input: before any work
+        scenario = get_scenario(args.scenario, load_params(args.params))   # bad input first
         out = outdir.prepare(out, args.overwrite, writes_bag=True)   # links resolved once
-        scenario, sim, est, series = simulate(args.scenario, args.params)
-        meta = ReportMeta(scenario.name, scenario.t_contact, scenario.t_engaged)
-        metrics = write_report(out, series, meta, figure=figure)
-        if not args.no_bag:
-            # Stamps t0 + k Ts on the wall clock, as plant_sim stamps them live.
-            t0_ns = (time.time_ns() // 1_000_000) * 1_000_000
-            write_run_bag(out / "bag", sim.stamps_ns + t0_ns, sim, est)
+        # Stamps t0 + k Ts on the wall clock, as plant_sim stamps them live.
+        t0_ns = None if args.no_bag else (time.time_ns() // 1_000_000) * 1_000_000
+        sim = simulate_report(scenario, out, bag_t0_ns=t0_ns, figure=figure)
     except BaseException:
         figure.abandon()          # bad input is told now, not after matplotlib's import
         raise
     figure.wait()                 # estimates.png is complete before the summary says so
-    th1 = theorem1_check(sim.t, sim.tau_load, scenario.nominal_params.plant,
-                         scenario.nominal_params.observer.rise_k1,
-                         scenario.nominal_params.observer.rise_alpha)
-    lag = ramp_lag(series, metrics["contact_time_s"])
+    th1, lag = sim.theorem1, sim.ramp_lag
+    span = ("" if scenario.n_samples * scenario.sample_period <= THEOREM1_SPAN_S
+            else f" (first {THEOREM1_SPAN_S:g} s)")
     lines = [
-        f"peak current {np.max(np.abs(sim.current)):.2f} A, peak |u| "
-        f"{np.max(np.abs(sim.u_applied)):.2f} V, final tau_L {sim.tau_load[-1]:.4f} N m, "
-        f"final Tc {sim.clutch_torque[-1]:.1f} N m",
-        f"ramp lag, mean load error over [tc+0.05, tc+0.5] s: RISE {lag['rise']:+.4f}, "
-        f"PI {lag['pi']:+.4f} N m",
-        f"Theorem 1 (K1 > rho1 + rho2/alpha): K1 = {th1['k1']:.3g}; raw rho1 = "
+        f"peak current {sim.peak_current:.2f} A, peak |u| {sim.peak_u:.2f} V, final tau_L "
+        f"{sim.final_tau_load:.4f} N m, final Tc {sim.final_clutch_torque:.1f} N m",
+        f"ramp lag, mean load error over [tc+0.05, tc+0.5] s: RISE {_f(lag['rise'])}, "
+        f"PI {_f(lag['pi'])} N m",
+        f"Theorem 1 (K1 > rho1 + rho2/alpha){span}: K1 = {th1['k1']:.3g}; raw rho1 = "
         f"{th1['rho1_raw']:.3g}, rho2 = {th1['rho2_raw']:.3g} -> "
         f"{'satisfied' if th1['satisfied_raw'] else 'NOT satisfied'}; band-limited rho1 = "
         f"{th1['rho1_band']:.3g}, rho2 = {th1['rho2_band']:.3g} -> "
@@ -71,5 +59,9 @@ def run(args: argparse.Namespace) -> int:
         f"wrote {out}/estimates.csv, estimates.png, metrics.json"
         + ("" if args.no_bag else ", bag/") + f" in {time.perf_counter() - t_start:.2f} s",
     ]
-    print_summary(metrics, lines)
+    print_summary(sim.metrics, lines)
     return 0
+
+
+def _f(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:+.4f}"

@@ -5,6 +5,7 @@ and ``seca analyze`` (read)."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,56 +27,73 @@ class NothingUsableError(RunDataError):
     """No motor-state sample the estimator accepts (INTERFACES.md "Nothing usable")."""
 
 
-def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
-                  compression: str = "zstd") -> int:
-    """Write motor state, truth (if ``run`` has it) and estimates (if given) per sample.
+class RunBagWriter:
+    """A run's bag written chunk by chunk: motor state, truth (if the run has it),
+    a torque sensor's reading (if any) and the estimates (if given) per sample, the
+    latched kiss points whenever they change. Log time = the sample stamp (what a
+    recorder on the same clock would see, without latency). What a run carries is fixed
+    by its first chunk (``run`` has ``theta_m``, ``omega_m``, ``u_volts`` and optionally
+    ``tau_load``, ``clutch_torque``, ``normal_force``, ``kiss_point``,
+    ``reference_clutch``; ``est`` is a BatchResult). A context manager: closed on
+    success, aborted (no bag left) on an exception."""
 
-    ``run`` has ``theta_m``, ``omega_m``, ``u_volts`` and optionally ``tau_load``,
-    ``clutch_torque``, ``normal_force``; ``est`` is a BatchResult. Log time = the
-    sample stamp (what a recorder on the same clock would see, without latency).
-    Returns the number of messages written.
-    """
-    has_truth = getattr(run, "tau_load", None) is not None
-    reference = getattr(run, "reference_clutch", None)      # a torque sensor's Tc, if any
-    truth_kiss = getattr(run, "kiss_point", None) if has_truth else None
-    fused = est is not None and getattr(est, "fused_load", None) is not None
-    sigma = getattr(est, "fused_clutch_sigma", None) if fused else None   # σ(T̂c), if any
-    with BagWriter(path, compression=compression) as bag:
+    def __init__(self, path: str | Path, compression: str = "zstd") -> None:
+        self.path, self.compression = path, compression
+        self.bag: BagWriter | None = None
+        self.messages = 0
+        self._last_kiss = {T.TRUTH_KISS: None, T.FUSED_KISS: None}
+
+    def _open(self, run, est) -> None:
+        self.has_truth = getattr(run, "tau_load", None) is not None
+        self.has_reference = getattr(run, "reference_clutch", None) is not None
+        self.has_truth_kiss = self.has_truth and getattr(run, "kiss_point", None) is not None
+        self.has_est = est is not None
+        self.fused = self.has_est and getattr(est, "fused_load", None) is not None
+        self.sigma = self.fused and getattr(est, "fused_clutch_sigma", None) is not None
+        bag = self.bag = BagWriter(self.path, compression=self.compression)
+        bag.__enter__()
         bag.add_topic(T.MOTOR_STATE, T.JOINT_STATE)
-        if has_truth:
+        if self.has_truth:
             bag.add_topic(T.TRUTH_LOAD, T.WRENCH_STAMPED)
             bag.add_topic(T.TRUTH_CLUTCH, T.WRENCH_STAMPED)
-        if truth_kiss is not None:
+        if self.has_truth_kiss:
             bag.add_topic(T.TRUTH_KISS, T.POINT_STAMPED, LATCHED_QOS)
-        if reference is not None:
+        if self.has_reference:
             bag.add_topic(T.REFERENCE_CLUTCH, T.WRENCH_STAMPED)
-        if est is not None:
+        if self.has_est:
             for topic in T.ESTIMATE_TOPICS:
                 bag.add_topic(topic, T.WRENCH_STAMPED)
-        if fused:
+        if self.fused:
             for topic in T.FUSED_TOPICS:
-                if topic != T.FUSED_SIGMA or sigma is not None:
+                if topic != T.FUSED_SIGMA or self.sigma:
                     bag.add_topic(topic, T.WRENCH_STAMPED)
             bag.add_topic(T.FUSED_KISS, T.POINT_STAMPED, LATCHED_QOS)
-        last_kiss = {T.TRUTH_KISS: None, T.FUSED_KISS: None}
 
-        def latch(topic: str, value: float, stamp: int) -> int:
-            # published at start and whenever it changes, as the nodes do
-            if value == last_kiss[topic] or not np.isfinite(value):
-                return 0
-            last_kiss[topic] = value
-            bag.write(topic, cdr.encode_point_stamped(stamp, T.CLUTCH_FRAME,
-                                                      (float(value), 0.0, 0.0)), stamp)
-            return 1
-        n = 0
+    def _latch(self, topic: str, value: float, stamp: int) -> int:
+        # published at start and whenever it changes, as the nodes do
+        if value == self._last_kiss[topic] or not np.isfinite(value):
+            return 0
+        self._last_kiss[topic] = value
+        self.bag.write(topic, cdr.encode_point_stamped(stamp, T.CLUTCH_FRAME,
+                                                       (float(value), 0.0, 0.0)), stamp)
+        return 1
+
+    def write(self, stamps_ns: np.ndarray, run, est=None) -> None:
+        """The next samples (``stamps_ns`` [ns], one per row of ``run`` and ``est``)."""
+        if self.bag is None:
+            self._open(run, est)
+        bag, n = self.bag, 0
         joint = [T.MOTOR_JOINT]
         ws = cdr.encode_wrench_stamped
+        reference = getattr(run, "reference_clutch", None) if self.has_reference else None
+        truth_kiss = run.kiss_point if self.has_truth_kiss else None
+        sigma = est.fused_clutch_sigma if self.sigma else None
         for k, stamp in enumerate(np.asarray(stamps_ns, dtype=np.int64).tolist()):
             bag.write(T.MOTOR_STATE, cdr.encode_joint_state(
                 stamp, T.MOTOR_FRAME, joint, [float(run.theta_m[k])], [float(run.omega_m[k])],
                 [float(run.u_volts[k])]), stamp)
             n += 1
-            if has_truth:
+            if self.has_truth:
                 bag.write(T.TRUTH_LOAD, ws(stamp, T.MOTOR_FRAME,
                                           torque=(0.0, 0.0, float(run.tau_load[k]))), stamp)
                 bag.write(T.TRUTH_CLUTCH, ws(stamp, T.CLUTCH_FRAME,
@@ -84,26 +102,26 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
                           stamp)
                 n += 2
                 if truth_kiss is not None:
-                    n += latch(T.TRUTH_KISS, float(truth_kiss[k]), stamp)
+                    n += self._latch(T.TRUTH_KISS, float(truth_kiss[k]), stamp)
             if reference is not None:
                 bag.write(T.REFERENCE_CLUTCH, ws(stamp, T.CLUTCH_FRAME,
                                                  torque=(0.0, 0.0, float(reference[k]))), stamp)
                 n += 1
-            if fused and np.isfinite(est.fused_load[k]):
+            if self.fused and np.isfinite(est.fused_load[k]):
                 bag.write(T.FUSED_LOAD, ws(stamp, T.MOTOR_FRAME,
                                            torque=(0.0, 0.0, float(est.fused_load[k]))), stamp)
                 bag.write(T.FUSED_CLUTCH, ws(stamp, T.CLUTCH_FRAME,
                                              force=(0.0, 0.0, float(est.fused_normal_force[k])),
                                              torque=(0.0, 0.0, float(est.fused_clutch[k]))),
                           stamp)
-                n += 2 + latch(T.FUSED_KISS, float(est.kiss_hat[k]), stamp)
+                n += 2 + self._latch(T.FUSED_KISS, float(est.kiss_hat[k]), stamp)
                 if sigma is not None:
                     bag.write(T.FUSED_SIGMA, ws(
                         stamp, T.CLUTCH_FRAME,
                         force=(0.0, 0.0, float(est.fused_normal_force_sigma[k])),
                         torque=(0.0, 0.0, float(sigma[k]))), stamp)
                     n += 1
-            if est is not None and np.isfinite(est.rise_load[k]):
+            if self.has_est and np.isfinite(est.rise_load[k]):
                 for topic, tau, tc, fn in (
                         (T.RISE_LOAD, est.rise_load[k], None, None),
                         (T.PI_LOAD, est.pi_load[k], None, None),
@@ -116,7 +134,49 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
                                   torque=(0.0, 0.0, float(tc)))
                     bag.write(topic, data, stamp)
                     n += 1
-    return n
+        self.messages += n
+
+    def __enter__(self) -> RunBagWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        bag, self.bag = self.bag, None
+        if bag is not None:
+            bag.__exit__(exc_type, exc, tb)
+
+
+def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
+                  compression: str = "zstd") -> int:
+    """A whole run's bag (:class:`RunBagWriter`, one chunk); returns the number of
+    messages written."""
+    with RunBagWriter(path, compression) as w:
+        w.write(stamps_ns, run, est)
+    return w.messages
+
+
+# Samples per chunk: the pipeline's working set is about 1 kB a sample of the chunk (the
+# estimates, the report's columns, the CSV text being formatted): 4 MB here. Larger
+# chunks left the allocator's arenas growing for the first few hundred thousand samples
+# (65,536: 280 bytes/sample from a 30 s to a 300 s bag; 4,096: 49, bench/bench_memory.py);
+# the per-chunk work (about a millisecond) is a fraction of the chunk's.
+CHUNK_SAMPLES = 4_096
+
+
+@dataclass
+class BagChunk:
+    """Consecutive samples of a bag as columns (int64 stamps [ns], θm [rad], ωm [rad/s],
+    u [V]) with the other topics aligned to them in ``extra`` (keyed by their
+    ``estimates.csv`` names): the fields of :class:`seca_ros.sources.base.MotorChunk`,
+    which the bag source wraps (io sits below sources in the layers)."""
+
+    stamps_ns: np.ndarray
+    theta_m: np.ndarray
+    omega_m: np.ndarray
+    u_volts: np.ndarray
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.stamps_ns)
 
 
 # Why a motor-state message gave no sample (RunData.skipped), as the warning words them.
@@ -130,13 +190,13 @@ SKIP_WORDS = {SKIP_NO_JOINT: f"without joint '{T.MOTOR_JOINT}'",
 class RunData:
     """Motor-state samples of a bag in header-stamp order (the stamp is the sample time,
     INTERFACES.md; log times only break ties), with every other seca topic aligned to
-    them by header stamp (NaN where a sample has no such message)."""
+    them by header stamp (NaN where a sample has no such message): a whole run in
+    memory, :func:`iter_run_chunks` joined (:func:`read_run`)."""
 
     stamps_ns: np.ndarray
     theta_m: np.ndarray
     omega_m: np.ndarray
     u_volts: np.ndarray
-    log_time_ns: np.ndarray
     invalid: int                               # messages that gave no sample (sum of skipped)
     aligned: dict[str, np.ndarray] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
@@ -146,7 +206,7 @@ class RunData:
         return self.aligned.get(key)
 
 
-# (topic, which field) -> key in RunData.aligned
+# (topic, which field) -> key in the aligned columns
 _WRENCH_FIELDS = {
     T.TRUTH_LOAD: (("truth_load", "tz"),),
     T.TRUTH_CLUTCH: (("truth_clutch", "tz"), ("truth_normal_force", "fz")),
@@ -168,27 +228,6 @@ _VECTOR_INDEX = {
 }
 
 
-def _at_stamps(stamps: np.ndarray, msg_stamps: np.ndarray, values: np.ndarray,
-               hold: bool = False) -> np.ndarray:
-    """Values at the motor stamps: the first message of each stamp (NaN where none), or
-    with ``hold`` the last value stamped at or before it (latched topics; NaN before the
-    first)."""
-    out = np.full(len(stamps), np.nan)
-    if len(msg_stamps) == 0:
-        return out
-    order = np.argsort(msg_stamps, kind="stable")
-    ms, mv = msg_stamps[order], values[order]
-    if hold:
-        idx = np.searchsorted(ms, stamps, side="right") - 1
-        ok = idx >= 0
-    else:
-        idx = np.searchsorted(ms, stamps)
-        ok = idx < len(ms)
-        ok[ok] &= ms[idx[ok]] == stamps[ok]
-    out[ok] = mv[idx[ok]]
-    return out
-
-
 def _alignment(reader: BagReader, reference_topic: str = T.REFERENCE_CLUTCH
                ) -> dict[str, tuple[str, bool, list[tuple[str, int]]]]:
     """topic -> (type, hold, [(key, index among its doubles)]) of every topic of the
@@ -208,20 +247,12 @@ def _alignment(reader: BagReader, reference_topic: str = T.REFERENCE_CLUTCH
     return out
 
 
-def _align_topics(run: RunData, alignment: dict, columns: dict) -> None:
-    """The decoded topics (:meth:`BagReader.run_columns`) at the motor stamps. A message
-    that does not decode is skipped, as one that is not there."""
-    for topic, (stamps, values) in columns.items():
-        _type, hold, entries = alignment[topic]
-        for j, (key, _index) in enumerate(entries):
-            run.aligned[key] = _at_stamps(run.stamps_ns, stamps, values[:, j], hold=hold)
-
-
-def _exact_rows(reader: BagReader, topic: str, skipped: dict[str, int]):
-    """Slow path: decode every message exactly; valid = has the joint with all three
-    values; ``skipped`` counts the others by reason (SKIP_*)."""
+def _exact_rows(payloads: list[tuple[int, bytes]], skipped: dict[str, int]):
+    """Slow path for one chunk: decode every message exactly; valid = has the joint with
+    all three values (NaN included: it must reach the estimator, rejected and counted
+    there, as live); ``skipped`` counts the others by reason (SKIP_*)."""
     stamps, pos, vel, eff, logs, valid = [], [], [], [], [], []
-    for _topic, _type, data, log_t, _pub in reader.messages([topic]):
+    for log_t, data in payloads:
         ok, row, js = False, (np.nan, np.nan, np.nan), None
         try:
             js = cdr.decode_joint_state(data)
@@ -247,73 +278,243 @@ def _exact_rows(reader: BagReader, topic: str, skipped: dict[str, int]):
             np.array(eff, float), np.array(logs, dtype=np.int64), np.array(valid, bool))
 
 
-def read_run(path: str | Path, motor_topic: str = T.MOTOR_STATE,
-             with_topics: bool = True, reference_topic: str = T.REFERENCE_CLUTCH) -> RunData:
-    """Read a seca bag; :class:`RunDataError`/:class:`BagError` with one line if it is not
-    one. ``reference_topic``: where the measured clutch torque (``reference_clutch``) is."""
-    p = Path(path)
-    if not p.exists():
-        raise BagError(f"no such bag: {p}")
-    reader = BagReader(p)
-    info = reader.topics.get(motor_topic)
-    if info is None:
-        raise RunDataError(f"bag {p} has no {motor_topic} topic "
-                           f"(topics: {', '.join(sorted(reader.topics)) or 'none'})")
-    if info.msgtype != T.JOINT_STATE:
-        raise RunDataError(f"{motor_topic} in {p} is {info.msgtype}, not {T.JOINT_STATE}")
-    # every topic in one pass over the bag: motor state and the aligned topics' columns
-    alignment = _alignment(reader, reference_topic) if with_topics else {}
-    batch, log_ns, columns = reader.run_columns(
-        motor_topic, T.MOTOR_JOINT, {t: [i for _k, i in a[2]] for t, a in alignment.items()})
-    if len(batch) == 0:
-        raise RunDataError(f"{motor_topic} in {p} has no messages")
-    valid = batch.valid
-    stamps, pos, vel, eff, logs = (batch.stamp_ns, batch.position, batch.velocity,
-                                   batch.effort, log_ns)
-    skipped = dict.fromkeys(SKIP_WORDS, 0)
-    if not valid.all():
+def _cat(parts: list[np.ndarray], empty: np.ndarray) -> np.ndarray:
+    if not parts:
+        return empty
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
+class RunChunks:
+    """The motor-state samples of a seca bag as :class:`BagChunk` blocks of ``size``
+    samples, read one MCAP chunk at a time (memory bounded by a few
+    chunks, whatever the bag's length); ``extra`` holds every other seca topic aligned
+    by header stamp (:data:`keys`; NaN where a sample has no such message; the latched
+    kiss points hold their value from their stamp on).
+
+    Samples are taken in header-stamp order (the stamp is the sample time; log times
+    only order equal stamps): a sample is handed on once every chunk read since holds
+    later stamps (the bag's messages are in time order up to a chunk or so; a message
+    stamped before a whole chunk it follows is too late: a motor sample is then out of
+    order, rejected and counted by the estimator as live, a topic's value is missing).
+    After the iteration: ``invalid``, ``skipped`` (messages that gave no sample, by
+    reason), ``messages``, ``warnings`` (what the reader could not read).
+
+    Opening: :class:`RunDataError`/:class:`BagError` with one line if it is not a seca
+    bag; the end of the iteration raises :class:`RunDataError` if the topic had no
+    message, or none with the joint."""
+
+    def __init__(self, path: str | Path, motor_topic: str = T.MOTOR_STATE,
+                 size: int = CHUNK_SAMPLES, with_topics: bool = True,
+                 reference_topic: str = T.REFERENCE_CLUTCH) -> None:
+        p = Path(path)
+        if not p.exists():
+            raise BagError(f"no such bag: {p}")
+        self.path, self.topic, self.size = p, motor_topic, int(size)
+        self.reader = BagReader(p)
+        info = self.reader.topics.get(motor_topic)
+        if info is None:
+            raise RunDataError(f"bag {p} has no {motor_topic} topic "
+                               f"(topics: {', '.join(sorted(self.reader.topics)) or 'none'})")
+        if info.msgtype != T.JOINT_STATE:
+            raise RunDataError(f"{motor_topic} in {p} is {info.msgtype}, not {T.JOINT_STATE}")
+        self.expected = int(info.count)          # messages the bag announces
+        self.alignment = _alignment(self.reader, reference_topic) if with_topics else {}
+        self.keys = [key for _t, (_ty, _h, entries) in self.alignment.items()
+                     for key, _i in entries]
+        self.invalid = self.messages = 0
+        self.skipped = dict.fromkeys(SKIP_WORDS, 0)
+        self.warnings: list[str] = []
+
+    def __iter__(self) -> Iterator[BagChunk]:
+        fields = {t: [i for _k, i in a[2]] for t, a in self.alignment.items()}
+        self._motor: list[tuple[np.ndarray, ...]] = []
+        self._topics: dict[str, list[tuple[np.ndarray, ...]]] = {t: [] for t in fields}
+        self._held: dict[str, tuple[np.ndarray, ...] | None] = dict.fromkeys(fields)
+        self._out: list[BagChunk] = []
+        self._ready = 0
+        valid_seen = 0
+        for cc in self.reader.chunk_columns(self.topic, T.MOTOR_JOINT, fields):
+            low = []
+            rows = self._motor_rows(cc)
+            if rows is not None:
+                valid_seen += len(rows[0])
+                if len(rows[0]):
+                    self._motor.append(rows)
+                    low.append(int(rows[0].min()))
+            for name, (log_t, stamps, values) in cc.stamped.items():
+                self._topics[name].append((stamps, log_t, values))
+                low.append(int(stamps.min()))
+            if low:
+                yield from self._release(min(low))
+        self.warnings = list(self.reader.warnings)
+        if self.messages == 0:
+            raise RunDataError(f"{self.topic} in {self.path} has no messages")
+        if valid_seen == 0:
+            raise RunDataError(f"{self.topic} in {self.path}: no message has joint "
+                               f"'{T.MOTOR_JOINT}' with position, velocity and effort")
+        yield from self._release(None)
+
+    def _motor_rows(self, cc):
+        """(stamps, θ, ω, u, log times) of the chunk's valid samples, None if none."""
+        parts = cc.joint_states
+        if not parts:
+            return None
+        n = sum(len(b.stamp_ns) for _l, b in parts)
+        self.messages += n
+        if all(b.valid.all() for _l, b in parts):
+            cols = [_cat([getattr(b, k) for _l, b in parts], None)
+                    for k in ("stamp_ns", "position", "velocity", "effort")]
+            return (*cols, _cat([np.asarray(lg, np.int64) for lg, _b in parts], None))
         # The fast decoder marks both "no such joint" and "NaN value" invalid; a NaN
         # sample must reach the estimator (rejected and counted there, as live).
-        stamps, pos, vel, eff, logs, valid = _exact_rows(reader, motor_topic, skipped)
-    if not valid.any():
-        raise RunDataError(f"{motor_topic} in {p}: no message has joint '{T.MOTOR_JOINT}' "
-                           f"with position, velocity and effort")
-    stamps, pos, vel, eff, logs = (a[valid] for a in (stamps, pos, vel, eff, logs))
-    if np.any(stamps[1:] < stamps[:-1]):
-        # The header stamp is the sample time: samples are taken in stamp order, the
-        # log (receive) time only orders equal stamps, so a bag whose log times run
-        # backwards or jump is estimated as its samples were taken; a repeated stamp
-        # is still rejected by the estimator, as live.
-        order = np.argsort(stamps, kind="stable")
-        stamps, pos, vel, eff, logs = (a[order] for a in (stamps, pos, vel, eff, logs))
-    run = RunData(stamps, pos, vel, eff, logs, int(np.count_nonzero(~valid)),
-                  skipped=skipped)
-    _align_topics(run, alignment, columns)
-    run.warnings = list(reader.warnings)
-    return run
+        stamps, pos, vel, eff, logs, valid = _exact_rows(cc.motor_payloads(), self.skipped)
+        self.invalid += int(np.count_nonzero(~valid))
+        return stamps[valid], pos[valid], vel[valid], eff[valid], logs[valid]
+
+    def _release(self, below: int | None) -> Iterator[BagChunk]:
+        """Hand on the samples stamped before ``below`` (None: all), in stamp order, with
+        the topics aligned; then the chunks of ``size`` that are complete."""
+        if self._motor:
+            m = [_cat([r[i] for r in self._motor], None) for i in range(5)]
+            go = np.ones(len(m[0]), bool) if below is None else m[0] < below
+            if go.any():
+                keep = ~go
+                self._motor = [tuple(c[keep] for c in m)] if keep.any() else []
+                stamps, th, om, u, logs = (c[go] for c in m)
+                order = np.lexsort((logs, stamps))      # stable: file order breaks ties
+                stamps, th, om, u, logs = (c[order] for c in (stamps, th, om, u, logs))
+                extra = self._aligned(stamps, below)
+                self._out.append(BagChunk(stamps, th, om, u, extra))
+                self._ready += len(stamps)
+            elif below is not None:
+                self._drop_topics(below)
+        while self._ready >= self.size or (below is None and self._ready):
+            yield self._take(min(self.size, self._ready))
+
+    def _take(self, n: int) -> BagChunk:
+        parts, got = [], 0
+        while got < n:
+            c = self._out[0]
+            k = min(n - got, len(c))
+            parts.append(BagChunk(c.stamps_ns[:k], c.theta_m[:k], c.omega_m[:k],
+                                    c.u_volts[:k], {key: v[:k] for key, v in c.extra.items()}))
+            if k == len(c):
+                self._out.pop(0)
+            else:
+                self._out[0] = BagChunk(c.stamps_ns[k:], c.theta_m[k:], c.omega_m[k:],
+                                          c.u_volts[k:],
+                                          {key: v[k:] for key, v in c.extra.items()})
+            got += k
+        self._ready -= n
+        if len(parts) == 1:
+            return parts[0]
+        return BagChunk(*(np.concatenate([getattr(p, a) for p in parts]) for a in
+                            ("stamps_ns", "theta_m", "omega_m", "u_volts")),
+                          {key: np.concatenate([p.extra[key] for p in parts])
+                           for key in parts[0].extra})
+
+    def _aligned(self, stamps: np.ndarray, below: int | None) -> dict[str, np.ndarray]:
+        """Each topic's values at ``stamps``: the first message of each stamp (NaN where
+        none), or for a latched topic the last value stamped at or before it (NaN before
+        the first); the messages stamped before ``below`` are then let go."""
+        out = {}
+        for topic, (_type, hold, entries) in self.alignment.items():
+            st, lg, vals = self._pending(topic, below)
+            held = self._held[topic]
+            if hold and held is not None:
+                st, lg, vals = (np.concatenate([h, x]) for h, x in zip(held, (st, lg, vals),
+                                                                      strict=True))
+            order = np.lexsort((lg, st))
+            st, lg, vals = st[order], lg[order], vals[order]
+            got = np.full((len(stamps), len(entries)), np.nan)
+            if len(st):
+                if hold:
+                    idx = np.searchsorted(st, stamps, side="right") - 1
+                    ok = idx >= 0
+                    self._held[topic] = (st[-1:], lg[-1:], vals[-1:])
+                else:
+                    idx = np.searchsorted(st, stamps)
+                    ok = idx < len(st)
+                    ok[ok] &= st[idx[ok]] == stamps[ok]
+                got[ok] = vals[idx[ok]]
+            for j, (key, _i) in enumerate(entries):
+                out[key] = got[:, j]
+        return out
+
+    def _pending(self, topic: str, below: int | None):
+        """The topic's messages stamped before ``below`` (all: None), taken out of the
+        pending ones; (stamps, log times, values)."""
+        parts = self._topics[topic]
+        width = len(self.alignment[topic][2])
+        st = _cat([p[0] for p in parts], np.zeros(0, np.int64))
+        lg = _cat([p[1] for p in parts], np.zeros(0, np.int64))
+        vals = _cat([p[2] for p in parts], np.zeros((0, width)))
+        if below is None:
+            self._topics[topic] = []
+            return st, lg, vals
+        now = st < below
+        rest = ~now
+        self._topics[topic] = [(st[rest], lg[rest], vals[rest])] if rest.any() else []
+        return st[now], lg[now], vals[now]
+
+    def _drop_topics(self, below: int) -> None:
+        """Messages stamped before ``below`` with no sample left to meet: let go (a
+        latched topic's last one is kept as its held value)."""
+        for topic, (_type, hold, _entries) in self.alignment.items():
+            st, lg, vals = self._pending(topic, below)
+            if hold and len(st):
+                held = self._held[topic]
+                if held is not None:
+                    st, lg, vals = (np.concatenate([h, x]) for h, x in
+                                    zip(held, (st, lg, vals), strict=True))
+                last = np.lexsort((lg, st))[-1]
+                self._held[topic] = (st[last:last + 1], lg[last:last + 1], vals[last:last + 1])
+
+
+def iter_run_chunks(path: str | Path, topic: str = T.MOTOR_STATE, size: int = CHUNK_SAMPLES,
+                    with_topics: bool = True,
+                    reference_topic: str = T.REFERENCE_CLUTCH) -> RunChunks:
+    """A bag's motor-state samples as BagChunks of ``size`` samples, the other seca
+    topics aligned in ``extra`` (:class:`RunChunks`: iterate it; its counts after)."""
+    return RunChunks(path, topic, size, with_topics, reference_topic)
+
+
+def read_run(path: str | Path, motor_topic: str = T.MOTOR_STATE,
+             with_topics: bool = True, reference_topic: str = T.REFERENCE_CLUTCH) -> RunData:
+    """A whole seca bag in memory (:func:`iter_run_chunks` joined); :class:`RunDataError`
+    /:class:`BagError` with one line if it is not one. ``reference_topic``: where the
+    measured clutch torque (``reference_clutch``) is."""
+    chunks = iter_run_chunks(path, motor_topic, CHUNK_SAMPLES, with_topics, reference_topic)
+    parts = list(chunks)
+    cols = [np.concatenate([getattr(c, a) for c in parts])
+            for a in ("stamps_ns", "theta_m", "omega_m", "u_volts")]
+    aligned = {k: np.concatenate([c.extra[k] for c in parts]) for k in chunks.keys}
+    return RunData(*cols, chunks.invalid, aligned, chunks.warnings, chunks.skipped)
 
 
 def _plural(n: int, one: str) -> str:
     return f"{n:,} {one}" + ("" if n == 1 else "s")
 
 
-def check_usable(run: RunData, counts: dict[str, int], topic: str, bag: str) -> str | None:
+def check_usable(samples: int, invalid: int, skipped: dict[str, int], counts: dict[str, int],
+                 topic: str, bag: str) -> str | None:
     """INTERFACES.md "Nothing usable" and "Some samples skipped" for the estimator's
-    ``counts`` (``nonfinite``, ``out_of_order``) over ``run``.
+    ``counts`` (``nonfinite``, ``out_of_order``) over a run of ``samples`` samples, of
+    which ``invalid`` messages gave none (``skipped``: by reason).
 
     Fewer than two accepted samples is nothing usable (no interval to integrate over:
     all non-finite, or header stamps that never increase): :class:`NothingUsableError`,
     one line. Otherwise the ``warning`` text with the counts by reason if any message or
     sample was skipped, else None.
     """
-    total = len(run.stamps_ns) + run.invalid
-    reasons = [f"{c:,} {SKIP_WORDS[k]}" for k, c in run.skipped.items() if c]
+    total = samples + invalid
+    reasons = [f"{c:,} {SKIP_WORDS[k]}" for k, c in skipped.items() if c]
     if counts.get("nonfinite"):
         reasons.append(f"{counts['nonfinite']:,} non-finite")
     if counts.get("out_of_order"):
         reasons.append(f"{counts['out_of_order']:,} with a header stamp not after the "
                        f"previous sample's")
-    accepted = len(run.stamps_ns) - counts.get("nonfinite", 0) - counts.get("out_of_order", 0)
+    accepted = samples - counts.get("nonfinite", 0) - counts.get("out_of_order", 0)
     if accepted < 2:
         raise NothingUsableError(
             f"{bag}: nothing usable on {topic}: {_plural(accepted, 'sample')} accepted of "

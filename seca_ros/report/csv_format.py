@@ -203,31 +203,72 @@ def format_rows(data: np.ndarray) -> bytes:
     return bytes(_block(cols, 0, cols.shape[1])) if cols.shape[1] else b""
 
 
+class ColumnsWriter:
+    r"""``estimates.csv`` written as it goes: ``header`` at once, then the CSV lines of
+    each :meth:`append`\ ed block of columns (cols[c, r]: one array per column), in
+    order; the file appears under ``path`` only when :meth:`close` succeeds (whole or
+    not at all: a full disk, Ctrl-C, an error of the run). Blocks of BLOCK_ROWS rows are
+    formatted on ``threads`` threads (default: the cores, at most 4), a few ahead of the
+    writer: bounded memory, the cores kept busy. The bytes do not depend on how the
+    rows were cut into appends."""
+
+    def __init__(self, path: str | Path, header: str, threads: int | None = None) -> None:
+        self.threads = threads or min(4, os.cpu_count() or 1)
+        self._ctx = atomic_file(path)
+        self._fh = self._ctx.__enter__()
+        self._pool = ThreadPoolExecutor(max_workers=self.threads) if self.threads > 1 else None
+        self._pending: list = []
+        self.written = self._fh.write(header.encode())
+
+    def append(self, cols: np.ndarray) -> None:
+        cols = np.ascontiguousarray(cols, dtype=np.float64)
+        n = cols.shape[1]
+        for r0 in range(0, n, BLOCK_ROWS):
+            r1 = min(n, r0 + BLOCK_ROWS)
+            if self._pool is None:
+                self.written += self._fh.write(_block(cols, r0, r1))
+                continue
+            self._pending.append(self._pool.submit(_block, cols, r0, r1))
+            while len(self._pending) > 2 * self.threads:
+                self.written += self._fh.write(self._pending.pop(0).result())
+
+    def close(self) -> int:
+        """Write what is left and put the file in place; returns the bytes written."""
+        try:
+            while self._pending:
+                self.written += self._fh.write(self._pending.pop(0).result())
+        except BaseException as exc:
+            self.abort(exc)
+            raise
+        self._shutdown()
+        self._ctx.__exit__(None, None, None)
+        return self.written
+
+    def abort(self, exc: BaseException | None = None) -> None:
+        """Leave no file (the run failed)."""
+        self._pending.clear()
+        self._shutdown()
+        err = exc or RuntimeError("aborted")
+        try:
+            self._ctx.__exit__(type(err), err, err.__traceback__)
+        except BaseException as raised:     # atomic_file re-raises what ended the block
+            if raised is not err:
+                raise
+
+    def _shutdown(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
 def write_columns(path: str | Path, header: str, cols: np.ndarray,
                   threads: int | None = None) -> int:
     """Write ``header`` and the CSV lines of ``cols`` (cols[c, r]: one array per column)
-    to ``path``, formatting blocks of rows on ``threads`` threads (default: the cores,
-    at most 4) and writing them in order; returns the bytes written."""
-    cols = np.ascontiguousarray(cols, dtype=np.float64)
-    n = cols.shape[1]
-    threads = threads or min(4, os.cpu_count() or 1)
-    starts = list(range(0, n, BLOCK_ROWS))
-    written = 0
-    with atomic_file(path) as fh:       # whole or not at all (a full disk, Ctrl-C)
-        written += fh.write(header.encode())
-        if threads <= 1 or len(starts) <= 1:
-            for r0 in starts:
-                written += fh.write(_block(cols, r0, min(n, r0 + BLOCK_ROWS)))
-            return written
-        with ThreadPoolExecutor(max_workers=threads) as pool:
-            # A few blocks ahead of the writer: bounded memory, the cores kept busy.
-            ahead = 2 * threads
-            futures = [pool.submit(_block, cols, r0, min(n, r0 + BLOCK_ROWS))
-                       for r0 in starts[:ahead]]
-            for i in range(len(starts)):
-                if i + ahead < len(starts):
-                    r0 = starts[i + ahead]
-                    futures.append(pool.submit(_block, cols, r0, min(n, r0 + BLOCK_ROWS)))
-                written += fh.write(futures[i].result())
-                futures[i] = None
-    return written
+    to ``path`` (:class:`ColumnsWriter` with one block); returns the bytes written."""
+    w = ColumnsWriter(path, header, threads)
+    try:
+        w.append(cols)
+    except BaseException as exc:
+        w.abort(exc)
+        raise
+    return w.close()

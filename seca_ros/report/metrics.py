@@ -4,7 +4,8 @@ free = [0, t_contact), slip = [t_contact, t_engaged), engaged = [t_engaged, end]
 t_contact is the first sample with true Fn > 0 where truth exists, else the
 scenario's tc; errors are estimate minus truth [N m]. Settling time: time after
 contact from which the 20 ms moving average of the load-torque error stays
-within ±2 % of the final true τL until t_contact + 0.5 s.
+within ±2 % of the final true τL until t_contact + 0.5 s. The sums are kept by
+:mod:`seca_ros.report.running`, chunk by chunk.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from seca_ros.report.running import RunningMetrics
 
 ESTIMATORS = ("rise", "pi", "fused")
 WINDOWS = ("free", "slip", "engaged")
@@ -86,113 +89,12 @@ def contact_time(series: EstimateSeries, meta: ReportMeta) -> float | None:
     return meta.t_contact
 
 
-def _window_masks(t: np.ndarray, tc: float | None, te: float | None) -> dict[str, np.ndarray]:
-    n = len(t)
-    if tc is None or te is None:
-        return {w: np.zeros(n, bool) for w in WINDOWS}
-    return {"free": t < tc, "slip": (t >= tc) & (t < te), "engaged": t >= te}
-
-
-def _err_stats(err: np.ndarray, mask: np.ndarray) -> dict[str, float | None] | None:
-    e = err[mask]
-    e = e[np.isfinite(e)]
-    if e.size == 0:
-        return None
-    return {"rms": float(np.sqrt(np.mean(e * e))), "max": float(np.max(np.abs(e)))}
-
-
-def moving_average(x: np.ndarray, n: int) -> np.ndarray:
-    """Trailing mean over n samples (fewer at the start)."""
-    c = np.cumsum(np.insert(np.nan_to_num(x), 0, 0.0))
-    idx = np.arange(1, len(x) + 1)
-    lo = np.maximum(idx - n, 0)
-    return (c[idx] - c[lo]) / (idx - lo)
-
-
-def settling_time(t: np.ndarray, err: np.ndarray, truth: np.ndarray, tc: float,
-                  window_s: float = 0.5, band: float = 0.02,
-                  average_s: float = 0.020) -> float | None:
-    """§6 settling time [s after contact]; None if still outside the band at tc + 0.5 s."""
-    finite_truth = truth[np.isfinite(truth)]
-    dt = median_step(t)
-    if finite_truth.size == 0 or dt is None:
-        return None
-    ma = moving_average(err, max(1, int(round(average_s / dt))))
-    tol = band * abs(float(finite_truth[-1]))
-    inside = (t >= tc) & (t <= tc + window_s)
-    idx = np.flatnonzero(inside)
-    if idx.size == 0:
-        return None
-    bad = idx[~(np.abs(ma[idx]) <= tol)]
-    if bad.size == 0:
-        return 0.0
-    if bad[-1] == idx[-1]:
-        return None
-    return float(t[bad[-1] + 1] - tc)
-
-
-def median_step(t: np.ndarray) -> float | None:
-    """Median of the increasing steps of ``t`` [s]; None without one (a single sample, or
-    stamps all equal): duplicated stamps must not divide by zero."""
-    if len(t) < 2:
-        return None
-    steps = np.diff(t)
-    steps = steps[np.isfinite(steps) & (steps > 0.0)]
-    return float(np.median(steps)) if steps.size else None
-
-
-def sample_rate(t: np.ndarray) -> float | None:
-    """1 / :func:`median_step` [Hz], or None."""
-    dt = median_step(t)
-    return None if dt is None else 1.0 / dt
-
-
 def compute_metrics(series: EstimateSeries, meta: ReportMeta) -> dict:
-    """metrics.json content, exactly the keys of INTERFACES.md."""
-    from seca_ros.report.fusion_metrics import engagement_windows, fusion_block
-
-    t = np.asarray(series.t, float)
-    rate = sample_rate(t)
-    tc = contact_time(series, meta)
-    te = meta.t_engaged
-    masks = _window_masks(t, tc, te)
-    runs = engagement_windows(series)
-    if len(runs.runs) > 1 or (runs.runs and (tc is None or te is None)):
-        # Several engagements, or no times from truth or a scenario: the windows of
-        # SECA_MODEL.md §7 (runs of true Fn > 0, else of the fused estimator's gate).
-        masks = runs.masks
-        tc = runs.runs[0].t_contact if tc is None else tc
-        te = runs.runs[0].t_engaged
-    has_truth = series.has_truth
-    estimators = {}
-    for name in ESTIMATORS:
-        if name == "fused" and series.fused_load is None:
-            continue
-        entry: dict = {}
-        for quantity, est_col, truth_col in (("load_torque", f"{name}_load", "truth_load"),
-                                             ("clutch_torque", f"{name}_clutch", "truth_clutch")):
-            if has_truth:
-                err = series.column(est_col) - series.column(truth_col)
-                entry[quantity] = {w: _err_stats(err, masks[w]) for w in WINDOWS}
-            else:
-                entry[quantity] = {w: None for w in WINDOWS}
-        if has_truth and tc is not None:
-            err = series.column(f"{name}_load") - series.column("truth_load")
-            entry["settling_time_s"] = settling_time(t, err, series.column("truth_load"), tc)
-        else:
-            entry["settling_time_s"] = None
-        estimators[name] = entry
-    out = {
-        "scenario": meta.scenario,
-        "samples": int(len(t)),
-        "rate_hz": round(rate, 6) if rate is not None else None,
-        "contact_time_s": _json_num(tc) if tc is not None else None,
-        "engaged_time_s": _json_num(te) if te is not None else None,
-        "estimators": estimators,
-    }
-    if series.fused_load is not None:
-        out["fusion"] = fusion_block(series, runs, masks)
-    return out
+    """metrics.json content of a whole series, exactly the keys of INTERFACES.md
+    (:class:`~seca_ros.report.running.RunningMetrics` fed one chunk)."""
+    acc = RunningMetrics(meta)
+    acc.feed(series)
+    return acc.result()
 
 
 def ramp_lag(series: EstimateSeries, tc: float, start: float = 0.05,

@@ -5,26 +5,23 @@ from __future__ import annotations
 
 import importlib.util
 import json
-from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from seca_ros.errors import SecaError
 from seca_ros.outdir import atomic_file, write_file_atomically
-from seca_ros.report.metrics import (
-    CSV_COLUMNS,
-    EstimateSeries,
-    ReportMeta,
-    compute_metrics,
-    contact_time,
-)
+from seca_ros.report.envelope import Envelope
+from seca_ros.report.metrics import CSV_COLUMNS, EstimateSeries, ReportMeta, contact_time
+from seca_ros.report.running import RunningMetrics
 
 PNG_DPI = 110
 # Points per line; longer runs are min/max decimated, so no spike is lost: a panel is
 # about 475 px wide at PNG_DPI, so this is two min/max buckets per pixel column. More
 # points draw the same picture, slower (a dense 10-minute run: 3x the rasterizing).
 PLOT_POINTS = 2000
+PARQUET_ROW_GROUP = 65_536     # rows per Parquet row group (10 MB of columns)
 FORMATS = ("csv", "parquet")
 ESTIMATE_FILES = {"csv": "estimates.csv", "parquet": "estimates.parquet"}
 PYARROW_HINT = ("--format parquet needs pyarrow, which is not installed "
@@ -44,134 +41,114 @@ def check_format(fmt: str) -> None:
             raise ReportFormatError(PYARROW_HINT)
 
 
-def write_csv(path: Path, series: EstimateSeries) -> None:
-    """One row per sample, 15 significant digits; empty fields where there is no truth."""
-    # numba's compiled formatter: not imported by the figure's child, which imports this
-    # module only to draw (numba's import is 0.3-0.5 s of CPU there)
-    from seca_ros.report.csv_format import write_columns
-
-    # one contiguous row per column (a row-major stack would be written with strides)
-    cols = np.empty((len(CSV_COLUMNS), len(series.t)))
-    for i, c in enumerate(CSV_COLUMNS):
-        cols[i] = series.column(c)
-    write_columns(path, ",".join(CSV_COLUMNS) + "\n", cols)
+# The figure's lines, decimated together (one Envelope row each); absent ones are NaN.
+PLOT_LINES = ("truth_load", "rise_load", "pi_load", "fused_load", "truth_clutch",
+              "rise_clutch", "pi_clutch", "fused_clutch", "err_rise", "err_pi", "err_fused",
+              "band_lo", "band_hi", "truth_mu", "mu_hat", "truth_kiss", "kiss_hat")
+_L = {name: i for i, name in enumerate(PLOT_LINES)}
 
 
-def write_parquet(path: Path, series: EstimateSeries) -> None:
-    """The CSV's columns as float64 Parquet columns (NaN where the CSV field is empty),
-    zstd-compressed: what pandas.read_parquet / polars.read_parquet load directly."""
-    try:  # pyarrow: an optional dependency (requirements-dev), only for --format parquet
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-    except ImportError:
-        raise ReportFormatError(PYARROW_HINT) from None
-    table = pa.table({c: pa.array(series.column(c), pa.float64()) for c in CSV_COLUMNS})
-    with atomic_file(path) as fh:
-        pq.write_table(table, fh, compression="zstd")
-
-
-def _decimate(t: np.ndarray, y: np.ndarray, points: int = PLOT_POINTS):
-    """Min/max envelope decimation: keeps the extremes of each bucket."""
-    n = len(t)
-    if n <= points:
-        return t, y
-    b = -(-n // (points // 2))         # bucket length: at most points // 2 buckets
-    m = (n // b) * b
-    ti, yi = _envelope(t[:m].reshape(-1, b), y[:m].reshape(-1, b))
-    if m < n:                          # the last, shorter bucket: the run's end is drawn
-        tl, yl = _envelope(t[m:].reshape(1, -1), y[m:].reshape(1, -1))
-        ti, yi = np.concatenate([ti, tl]), np.concatenate([yi, yl])
-    return ti, yi
-
-
-def _envelope(tt: np.ndarray, yy: np.ndarray):
-    """Each row's minimum and maximum (NaN ignored), in time order."""
-    # NaN replaced first, so plain argmin/argmax (nanargmin would scan for NaN again)
-    lo = np.argmin(np.where(np.isnan(yy), np.inf, yy), axis=1)
-    hi = np.argmax(np.where(np.isnan(yy), -np.inf, yy), axis=1)
-    rows = np.arange(yy.shape[0])
-    first = np.minimum(lo, hi)
-    second = np.maximum(lo, hi)
-    ti = np.column_stack([tt[rows, first], tt[rows, second]]).ravel()
-    yi = np.column_stack([yy[rows, first], yy[rows, second]]).ravel()
-    return ti, yi
-
-
-def _band(t: np.ndarray, lo: np.ndarray, hi: np.ndarray, points: int = PLOT_POINTS):
-    """A band decimated to at most ``points`` x values: per bucket the lowest ``lo`` and
-    the highest ``hi`` (the band only widens), at the bucket's first and last time."""
-    n = len(t)
-    if n <= points:
-        return t, lo, hi
-    b = -(-n // (points // 2))
-    nb = -(-n // b)
-    pad = nb * b - n
-    lo_p = np.concatenate([lo, np.full(pad, np.nan)]).reshape(nb, b)
-    hi_p = np.concatenate([hi, np.full(pad, np.nan)]).reshape(nb, b)
-    starts = np.arange(nb) * b
-    ends = np.minimum(starts + b, n) - 1
-    with np.errstate(all="ignore"):      # a bucket all NaN (clutch open) stays NaN
-        blo = np.where(np.isnan(lo_p).all(axis=1), np.nan,
-                       np.nanmin(np.where(np.isnan(lo_p), np.inf, lo_p), axis=1))
-        bhi = np.where(np.isnan(hi_p).all(axis=1), np.nan,
-                       np.nanmax(np.where(np.isnan(hi_p), -np.inf, hi_p), axis=1))
-    tt = np.column_stack([t[starts], t[ends]]).ravel()
-    return tt, np.repeat(blo, 2), np.repeat(bhi, 2)
-
-
-def plot_data(series: EstimateSeries, meta: ReportMeta, title: str) -> dict:
-    """What the figure draws, min/max decimated to what a screen shows: every line has at
-    most PLOT_POINTS points, whatever the run's length (plain arrays: cheap to send to
-    the process that renders it). With the fused estimator: its lines beside the static
-    map's, and μ̂ against the true μ with the kiss points (a fourth panel)."""
-    t = np.asarray(series.t)
-    truth = series.has_truth
-    fused = series.fused_load is not None
-    names = ("rise", "pi", "fused") if fused else ("rise", "pi")
-    label = {"rise": "RISE", "pi": "PI", "fused": "fused (§7)"}
-    lines: dict[str, list] = {"load": [], "error": [], "clutch": [], "mu": [], "kiss": []}
-    for key in ("load", "clutch"):
-        if truth:
-            lines[key].append(("truth", "truth", *_decimate(t, series.column(f"truth_{key}"))))
-        for est in names:
-            suffix = " (map 12)" if key == "clutch" and est != "fused" else ""
-            lines[key].append((est, label[est] + suffix,
-                               *_decimate(t, series.column(f"{est}_{key}"))))
-    if truth:
-        for est in names:
-            err = series.column(f"{est}_load") - series.column("truth_load")
-            lines["error"].append((est, f"{label[est]} − truth", *_decimate(t, err)))
-    limits: dict[str, tuple[float, float]] = {}
-    band = None
-    if fused and series.fused_clutch_sigma is not None:
+def plot_rows(series: EstimateSeries) -> np.ndarray:
+    """The PLOT_LINES of a chunk of a series, one row each (kiss points in mm)."""
+    y = np.full((len(PLOT_LINES), len(series.t)), np.nan)
+    for name in ("truth_load", "rise_load", "pi_load", "fused_load", "truth_clutch",
+                 "rise_clutch", "pi_clutch", "fused_clutch", "truth_mu", "mu_hat"):
+        if getattr(series, name) is not None:
+            y[_L[name]] = series.column(name)
+    if series.truth_load is not None:
+        for est in ("rise", "pi", "fused"):
+            y[_L[f"err_{est}"]] = series.column(f"{est}_load") - y[_L["truth_load"]]
+    if series.fused_load is not None and series.fused_clutch_sigma is not None:
         # SECA_MODEL.md §9: T̂c ± 2σ(T̂c), drawn where the clutch is closed
         tc, two = series.column("fused_clutch"), 2.0 * series.column("fused_clutch_sigma")
         closed = two > 0.0
-        band = _band(t, np.where(closed, tc - two, np.nan), np.where(closed, tc + two, np.nan))
-    if fused:
-        if series.truth_mu is not None:
-            lines["mu"].append(("truth", "true $\\mu$",
-                                *_decimate(t, series.column("truth_mu"))))
-        mu = series.column("mu_hat")
-        lines["mu"].append(("fused", "$\\hat\\mu$ (fused)", *_decimate(t, mu)))
-        mu = mu[np.isfinite(mu)]
-        if mu.size:   # the bulk, not the first samples after the gate opens
+        y[_L["band_lo"]] = np.where(closed, tc - two, np.nan)
+        y[_L["band_hi"]] = np.where(closed, tc + two, np.nan)
+    for name in ("truth_kiss", "kiss_hat"):
+        if getattr(series, name) is not None:
+            y[_L[name]] = series.column(name) * 1e3
+    return y
+
+
+@dataclass(frozen=True)
+class PlotContent:
+    """Which of the figure's lines a run has (known from its first chunk, but the truth:
+    whether any of it is finite, at the end)."""
+
+    truth: bool
+    fused: bool
+    band: bool
+    truth_mu: bool
+    kiss: tuple[bool, bool]          # true kiss point, learned kiss point
+
+    @classmethod
+    def of(cls, series: EstimateSeries, truth: bool) -> PlotContent:
+        fused = series.fused_load is not None
+        return cls(truth, fused, fused and series.fused_clutch_sigma is not None,
+                   series.truth_mu is not None,
+                   (series.truth_kiss is not None, series.kiss_hat is not None))
+
+
+def _decimate(t: np.ndarray, y: np.ndarray, points: int = PLOT_POINTS):
+    """Min/max envelope decimation of one line: keeps the extremes of each bucket."""
+    env = Envelope(1, points, len(t))
+    env.feed(t, np.asarray(y, float)[None])
+    return env.line(0)
+
+
+def plot_data(series: EstimateSeries, meta: ReportMeta, title: str) -> dict:
+    """:func:`figure_data` of a whole series."""
+    env = Envelope(len(PLOT_LINES), PLOT_POINTS, len(series.t))
+    env.feed(series.t, plot_rows(series))
+    return figure_data(env, PlotContent.of(series, series.has_truth),
+                       [contact_time(series, meta), meta.t_engaged], title)
+
+
+def figure_data(env: Envelope, what: PlotContent, marks: list[float | None],
+                title: str) -> dict:
+    """What the figure draws, min/max decimated to what a screen shows: every line has at
+    most PLOT_POINTS points, whatever the run's length (plain arrays: cheap to send to
+    the process that renders it). With the fused estimator: its lines beside the static
+    map's, and μ̂ against the true μ with the kiss points (a fourth panel). ``marks``:
+    the contact and engagement instants (None: not marked)."""
+    names = ("rise", "pi", "fused") if what.fused else ("rise", "pi")
+    label = {"rise": "RISE", "pi": "PI", "fused": "fused (§7)"}
+    lines: dict[str, list] = {"load": [], "error": [], "clutch": [], "mu": [], "kiss": []}
+    for key in ("load", "clutch"):
+        if what.truth:
+            lines[key].append(("truth", "truth", *env.line(_L[f"truth_{key}"])))
+        for est in names:
+            suffix = " (map 12)" if key == "clutch" and est != "fused" else ""
+            lines[key].append((est, label[est] + suffix, *env.line(_L[f"{est}_{key}"])))
+    if what.truth:
+        for est in names:
+            lines["error"].append((est, f"{label[est]} − truth", *env.line(_L[f"err_{est}"])))
+    limits: dict[str, tuple[float, float]] = {}
+    band = env.band(_L["band_lo"], _L["band_hi"]) if what.band else None
+    if what.fused:
+        if what.truth_mu:
+            lines["mu"].append(("truth", "true $\\mu$", *env.line(_L["truth_mu"])))
+        mu_line = env.line(_L["mu_hat"])
+        lines["mu"].append(("fused", "$\\hat\\mu$ (fused)", *mu_line))
+        mu = mu_line[1][np.isfinite(mu_line[1])]
+        if mu.size:   # the bulk of the drawn extremes, not the first samples after the gate
             lo, hi = np.percentile(mu, [2, 98])
             limits["mu"] = (float(lo) - 0.03, float(hi) + 0.03)
         k = []
-        for who, name, col in (("truth", "true kiss point", "truth_kiss"),
-                               ("fused", "learned kiss point", "kiss_hat")):
-            if getattr(series, col) is not None:
-                y = series.column(col) * 1e3
-                lines["kiss"].append((who, name, *_decimate(t, y)))
+        for has, who, name, row in ((what.kiss[0], "truth", "true kiss point", "truth_kiss"),
+                                    (what.kiss[1], "fused", "learned kiss point",
+                                     "kiss_hat")):
+            if has:
+                x, y = env.line(_L[row])
+                lines["kiss"].append((who, name, x, y))
                 k.append(y[np.isfinite(y)])
         k = np.concatenate(k) if k else np.empty(0)
-        if k.size:
+        if k.size:     # the envelope keeps every extreme: these are the run's
             limits["kiss"] = (float(k.min()) - 0.05, float(k.max()) + 0.05)
-    return {"title": title, "truth": truth, "fused": fused, "lines": lines, "limits": limits,
-            "band": band,
-            "marks": [(x, name) for x, name in ((contact_time(series, meta), "contact"),
-                                                (meta.t_engaged, "engaged")) if x is not None]}
+    return {"title": title, "truth": what.truth, "fused": what.fused, "lines": lines,
+            "limits": limits, "band": band,
+            "marks": [(x, name) for x, name in zip(marks, ("contact", "engaged"), strict=True)
+                      if x is not None]}
 
 
 def empty_figure(fused: bool):
@@ -281,32 +258,153 @@ def write_plot(path: Path, series: EstimateSeries, meta: ReportMeta, title: str)
     render_plot(path, plot_data(series, meta, title))
 
 
-def write_report(out_dir: str | Path, series: EstimateSeries, meta: ReportMeta,
-                 title: str | None = None, fmt: str = "csv", metrics: dict | None = None,
-                 figure=None) -> dict:
-    """Write the three report files into ``out_dir`` (estimates in ``fmt``: csv or
-    parquet); returns the metrics (``metrics`` if given, else computed here, while the
-    estimates file is written).
+class _ParquetColumns:
+    """estimates.parquet written as it goes: float64 columns (NaN where the CSV field is
+    empty), zstd, in row groups of PARQUET_ROW_GROUP rows whatever the appends were
+    (so the bytes do not depend on them); in place only when :meth:`close` succeeds."""
+
+    def __init__(self, path: Path) -> None:
+        try:  # pyarrow: an optional dependency (requirements-dev), only for --format parquet
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+        except ImportError:
+            raise ReportFormatError(PYARROW_HINT) from None
+        self.pa = pa
+        self.schema = pa.schema([(c, pa.float64()) for c in CSV_COLUMNS])
+        self._ctx = atomic_file(path)
+        self._fh = self._ctx.__enter__()
+        self._writer = pq.ParquetWriter(self._fh, self.schema, compression="zstd")
+        self._held: list[np.ndarray] = []
+        self._rows = 0
+
+    def append(self, cols: np.ndarray) -> None:
+        self._held.append(cols)
+        self._rows += cols.shape[1]
+        if self._rows >= PARQUET_ROW_GROUP:
+            self._flush(final=False)
+
+    def _flush(self, final: bool) -> None:
+        cols = np.concatenate(self._held, axis=1) if len(self._held) > 1 else self._held[0]
+        n = cols.shape[1]
+        stop = n if final else n - n % PARQUET_ROW_GROUP
+        for r0 in range(0, stop, PARQUET_ROW_GROUP):
+            part = cols[:, r0:min(stop, r0 + PARQUET_ROW_GROUP)]
+            self._writer.write_table(self.pa.table(
+                {c: self.pa.array(part[i], self.pa.float64()) for i, c in
+                 enumerate(CSV_COLUMNS)}, schema=self.schema))
+        self._held = [cols[:, stop:]] if stop < n else []
+        self._rows = n - stop
+
+    def close(self) -> None:
+        try:
+            if self._rows or not self._held:
+                if not self._held:
+                    self._held = [np.zeros((len(CSV_COLUMNS), 0))]
+                self._flush(final=True)
+            self._writer.close()
+        except BaseException as exc:
+            self.abort(exc)
+            raise
+        self._ctx.__exit__(None, None, None)
+
+    def abort(self, exc: BaseException | None = None) -> None:
+        err = exc or RuntimeError("aborted")
+        try:
+            self._ctx.__exit__(type(err), err, err.__traceback__)
+        except BaseException as raised:
+            if raised is not err:
+                raise
+
+
+def _estimates_writer(path: Path, fmt: str):
+    if fmt == "parquet":
+        return _ParquetColumns(path)
+    # numba's compiled formatter: not imported by the figure's child, which imports this
+    # module only to draw (numba's import is 0.3-0.5 s of CPU there)
+    from seca_ros.report.csv_format import ColumnsWriter
+
+    return ColumnsWriter(path, ",".join(CSV_COLUMNS) + "\n")
+
+
+class ReportStream:
+    """The report of a run fed chunk by chunk (:meth:`feed` EstimateSeries chunks, ``t``
+    from the run's first sample), in memory that does not grow with the run:
+    estimates.csv (or .parquet) appended as it goes, the metrics as running sums
+    (:class:`~seca_ros.report.running.RunningMetrics`), the figure's lines min/max
+    decimated (:class:`~seca_ros.report.envelope.Envelope`; ``expected``: the samples
+    the run announces). :meth:`close` writes estimates.png and metrics.json and puts
+    the estimates file in place; :meth:`abort` (any failure) leaves none of them.
+    ``out_dir`` None: the metrics only (a campaign's bag without ``--per-bag``).
 
     ``figure``: a started :class:`seca_ros.report.background.BackgroundFigure`: the
     figure is rendered there, and the caller calls its ``wait()``; else here."""
-    check_format(fmt)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    writer = write_csv if fmt == "csv" else write_parquet
-    # The figure's lines first, before the CSV's threads take the cores: the figure's
-    # process renders them meanwhile. The CSV formatter (and Arrow's writer) runs without
-    # the GIL, beside the metrics and (without a figure process) the figure itself.
-    data = plot_data(series, meta, title or f"SECA load- and clutch-torque estimates "
-                                            f"({meta.scenario or 'bag'})")
-    here = figure is None or not figure.render(out / "estimates.png", data)
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        estimates = pool.submit(writer, out / ESTIMATE_FILES[fmt], series)
-        if metrics is None:
-            metrics = compute_metrics(series, meta)
-        if here:
-            render_plot(out / "estimates.png", data)
-        write_file_atomically(out / "metrics.json", json.dumps(metrics, indent=2) + "\n",
-                              fsync=False)
-        estimates.result()
-    return metrics
+
+    def __init__(self, out_dir: str | Path | None, meta: ReportMeta, expected: int,
+                 title: str | None = None, fmt: str = "csv", figure=None) -> None:
+        check_format(fmt)
+        self.meta, self.fmt, self.figure = meta, fmt, figure
+        self.title = title or f"SECA load- and clutch-torque estimates ({meta.scenario or 'bag'})"
+        self.metrics = RunningMetrics(meta)
+        self.out = None if out_dir is None else Path(out_dir)
+        self._writer = None
+        self._env = None
+        self._content: EstimateSeries | None = None
+        self._expected = expected
+        if self.out is not None:
+            self.out.mkdir(parents=True, exist_ok=True)
+            self._writer = _estimates_writer(self.out / ESTIMATE_FILES[fmt], fmt)
+            self._env = Envelope(len(PLOT_LINES), PLOT_POINTS, expected)
+
+    def feed(self, series: EstimateSeries) -> None:
+        if self._content is None:
+            self._content = series
+        try:
+            if self._writer is not None:
+                # one contiguous row per column (a row-major stack would be written with
+                # strides); the formatter runs without the GIL beside the sums below
+                cols = np.empty((len(CSV_COLUMNS), len(series.t)))
+                for i, c in enumerate(CSV_COLUMNS):
+                    cols[i] = series.column(c)
+                self._writer.append(cols)
+                self._env.feed(series.t, plot_rows(series))
+            self.metrics.feed(series)
+        except BaseException as exc:
+            self.abort(exc)
+            raise
+
+    def close(self) -> dict:
+        """Finish the files; returns the metrics (metrics.json's content)."""
+        try:
+            metrics = self.metrics.result()
+            if self.out is None:
+                return metrics
+            data = figure_data(self._env, PlotContent.of(self._content, self.metrics.has_truth),
+                               [self.metrics.t_hit if self.metrics.t_hit is not None
+                                else self.meta.t_contact, self.meta.t_engaged], self.title)
+            here = self.figure is None or not self.figure.render(self.out / "estimates.png",
+                                                                 data)
+            if here:
+                render_plot(self.out / "estimates.png", data)
+            write_file_atomically(self.out / "metrics.json",
+                                  json.dumps(metrics, indent=2) + "\n", fsync=False)
+            writer, self._writer = self._writer, None
+            writer.close()
+            return metrics
+        except BaseException as exc:
+            self.abort(exc)
+            raise
+
+    def abort(self, exc: BaseException | None = None) -> None:
+        """The run failed: no estimates file is left (the figure is not rendered)."""
+        writer, self._writer = self._writer, None
+        if writer is not None:
+            writer.abort(exc)
+
+
+def write_report(out_dir: str | Path, series: EstimateSeries, meta: ReportMeta,
+                 title: str | None = None, fmt: str = "csv", figure=None) -> dict:
+    """Write the three report files of a whole series into ``out_dir`` (estimates in
+    ``fmt``: csv or parquet), a :class:`ReportStream` of one chunk; returns the metrics."""
+    stream = ReportStream(out_dir, meta, len(series.t), title, fmt, figure)
+    stream.feed(series)
+    return stream.close()

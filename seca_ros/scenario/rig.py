@@ -7,7 +7,8 @@ The sample carries the *measured* u_k, as the motor controller reports it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Iterator
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -93,17 +94,34 @@ _COLUMNS = ("t", "theta_m", "omega_m", "u_volts", "encoder_count", "tau_load",
             "clutch_torque", "normal_force", "current", "u_applied", "kiss_point", "mu")
 
 
-def run_scenario(scenario: Scenario) -> ScenarioRun:
-    """Run the scenario to its end on the internal controller."""
+CHUNK_SAMPLES = 4_096           # samples per chunk of iter_scenario (io.session's size)
+
+
+def iter_scenario(scenario: Scenario, size: int = CHUNK_SAMPLES) -> Iterator[ScenarioRun]:
+    """Run the scenario to its end on the internal controller, ``size`` samples at a
+    time: each chunk a ScenarioRun of consecutive samples (stamps k Ts in integer
+    nanoseconds, t = k Ts from the run's start), in memory that does not grow with the
+    run's length."""
     rig = SimulatedRig(scenario)
-    n = rig.n_samples
-    # Columns filled as the run goes: 8 bytes a value, not a Python object per sample
-    # (a list of samples cost about 0.4 kB each, 0.8 GB for half an hour at 1 kHz).
-    cols = {name: np.empty(n, dtype=np.int64 if name == "encoder_count" else float)
-            for name in _COLUMNS}
-    for k in range(n):
-        r = rig.step()
-        for name, col in cols.items():
-            col[k] = getattr(r, name)
     ts_ns = int(round(scenario.sample_period * 1e9))
-    return ScenarioRun(np.arange(n, dtype=np.int64) * ts_ns, *(cols[c] for c in _COLUMNS))
+    while not rig.done:
+        k0 = rig.k
+        n = min(int(size), rig.n_samples - k0)
+        # Columns filled as the run goes: 8 bytes a value, not a Python object per sample
+        # (a list of samples cost about 0.4 kB each).
+        cols = {name: np.empty(n, dtype=np.int64 if name == "encoder_count" else float)
+                for name in _COLUMNS}
+        for k in range(n):
+            r = rig.step()
+            for name, col in cols.items():
+                col[k] = getattr(r, name)
+        yield ScenarioRun((k0 + np.arange(n, dtype=np.int64)) * ts_ns,
+                          *(cols[c] for c in _COLUMNS))
+
+
+def run_scenario(scenario: Scenario) -> ScenarioRun:
+    """Run the scenario to its end on the internal controller: the whole run in memory
+    (:func:`iter_scenario` joined)."""
+    parts = list(iter_scenario(scenario))
+    return ScenarioRun(*(np.concatenate([getattr(p, f.name) for p in parts])
+                         for f in fields(ScenarioRun)))

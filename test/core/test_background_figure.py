@@ -54,7 +54,7 @@ def test_the_lines_are_handed_over_while_the_child_is_still_busy(tmp_path):
     assert threading.active_count() == 1, "the child is only forked from one thread"
     data = plot_data(_series(600_000), ReportMeta("x", 1.0, 2.0), "handed over")
     size = len(pickle.dumps((str(tmp_path / "e.png"), data), protocol=pickle.HIGHEST_PROTOCOL))
-    assert 256_000 < size < 1 << 20                       # more than a default pipe holds
+    assert 65_536 < size < 1 << 20                        # more than a default pipe holds
     fig = BackgroundFigure().start(prefetch=lambda: time.sleep(3.0) or "read")
     t0 = time.perf_counter()
     assert fig.render(tmp_path / "e.png", data)

@@ -76,7 +76,7 @@ def test_cli_bad_param_file_is_one_line_error(tmp_path):
     # gamma0 Ts = 5 at Ts = 1 ms: beyond the explicit-Euler limit 2
     (lambda s: s["observer"].update(gamma0=5000.0), "observer.gamma0", "below 2"),
     (lambda s: s["observer"].update(rise_k1=3.0e6), "observer.rise_k1", "rise_k1 Ts^2"),
-    (lambda s: s["scenario"].update(duration=1e7), "scenario.duration", "5000000"),
+    (lambda s: s["scenario"].update(duration=1e7), "scenario.duration", "86400000"),
     (lambda s: s["sensor"].update(noise_seed=-1), "sensor.noise_seed", "-1"),
     (lambda s: s["plant"].update(Jm=1e-300), "plant.Jm", "1e-300"),
     (lambda s: s["plant"].update(alpha_wedge=1.6), "plant.alpha_wedge", "1.6"),

@@ -174,3 +174,12 @@ def concatenate(parts: list[tuple[np.ndarray, cdr.JointStateBatch]], joint: int 
         log_t = log_t[order]
         batch = cdr.JointStateBatch(*(getattr(batch, k)[order] for k in BATCH_FIELDS))
     return batch, log_t.astype(np.int64)
+
+
+def payloads(chunk: Chunk, offs: np.ndarray) -> list[tuple[int, bytes]]:
+    """(log time [ns], payload) of the message records at ``offs`` that lie whole in the
+    chunk, as :func:`~seca_ros.io.bag.scan.chunk_messages` yields them."""
+    arr = np.frombuffer(chunk.records, np.uint8)
+    keep, dlen, log_t = _payloads(arr, offs)
+    return [(t, bytes(chunk.records[o + 31:o + 31 + n])) for o, n, t in
+            zip(offs[keep].tolist(), dlen.tolist(), log_t.tolist(), strict=True)]

@@ -13,7 +13,7 @@ from __future__ import annotations
 import heapq
 import os
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +58,28 @@ def foreign_warnings(f: McapFile, counts: dict[int, int]) -> list[str]:
                 f"{n} message{'s' if n != 1 else ''} skipped"
             )
     return out
+
+
+@dataclass
+class ChunkColumns:
+    """One MCAP chunk's columns (:meth:`BagReader.chunk_columns`): the motor topic's
+    ``(log times, JointStateBatch)`` per channel that has messages there, and each
+    stamped topic's
+    ``(log times, stamps, values)``; ``offsets``: the motor topic's record offsets per
+    channel (:meth:`motor_payloads` decodes them exactly)."""
+
+    chunk: Any
+    offsets: list[np.ndarray]
+    joint_states: list[tuple[np.ndarray, cdr.JointStateBatch]] = field(default_factory=list)
+    stamped: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
+
+    def motor_payloads(self) -> list[tuple[int, bytes]]:
+        """(log time, CDR payload) of the motor topic's messages in this chunk, in record
+        order: the exact (slow) path for payloads the columns marked invalid."""
+        offs = [o for o in self.offsets if o.size]
+        if not offs:
+            return []
+        return columns.payloads(self.chunk, np.sort(np.concatenate(offs)))
 
 
 class BagReader:
@@ -211,6 +233,23 @@ class BagReader:
     ) -> tuple[cdr.JointStateBatch, np.ndarray, dict[str, tuple[np.ndarray, np.ndarray]]]:
         """:meth:`joint_states` of ``topic`` (none if ``None``) and :meth:`stamped` of
         ``fields`` in one pass over the bag: each chunk is decompressed once."""
+        js_parts = []
+        parts: dict[str, list] = {name: [] for name in fields}
+        for got in self.chunk_columns(topic, joint, fields):
+            js_parts.extend(got.joint_states)
+            for name, part in got.stamped.items():
+                parts[name].append(part)
+        batch, log_t = columns.concatenate(js_parts, joint)
+        # each topic's chunk parts are let go as soon as they are joined
+        return batch, log_t, {name: columns.concatenate_stamped(parts.pop(name),
+                                                                len(fields[name]))
+                              for name in list(parts)}
+
+    def chunk_columns(
+        self, topic: str | None, joint: int | str, fields: Mapping[str, Sequence[int]]
+    ) -> Iterator[ChunkColumns]:
+        """:meth:`run_columns` one MCAP chunk at a time, in file order (bounded memory:
+        ``seca analyze`` of a bag of any length, :func:`seca_ros.io.session.iter_run_chunks`)."""
         if topic is not None:
             info = self.topics.get(topic)
             if info is None:
@@ -231,22 +270,22 @@ class BagReader:
         union = {c: sorted({i for n, k in counts.items() if k == c for i in fields[n]})
                  for c in set(counts.values())}
         where = {n: [union[counts[n]].index(i) for i in fields[n]] for n in fields}
-        js_parts = []
-        parts: dict[str, list] = {name: [] for name in fields}
         for f0 in self._files:
             f = self._open(f0)
             for chunk in f.chunks():
                 chans = {cid: ch.topic for cid, ch in f.channels.items() if not ch.foreign
-                         and (ch.topic == topic or ch.topic in parts)}
+                         and (ch.topic == topic or ch.topic in fields)}
                 if not chans:
                     continue
                 offsets = columns.channel_offsets(chunk, chans)
                 mine: dict[str, list[np.ndarray]] = {}
+                out = ChunkColumns(chunk, [])
                 for cid, name in chans.items():
                     if name == topic:
+                        out.offsets.append(offsets[cid])
                         got = columns.chunk_joint_states(chunk, offsets[cid], joint)
                         if got is not None:
-                            js_parts.append(got)
+                            out.joint_states.append(got)
                     else:
                         mine.setdefault(name, []).append(offsets[cid])
                 by_count: dict[int, list[str]] = {}
@@ -259,13 +298,9 @@ class BagReader:
                     decoded = columns.chunk_stamped(chunk, offs, count, union[count])
                     for name, got in zip(names, decoded, strict=True):
                         if got is not None:
-                            parts[name].append((got[0], got[1], got[2][:, where[name]]))
+                            out.stamped[name] = (got[0], got[1], got[2][:, where[name]])
+                yield out
         self._collect_warnings()
-        batch, log_t = columns.concatenate(js_parts, joint)
-        # each topic's chunk parts are let go as soon as they are joined
-        return batch, log_t, {name: columns.concatenate_stamped(parts.pop(name),
-                                                                len(fields[name]))
-                              for name in list(parts)}
 
     def __enter__(self) -> BagReader:
         return self

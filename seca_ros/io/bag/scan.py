@@ -192,8 +192,10 @@ class McapFile:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self.data = inputs.read_bytes(path, "", None, BagError)   # regular files only
-        if not self.data.startswith(MCAP_MAGIC):
+        # regular files only; mapped, so memory holds the chunk being read, not the file
+        self.data = inputs.map_bytes(path, "", BagError)
+        self._released = 0
+        if self.data[:len(MCAP_MAGIC)] != MCAP_MAGIC:
             what = "empty" if not self.data else "not an MCAP file"
             raise BagError(f"{path.name}: {what}; skipped")
         self.schemas: dict[int, tuple[str, str, bytes]] = {}  # id -> (name, encoding, text)
@@ -210,7 +212,7 @@ class McapFile:
     def _read_summary(self) -> bool:
         d = self.data
         tail = len(MCAP_MAGIC) + 9 + _FOOTER.size
-        if len(d) < len(MCAP_MAGIC) + tail or not d.endswith(MCAP_MAGIC):
+        if len(d) < len(MCAP_MAGIC) + tail or d[len(d) - len(MCAP_MAGIC):] != MCAP_MAGIC:
             return False
         fpos = len(d) - tail
         if d[fpos] != OP_FOOTER:
@@ -342,6 +344,8 @@ class McapFile:
                     self._chunk_meta(pending)
                     yield pending
                     pending = None
+                    # the chunk was used: its pages go (bounded memory, any file size)
+                    self._released = inputs.release_pages(self.data, self._released, pos)
                 if op in (OP_CHUNK, -OP_CHUNK):
                     pending = self._chunk(body, pos, cut=op < 0)
                 elif op == OP_HEADER:
