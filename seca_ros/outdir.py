@@ -446,6 +446,21 @@ def atomic_file(path: str | Path, overwrite: bool = True, fsync: bool = False,
         raise
 
 
+class WriteAbandoned(OutputDirError):
+    """Thrown into an :func:`atomic_file` by :func:`abandon` only (never raised out)."""
+
+
+def abandon(ctx: contextlib.AbstractContextManager) -> None:
+    """End an :func:`atomic_file` entered with ``__enter__`` (a file written chunk by
+    chunk across calls) without putting the file in place: the run failed elsewhere, and
+    its own error is the one the user sees."""
+    err = WriteAbandoned("abandoned")
+    try:
+        ctx.__exit__(WriteAbandoned, err, None)
+    except WriteAbandoned:
+        pass
+
+
 def write_file_atomically(path: str | Path, data: bytes | str, overwrite: bool = True,
                           fsync: bool = True) -> None:
     """Write ``data`` to ``path`` whole or not at all (:func:`atomic_file`); a link at

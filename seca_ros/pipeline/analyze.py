@@ -164,8 +164,8 @@ def analyze_run(path: Path, options: BagOptions, report_dir=None, title: str | N
         t4 = time.perf_counter()
         metrics = stream.close()
         timings["report_s"] += time.perf_counter() - t4
-    except BaseException as exc:
-        stream.abort(exc)
+    except BaseException:
+        stream.abort()
         raise
     return Analysis(metrics=metrics, tc_peaks=stream.metrics.engagement_peaks(),
                     start_ns=first, duration_s=(last - first) * 1e-9,

@@ -114,8 +114,8 @@ def simulate_report(scenario: Scenario, out: Path, *, bag_t0_ns: int | None = No
                     th_t.append(run.t[keep])
                     th_tau.append(run.tau_load[keep])
             res.metrics = stream.close()
-    except BaseException as exc:
-        stream.abort(exc)
+    except BaseException:
+        stream.abort()
         raise
     nom = scenario.nominal_params
     res.theorem1 = theorem1_check(np.concatenate(th_t), np.concatenate(th_tau), nom.plant,

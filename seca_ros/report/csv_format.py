@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from seca_ros.outdir import atomic_file
+from seca_ros.outdir import abandon, atomic_file
 
 _DIGITS = 15                       # significant digits
 _WIDTH = _DIGITS + 26              # sign, up to 20 leading zeros or 'e-308', ','
@@ -237,23 +237,18 @@ class ColumnsWriter:
         try:
             while self._pending:
                 self.written += self._fh.write(self._pending.pop(0).result())
-        except BaseException as exc:
-            self.abort(exc)
+        except BaseException:
+            self.abort()
             raise
         self._shutdown()
         self._ctx.__exit__(None, None, None)
         return self.written
 
-    def abort(self, exc: BaseException | None = None) -> None:
+    def abort(self) -> None:
         """Leave no file (the run failed)."""
         self._pending.clear()
         self._shutdown()
-        err = exc or RuntimeError("aborted")
-        try:
-            self._ctx.__exit__(type(err), err, err.__traceback__)
-        except BaseException as raised:     # atomic_file re-raises what ended the block
-            if raised is not err:
-                raise
+        abandon(self._ctx)
 
     def _shutdown(self) -> None:
         if self._pool is not None:
@@ -268,7 +263,7 @@ def write_columns(path: str | Path, header: str, cols: np.ndarray,
     w = ColumnsWriter(path, header, threads)
     try:
         w.append(cols)
-    except BaseException as exc:
-        w.abort(exc)
+    except BaseException:
+        w.abort()
         raise
     return w.close()

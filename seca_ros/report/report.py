@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from seca_ros.errors import SecaError
-from seca_ros.outdir import atomic_file, write_file_atomically
+from seca_ros.outdir import abandon, atomic_file, write_file_atomically
 from seca_ros.report.envelope import Envelope
 from seca_ros.report.metrics import CSV_COLUMNS, EstimateSeries, ReportMeta, contact_time
 from seca_ros.report.running import RunningMetrics
@@ -301,19 +301,22 @@ class _ParquetColumns:
                 if not self._held:
                     self._held = [np.zeros((len(CSV_COLUMNS), 0))]
                 self._flush(final=True)
-            self._writer.close()
-        except BaseException as exc:
-            self.abort(exc)
+            writer, self._writer = self._writer, None
+            writer.close()
+        except BaseException:
+            self.abort()
             raise
         self._ctx.__exit__(None, None, None)
 
-    def abort(self, exc: BaseException | None = None) -> None:
-        err = exc or RuntimeError("aborted")
+    def abort(self) -> None:
+        """Leave no file (the run failed); Arrow's writer is closed first, on the
+        temporary file that is then removed."""
+        writer, self._writer = self._writer, None
         try:
-            self._ctx.__exit__(type(err), err, err.__traceback__)
-        except BaseException as raised:
-            if raised is not err:
-                raise
+            if writer is not None:
+                writer.close()
+        finally:
+            abandon(self._ctx)
 
 
 def _estimates_writer(path: Path, fmt: str):
@@ -368,8 +371,8 @@ class ReportStream:
                 self._writer.append(cols)
                 self._env.feed(series.t, plot_rows(series))
             self.metrics.feed(series)
-        except BaseException as exc:
-            self.abort(exc)
+        except BaseException:
+            self.abort()
             raise
 
     def close(self) -> dict:
@@ -390,15 +393,15 @@ class ReportStream:
             writer, self._writer = self._writer, None
             writer.close()
             return metrics
-        except BaseException as exc:
-            self.abort(exc)
+        except BaseException:
+            self.abort()
             raise
 
-    def abort(self, exc: BaseException | None = None) -> None:
+    def abort(self) -> None:
         """The run failed: no estimates file is left (the figure is not rendered)."""
         writer, self._writer = self._writer, None
         if writer is not None:
-            writer.abort(exc)
+            writer.abort()
 
 
 def write_report(out_dir: str | Path, series: EstimateSeries, meta: ReportMeta,
