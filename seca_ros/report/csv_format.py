@@ -221,6 +221,20 @@ class ColumnsWriter:
         self.written = self._fh.write(header.encode())
 
     def append(self, cols: np.ndarray) -> None:
+        try:
+            self._append(cols)
+        except OSError as exc:
+            self._fail(exc)
+
+    def _fail(self, exc: OSError) -> None:
+        """A write failed (a full disk): the temporary file goes, and atomic_file says
+        so in one line (OutputWriteError)."""
+        self._pending.clear()
+        self._shutdown()
+        self._ctx.__exit__(type(exc), exc, exc.__traceback__)
+        raise exc
+
+    def _append(self, cols: np.ndarray) -> None:
         cols = np.ascontiguousarray(cols, dtype=np.float64)
         n = cols.shape[1]
         for r0 in range(0, n, BLOCK_ROWS):
@@ -237,6 +251,8 @@ class ColumnsWriter:
         try:
             while self._pending:
                 self.written += self._fh.write(self._pending.pop(0).result())
+        except OSError as exc:
+            self._fail(exc)
         except BaseException:
             self.abort()
             raise
