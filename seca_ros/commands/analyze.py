@@ -47,14 +47,13 @@ from seca_ros.campaign.task import (
 from seca_ros.errors import CommandError
 from seca_ros.inputs import check_bag_path
 from seca_ros.io.bag.errors import BagError
-from seca_ros.params import load_params
 from seca_ros.pipeline.analyze import load_kiss_state
 from seca_ros.pipeline.kernels import load_kernels
 from seca_ros.report.background import BackgroundFigure
 from seca_ros.report.report import ESTIMATE_FILES, FORMATS, check_format
 from seca_ros.report.tables import print_summary
 from seca_ros.scenario.scenarios import SCENARIO_NAMES
-from seca_ros.sources.registry import check_dbc, read_run
+from seca_ros.sources.registry import check_dbc
 
 HELP = "re-run the observers over the motor-state messages of one bag or a campaign of bags"
 LONG_BAG = 100_000   # samples above which progress is shown
@@ -123,18 +122,14 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _single(bag: str, args: argparse.Namespace, options: BagOptions, t_start: float) -> int:
-    if not Path(bag).exists():    # a mistyped path: told before any work (as read_run says)
+    if not Path(bag).exists():    # a mistyped path: told before any work (as the reader says)
         raise BagError(f"no such bag: {bag}")
     check_bag_path(bag, "bag", BagError)      # a FIFO or a device: told now, unopened
     out = Path(args.out) if args.out else Path(bag.rstrip("/") + "_analysis")
 
-    def read():      # in the child, while this process loads the compiled kernels
-        return read_run(bag, options.topic, sensor=load_params(options.params_file).sensor,
-                        dbc=options.dbc)
-
-    # A child forked before any thread (the progress bar's starts below): it reads the bag,
-    # then imports matplotlib and renders the figure while this process estimates.
-    figure = BackgroundFigure().start(prefetch=read)
+    # A child forked before any thread (the progress bar's starts below): it imports
+    # matplotlib and draws the empty figure while this process reads and estimates.
+    figure = BackgroundFigure().start()
     try:
         out = outdir.prepare(out, args.overwrite)     # links resolved once
         code = _single_run(bag, out, args, options, t_start, figure)
@@ -163,16 +158,9 @@ def _single_run(bag: str, out: Path, args: argparse.Namespace, options: BagOptio
             if not show and what.startswith("estimating") and int(what.split()[1]) >= LONG_BAG:
                 print(f"analyzing {what.split()[1]} samples ...", file=sys.stderr)
 
-        load_kernels(csv=args.fmt == "csv")      # numba's cache, while the child reads
-
-        t_read = time.perf_counter()
-        _ok, run = figure.prefetched()
-        waited = time.perf_counter() - t_read
+        load_kernels(csv=args.fmt == "csv")      # numba's cache, before the first chunk
         res = analyze_bag(bag, options, report_dir=out, label=bag, progress=tell,
-                          title=f"seca analyze {Path(bag.rstrip('/')).name}", figure=figure,
-                          run=run)
-        if run is not None:   # read beside numba's start-up: what this process waited for it
-            res.timings["read_decode_s"] += waited
+                          title=f"seca analyze {Path(bag.rstrip('/')).name}", figure=figure)
         progress.update(task, completed=3)
     figure.wait()                 # estimates.png is complete before the summary says so
     for w in res.warnings:

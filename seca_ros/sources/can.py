@@ -130,7 +130,7 @@ class CanLogSource(MotorStateSource):
             # the bag's reader orders by header stamp (a counter restart in the log)
             order = np.argsort(stamps, kind="stable")
             stamps, theta, omega, u = (a[order] for a in (stamps, theta, omega, u))
-        return RunData(stamps, theta, omega, u, stamps.copy(), self.invalid,
+        return RunData(stamps, theta, omega, u, self.invalid,
                        warnings=self.warnings, skipped=self.skipped)
 
 
