@@ -27,7 +27,9 @@ here is one line.
     ├── OutputDirError     an ``--out`` folder that is refused (exists, not writable, ...)
     │   ├── OutputExistsError   (outdir)
     │   ├── OutputLinkError     a symbolic link where seca would write or remove
-    │   └── OutputWriteError    a write that failed: a full disk, no permission (OSError too)
+    │   ├── OutputWriteError    a write that failed: a full disk, no permission (OSError too)
+    │   └── WriteAbandoned      a file written chunk by chunk, discarded (outdir.abandon; never
+    │                           raised out: the run's own error is)
     ├── ReportFormatError  an unknown report format (report.report)
     ├── SchedulerError     a Dask scheduler that cannot be reached (campaign.runner; OSError too)
     ├── DemoError          ``seca demo``'s processes failed (commands.demo: it exits 1)

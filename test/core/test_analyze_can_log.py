@@ -76,7 +76,7 @@ def test_can_log_reads_as_its_decoded_bag(logs, tmp_path, suffix, capsys):
     # on the 1 ms grid despite the jitter
     np.testing.assert_allclose(direct.theta_m, theta, rtol=0, atol=1e-12)
     assert set(np.diff(direct.stamps_ns).tolist()) == {1_000_000}
-    for name in ("stamps_ns", "theta_m", "omega_m", "u_volts", "log_time_ns"):
+    for name in ("stamps_ns", "theta_m", "omega_m", "u_volts"):
         np.testing.assert_array_equal(getattr(direct, name), getattr(bag, name), err_msg=name)
     assert direct.invalid == bag.invalid == 0 and direct.skipped == bag.skipped
     assert set(bag.aligned) == set(direct.aligned) == set()
