@@ -1,22 +1,8 @@
 """``seca calibrate BAG [BAG ...] --out FILE``: the pack characteristic from a measured
-clutch torque (SECA_MODEL.md §9), without knowing μ.
-
-During slip the plate balance (10) gives the normal force from the reference torque::
-
-    Fn = (Tc_ref + Ng τ̂L − T̂fa) / β,      paired with      pen = x̂p − x̂kiss,
-    x̂p = β (θm/Ng − Ng τ̂L/ka)
-
-where τ̂L, T̂fa (= T̂c − β F̂n + Ng τ̂L of the fused estimator), x̂kiss are the fused
-estimator's own, re-run over the bag with the configured parameters. A least-squares
-fit of a piecewise-linear force-over-penetration table (knots every
-``KNOT_STEP`` of the travel covered) gives
-``fusion.pack_travel``/``pack_force``; the table's largest relative standard error above
-a tenth of the peak force gives ``fusion.pack_tolerance``. The
-table is over the estimator's own x̂p, so it absorbs an error of plant.ka too:
-``fusion.link_tolerance`` is written as 0. "Slip" is the gate open with the motor
-moving (more than one encoder count a sample): in a hold τ̂L is only known to the
-motor's static band (§8).
-"""
+clutch torque (SECA_MODEL.md §9), without knowing μ: the slip points and the table's fit
+are :mod:`seca_ros.pipeline.calibrate`'s (the plate balance (10) there); this command
+checks the travel covered, validates the fragment on top of the parameters, writes it
+and prints the fit."""
 
 from __future__ import annotations
 

@@ -14,6 +14,7 @@ import numpy as np
 from seca_ros import topics as T
 from seca_ros.io import cdr
 from seca_ros.io.bag import BagError, BagReader, BagWriter, qos_profile_yaml
+from seca_ros.io.samples import MotorChunk
 
 # The kiss-point topics are latched (transient-local, keep-last 1), as the nodes offer them.
 LATCHED_QOS = qos_profile_yaml(durability="transient_local", depth=1)
@@ -161,23 +162,6 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
 CHUNK_SAMPLES = 4_096
 
 
-@dataclass
-class BagChunk:
-    """Consecutive samples of a bag as columns (int64 stamps [ns], θm [rad], ωm [rad/s],
-    u [V]) with the other topics aligned to them in ``extra`` (keyed by their
-    ``estimates.csv`` names): the fields of :class:`seca_ros.sources.base.MotorChunk`,
-    which the bag source wraps (io sits below sources in the layers)."""
-
-    stamps_ns: np.ndarray
-    theta_m: np.ndarray
-    omega_m: np.ndarray
-    u_volts: np.ndarray
-    extra: dict[str, np.ndarray] = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return len(self.stamps_ns)
-
-
 # Why a motor-state message gave no sample (RunData.skipped), as the warning words them.
 SKIP_NO_JOINT, SKIP_SHORT, SKIP_UNDECODABLE = "no_joint", "short_arrays", "undecodable"
 SKIP_WORDS = {SKIP_NO_JOINT: f"without joint '{T.MOTOR_JOINT}'",
@@ -284,7 +268,7 @@ def _cat(parts: list[np.ndarray], empty: np.ndarray) -> np.ndarray:
 
 
 class RunChunks:
-    """The motor-state samples of a seca bag as :class:`BagChunk` blocks of ``size``
+    """The motor-state samples of a seca bag as :class:`MotorChunk` blocks of ``size``
     samples, read one MCAP chunk at a time (memory bounded by a few
     chunks, whatever the bag's length); ``extra`` holds every other seca topic aligned
     by header stamp (:data:`keys`; NaN where a sample has no such message; the latched
@@ -324,12 +308,12 @@ class RunChunks:
         self.skipped = dict.fromkeys(SKIP_WORDS, 0)
         self.warnings: list[str] = []
 
-    def __iter__(self) -> Iterator[BagChunk]:
+    def __iter__(self) -> Iterator[MotorChunk]:
         fields = {t: [i for _k, i in a[2]] for t, a in self.alignment.items()}
         self._motor: list[tuple[np.ndarray, ...]] = []
         self._topics: dict[str, list[tuple[np.ndarray, ...]]] = {t: [] for t in fields}
         self._held: dict[str, tuple[np.ndarray, ...] | None] = dict.fromkeys(fields)
-        self._out: list[BagChunk] = []
+        self._out: list[MotorChunk] = []
         self._ready = 0
         valid_seen = 0
         for cc in self.reader.chunk_columns(self.topic, T.MOTOR_JOINT, fields):
@@ -370,7 +354,7 @@ class RunChunks:
         self.invalid += int(np.count_nonzero(~valid))
         return stamps[valid], pos[valid], vel[valid], eff[valid], logs[valid]
 
-    def _release(self, below: int | None) -> Iterator[BagChunk]:
+    def _release(self, below: int | None) -> Iterator[MotorChunk]:
         """Hand on the samples stamped before ``below`` (None: all), in stamp order, with
         the topics aligned; then the chunks of ``size`` that are complete."""
         if self._motor:
@@ -383,31 +367,31 @@ class RunChunks:
                 order = np.lexsort((logs, stamps))      # stable: file order breaks ties
                 stamps, th, om, u, logs = (c[order] for c in (stamps, th, om, u, logs))
                 extra = self._aligned(stamps, below)
-                self._out.append(BagChunk(stamps, th, om, u, extra))
+                self._out.append(MotorChunk(stamps, th, om, u, extra))
                 self._ready += len(stamps)
             elif below is not None:
                 self._drop_topics(below)
         while self._ready >= self.size or (below is None and self._ready):
             yield self._take(min(self.size, self._ready))
 
-    def _take(self, n: int) -> BagChunk:
+    def _take(self, n: int) -> MotorChunk:
         parts, got = [], 0
         while got < n:
             c = self._out[0]
             k = min(n - got, len(c))
-            parts.append(BagChunk(c.stamps_ns[:k], c.theta_m[:k], c.omega_m[:k],
+            parts.append(MotorChunk(c.stamps_ns[:k], c.theta_m[:k], c.omega_m[:k],
                                     c.u_volts[:k], {key: v[:k] for key, v in c.extra.items()}))
             if k == len(c):
                 self._out.pop(0)
             else:
-                self._out[0] = BagChunk(c.stamps_ns[k:], c.theta_m[k:], c.omega_m[k:],
+                self._out[0] = MotorChunk(c.stamps_ns[k:], c.theta_m[k:], c.omega_m[k:],
                                           c.u_volts[k:],
                                           {key: v[k:] for key, v in c.extra.items()})
             got += k
         self._ready -= n
         if len(parts) == 1:
             return parts[0]
-        return BagChunk(*(np.concatenate([getattr(p, a) for p in parts]) for a in
+        return MotorChunk(*(np.concatenate([getattr(p, a) for p in parts]) for a in
                             ("stamps_ns", "theta_m", "omega_m", "u_volts")),
                           {key: np.concatenate([p.extra[key] for p in parts])
                            for key in parts[0].extra})
@@ -480,18 +464,18 @@ class RunDataChunks:
         self.keys = list(run.aligned)
         self.invalid, self.skipped, self.warnings = run.invalid, dict(run.skipped), run.warnings
 
-    def __iter__(self) -> Iterator[BagChunk]:
+    def __iter__(self) -> Iterator[MotorChunk]:
         r = self.run
         for a in range(0, len(r.stamps_ns), self.size):
             b = a + self.size
-            yield BagChunk(r.stamps_ns[a:b], r.theta_m[a:b], r.omega_m[a:b], r.u_volts[a:b],
+            yield MotorChunk(r.stamps_ns[a:b], r.theta_m[a:b], r.omega_m[a:b], r.u_volts[a:b],
                            {k: v[a:b] for k, v in r.aligned.items()})
 
 
 def iter_run_chunks(path: str | Path, topic: str = T.MOTOR_STATE, size: int = CHUNK_SAMPLES,
                     with_topics: bool = True,
                     reference_topic: str = T.REFERENCE_CLUTCH) -> RunChunks:
-    """A bag's motor-state samples as BagChunks of ``size`` samples, the other seca
+    """A bag's motor-state samples as MotorChunks of ``size`` samples, the other seca
     topics aligned in ``extra`` (:class:`RunChunks`: iterate it; its counts after)."""
     return RunChunks(path, topic, size, with_topics, reference_topic)
 

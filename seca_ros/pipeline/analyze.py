@@ -43,7 +43,7 @@ def load_kiss_state(path: str | Path) -> float:
 
 
 def series_of(chunk, est, params, first_ns: int) -> EstimateSeries:
-    """The report's columns of a chunk of a bag's samples (a BagChunk: motor state and
+    """The report's columns of a chunk of a bag's samples (a MotorChunk: motor state and
     the aligned topics in ``extra``) and their re-estimates (all three estimators);
     ``t`` from the run's first stamp ``first_ns``."""
     t_rel = (chunk.stamps_ns - first_ns) * 1e-9

@@ -10,7 +10,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from seca_ros import topics as T
-from seca_ros.io.session import RunData, read_run
+from seca_ros.io.session import RunData, RunDataChunks, read_run
 from seca_ros.sources.base import CHUNK_SAMPLES, MotorChunk, MotorStateSource
 
 
@@ -32,11 +32,7 @@ class BagSource(MotorStateSource):
     def chunks(self, size: int = CHUNK_SAMPLES) -> Iterator[MotorChunk]:
         if size < 1:
             raise ValueError(f"size: must be at least 1, got {size!r}")
-        run = self.run_data()
-        for a in range(0, len(run.stamps_ns), size):
-            b = a + size
-            yield MotorChunk(run.stamps_ns[a:b], run.theta_m[a:b], run.omega_m[a:b],
-                             run.u_volts[a:b], {k: v[a:b] for k, v in run.aligned.items()})
+        yield from RunDataChunks(self.run_data(), size)
 
     def close(self) -> None:
         self._run = None

@@ -13,44 +13,11 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
-from dataclasses import dataclass, field
 from types import TracebackType
 
-import numpy as np
+from seca_ros.io.samples import MotorChunk, MotorSample
 
 CHUNK_SAMPLES = 65_536      # default block: 64 k samples, ~2 MB of columns
-
-
-@dataclass(frozen=True, slots=True)
-class MotorSample:
-    """One motor-controller sample: header stamp [ns], θm [rad], ωm [rad/s], u [V]."""
-
-    stamp_ns: int
-    theta_m: float
-    omega_m: float
-    u_volts: float
-
-
-@dataclass
-class MotorChunk:
-    """Consecutive samples as columns (int64 stamps, float64 values), in source order.
-
-    ``extra``: further columns of the same length, keyed by their ``estimates.csv``
-    name (``truth_load``, ``truth_clutch``, ``reference_clutch``, ...)."""
-
-    stamps_ns: np.ndarray
-    theta_m: np.ndarray
-    omega_m: np.ndarray
-    u_volts: np.ndarray
-    extra: dict[str, np.ndarray] = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return len(self.stamps_ns)
-
-    def samples(self) -> Iterator[MotorSample]:
-        for s, th, om, u in zip(self.stamps_ns.tolist(), self.theta_m.tolist(),
-                                self.omega_m.tolist(), self.u_volts.tolist(), strict=True):
-            yield MotorSample(s, th, om, u)
 
 
 class MotorStateSource(ABC):
