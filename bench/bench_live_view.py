@@ -10,9 +10,8 @@ the observer's own latency (stamp -> estimate) and loss. Each repetition runs th
 rig without the live view, then once per ``--config`` (live view parameter overrides,
 ``nice=N``; default: reliable and best effort) with ``live_view`` plus one WebSocket
 client (this script, ``--client``, a separate process) subscribed to every channel it
-advertises. The live view runs at ``nice 10`` as the launch files and ``seca demo
---live`` start it; so does the client, which stands in for Foxglove (on a rig: another
-machine, or a desktop app that must not delay the estimator either).
+advertises. The live view runs at the niceness the launch files and ``seca demo
+--live`` give it (0; ``--nice``), and so does the client, which stands in for Foxglove.
 
 Figures, over a 10 s window of the run (``--window``, by receive time):
 - relayed / published: per stream topic, messages received by the client against
@@ -50,7 +49,6 @@ from pathlib import Path
 import numpy as np
 
 from seca_ros import topics as T
-from seca_ros.commands.demo import LIVE_NICE
 from seca_ros.procs import cpu_seconds
 from seca_ros.procs import stop_process as stop
 
@@ -365,8 +363,8 @@ def main() -> int:
     ap.add_argument("--extra-rate", type=float, default=3000.0,
                     help="messages/s of the feeder on top of the rig's 9,000")
     ap.add_argument("--window", type=float, default=10.0, help="measurement window [s]")
-    ap.add_argument("--nice", type=int, default=int(LIVE_NICE[-1]),
-                    help="niceness of the live view and the client (default: as launched)")
+    ap.add_argument("--nice", type=int, default=0,
+                    help="niceness of the live view and the client (default 0, as launched)")
     ap.add_argument("--feed", type=float, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--client", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--seconds", type=float, default=0.0, help=argparse.SUPPRESS)

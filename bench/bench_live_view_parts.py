@@ -43,7 +43,6 @@ from pathlib import Path
 
 import numpy as np
 
-from seca_ros.commands.demo import LIVE_NICE
 from seca_ros.procs import cpu_seconds
 from seca_ros.procs import stop_process as stop
 
@@ -267,8 +266,8 @@ def main() -> int:
     ap.add_argument("--rate", type=float, default=11000.0, help="messages/s in total")
     ap.add_argument("--reps", type=int, default=1)
     ap.add_argument("--stall", type=float, default=3.0, help="relay stopped this long [s]")
-    ap.add_argument("--nice", type=int, default=int(LIVE_NICE[-1]),
-                    help="niceness of the relay and the client (default: as launched)")
+    ap.add_argument("--nice", type=int, default=0,
+                    help="niceness of the relay and the client (default 0, as launched)")
     ap.add_argument("--part", action="append", choices=list(PARTS), default=None)
     ap.add_argument("--publish", type=float, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--seconds", type=float, default=0.0, help=argparse.SUPPRESS)

@@ -3,8 +3,9 @@
     ros2 launch seca_ros seca_live_view.launch.py namespace:=seca live_port:=8765
 
 seca_hil, seca_rig and seca_replay include it with ``live_view:=true``; alone, it
-watches a rig that runs already. It relays only what a client watches; a viewer, so
-below the rig's nodes in CPU priority (``nice -n 10``): it never delays the estimates.
+watches a rig that runs already. It relays only what a client watches, at the rig's own
+CPU priority: a niced relay falls behind and its reliable subscriptions then make the rig's
+publishers retransmit and the recorder lose samples (docs/live_view.md).
 """
 
 from launch import LaunchDescription
@@ -18,7 +19,7 @@ from launch_ros.substitutions import FindPackageShare
 def generate_launch_description() -> LaunchDescription:
     live_view = Node(
         package="seca_ros", executable="live_view", name="live_view",
-        namespace=LaunchConfiguration("namespace"), output="screen", prefix="nice -n 10",
+        namespace=LaunchConfiguration("namespace"), output="screen",
         parameters=[LaunchConfiguration("params_file"), {
             "port": ParameterValue(LaunchConfiguration("live_port"), value_type=int),
             "use_sim_time": ParameterValue(LaunchConfiguration("use_sim_time"),

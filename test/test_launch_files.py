@@ -208,7 +208,7 @@ def test_setup_installs_the_launch_files():
 
 
 def test_live_view_launch_file():
-    """One live_view node, below the rig's nodes in CPU priority, on live_port, following
+    """One live_view node, at the rig's own CPU priority, on live_port, following
     use_sim_time, in the namespace and with the params file it is given."""
     tree = ast.parse((LAUNCH / LIVE_VIEW).read_text())
     declared = {c.args[0].value: kwargs(c) for c in calls(tree, "DeclareLaunchArgument")}
@@ -221,7 +221,7 @@ def test_live_view_launch_file():
     kw = kwargs(call)
     assert ast.literal_eval(kw["executable"]) == ast.literal_eval(kw["name"]) == "live_view"
     assert "live_view" in console_scripts()
-    assert ast.literal_eval(kw["prefix"]) == "nice -n 10"
+    assert "prefix" not in kw         # not niced: a starved relay costs the rig (docs)
     assert "condition" not in kw      # the including file decides (live_view:=true)
     items, keys = node_param_keys(call)
     assert keys == {"port", "use_sim_time"} and keys <= known_parameters("live_view")

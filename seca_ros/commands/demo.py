@@ -1,7 +1,8 @@
 """``seca demo``: the hardware-in-the-loop run as three ROS processes on localhost.
 
 ``recorder`` and ``observer`` start first; once the observer's four estimate
-publishers are matched to the recorder (its ``/diagnostics``), ``plant_sim``
+publishers are matched to the recorder (its ``/diagnostics``) and, with ``--live``,
+a client watches some topic through the live view (at most :data:`LIVE_WAIT_S`), ``plant_sim``
 starts, waits for its own subscribers (observer and recorder on
 ``motor/state``, recorder on the truth topics), runs the scenario in real time
 and exits. When the recorder has every sample of every stream, the observer and
@@ -52,7 +53,7 @@ STOP_TIMEOUT_S = 10.0        # SIGINT -> exit, before SIGTERM and SIGKILL
 LIVE_PORT = 8765             # the live view's default port (INTERFACES.md)
 # a viewer runs below the rig's nodes in CPU priority (as the launch files start it):
 # on a loaded machine it lags, buffered, instead of delaying the estimates
-LIVE_NICE = ("nice", "-n", "10")
+LIVE_WAIT_S = 30.0           # --live: longest wait for a client before the plant starts
 
 
 class DemoError(SecaError):
@@ -70,7 +71,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--live", nargs="?", type=port_number, const=LIVE_PORT, default=None,
                    metavar="PORT",
                    help=f"also run a live_view: watch in Foxglove at ws://localhost:PORT "
-                        f"(default {LIVE_PORT})")
+                        f"(default {LIVE_PORT}); the run starts when a client subscribes, or "
+                        f"after {LIVE_WAIT_S:.0f} s without one")
     outdir.add_overwrite_argument(p)
 
 
@@ -102,12 +104,11 @@ class Processes:
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs: list = []
 
-    def start(self, name: str, module: str, ros_args: list[str],
-              prefix: tuple[str, ...] = ()) -> None:
+    def start(self, name: str, module: str, ros_args: list[str]) -> None:
         # created exclusively: never through a link (outdir.prepare removed old logs)
         log = outdir.open_new_file(self.log_dir / f"{name}.log")
         self._logs.append(log)
-        cmd = [*prefix, sys.executable, "-m", module, "--ros-args", *ros_args]
+        cmd = [sys.executable, "-m", module, "--ros-args", *ros_args]
         self.procs[name] = subprocess.Popen(cmd, env=self.env, stdout=log,
                                             stderr=subprocess.STDOUT, start_new_session=True)
 
@@ -176,16 +177,25 @@ class DiagnosticsWatch:
         rclpy.try_shutdown(context=self.context)
 
 
-def _wait(watch: DiagnosticsWatch, procs: Processes, cond, timeout: float, what: str,
-          allowed_done: tuple[str, ...] = (), tick=None) -> None:
+def _until(watch: DiagnosticsWatch, procs: Processes, cond, timeout: float,
+           allowed_done: tuple[str, ...] = (), tick=None) -> bool:
+    """Spin on the diagnostics until ``cond()`` holds (True) or ``timeout`` s pass (False);
+    a process that exits meanwhile (but ``allowed_done``) is a DemoError."""
     end = time.monotonic() + timeout
     while not cond():
         procs.check(allowed_done)
         if time.monotonic() > end:
-            raise DemoError(f"timed out after {timeout:.0f} s waiting for {what}")
+            return False
         watch.spin(0.1)
         if tick is not None:
             tick()
+    return True
+
+
+def _wait(watch: DiagnosticsWatch, procs: Processes, cond, timeout: float, what: str,
+          allowed_done: tuple[str, ...] = (), tick=None) -> None:
+    if not _until(watch, procs, cond, timeout, allowed_done, tick):
+        raise DemoError(f"timed out after {timeout:.0f} s waiting for {what}")
 
 
 def run_processes(out: Path, scenario_name: str, n_samples: int, params_files: list[Path],
@@ -214,7 +224,7 @@ def run_processes(out: Path, scenario_name: str, n_samples: int, params_files: l
             task = progress.add_task("starting recorder and observer", total=n_samples)
             if live_port is not None:
                 procs.start("live_view", "seca_ros.nodes.live_view",
-                            [*common, "-p", f"port:={live_port}"], prefix=LIVE_NICE)
+                            [*common, "-p", f"port:={live_port}"])
                 live_view = status_name("live_view")
                 # the port it listens on (--live 0: any free one) from its diagnostics
                 _wait(watch, procs, lambda: watch.get(live_view, "port") > 0,
@@ -227,6 +237,15 @@ def run_processes(out: Path, scenario_name: str, n_samples: int, params_files: l
             procs.start("observer", "seca_ros.nodes.observer", common)
             _wait(watch, procs, lambda: watch.get(observer, "estimate_subscribers") >= 1,
                   DISCOVERY_TIMEOUT_S, "the recorder to match the observer's estimates")
+            if live_port is not None:
+                # the run starts once a client watches some topic and the relay has matched
+                # its publishers (the client sees the run from its first sample), or after
+                # LIVE_WAIT_S without one
+                progress.update(task, description=f"waiting up to {LIVE_WAIT_S:.0f} s for a "
+                                                  "Foxglove client to subscribe")
+                if not _until(watch, procs, lambda: watch.get(live_view, "channels_watched") >= 1
+                              and watch.get(live_view, "publishers_unmatched") == 0, LIVE_WAIT_S):
+                    progress.console.print("live view: no client; running without one")
             progress.update(task, description="starting plant_sim")
             procs.start("plant_sim", "seca_ros.nodes.plant_sim",
                         [*common, "-p", f"scenario:={scenario_name}", "-p", "at_end:=exit",

@@ -160,6 +160,12 @@ def write_run_bag(path: str | Path, stamps_ns: np.ndarray, run, est=None,
 # (65,536: 280 bytes/sample from a 30 s to a 300 s bag; 4,096: 49, bench/bench_memory.py);
 # the per-chunk work (about a millisecond) is a fraction of the chunk's.
 CHUNK_SAMPLES = 4_096
+# [ns of header stamps] how far a topic's messages may trail the others in the bag: a
+# stalled observer that catches up, or a publisher process starved of CPU, is recorded
+# late while the recorder closes short chunks of the others meanwhile (seen: 240 ms
+# behind a 106 ms chunk). A reliable stream's history holds 1 s (nodes/qos.py), so a
+# longer lag loses messages at the reader anyway; 5 s keeps 5 s of samples in memory.
+LATE_NS = 5_000_000_000
 
 
 # Why a motor-state message gave no sample (RunData.skipped), as the warning words them.
@@ -275,9 +281,9 @@ class RunChunks:
     kiss points hold their value from their stamp on).
 
     Samples are taken in header-stamp order (the stamp is the sample time; log times
-    only order equal stamps): a sample is handed on once every chunk read since holds
-    later stamps (the bag's messages are in time order up to a chunk or so; a message
-    stamped before a whole chunk it follows is too late: a motor sample is then out of
+    only order equal stamps): a sample is handed on once a chunk read holds no stamp
+    earlier than :data:`LATE_NS` after it (a topic may trail the others by that much in
+    the file; a message later than that is too late: a motor sample is then out of
     order, rejected and counted by the estimator as live, a topic's value is missing).
     After the iteration: ``invalid``, ``skipped`` (messages that gave no sample, by
     reason), ``messages``, ``warnings`` (what the reader could not read).
@@ -328,7 +334,7 @@ class RunChunks:
                 self._topics[name].append((stamps, log_t, values))
                 low.append(int(stamps.min()))
             if low:
-                yield from self._release(min(low))
+                yield from self._release(min(low) - LATE_NS)
         self.warnings = list(self.reader.warnings)
         if self.messages == 0:
             raise RunDataError(f"{self.topic} in {self.path} has no messages")

@@ -62,6 +62,7 @@ from rcl_interfaces.srv import (
     ListParameters,
     SetParametersAtomically,
 )
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -233,6 +234,7 @@ class LiveViewNode(SecaNode):
         self._topic_of: dict[int, str] = {}                # channel id -> topic
         self._watchers: collections.Counter[int] = collections.Counter()  # channel id
         self._subs: dict[str, Any] = {}                    # topic -> ROS subscription
+        self._matched: dict[str, int] = {}                 # topic -> publishers matched
         self.relayed: collections.Counter[str] = collections.Counter()
         self.refusals = 0
         self._param_node = (self.resolve_topic_name(p.parameter_node)
@@ -322,10 +324,17 @@ class LiveViewNode(SecaNode):
             history=HistoryPolicy.KEEP_LAST, depth=self.cfg.queue_depth,
             durability=DurabilityPolicy.TRANSIENT_LOCAL if durable
             else DurabilityPolicy.VOLATILE)
+        self._matched[topic] = 0
+
+        def matched(info: Any) -> None:   # rmw_matched_status_t, on the executor's thread
+            self._matched[topic] = info.current_count
+
         self._subs[topic] = self.create_subscription(
-            message_class(self._types[topic]), topic, self._relay(topic), profile, raw=True)
+            message_class(self._types[topic]), topic, self._relay(topic), profile, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(matched=matched))
 
     def _unsubscribe(self, topic: str) -> None:
+        self._matched.pop(topic, None)
         sub = self._subs.pop(topic, None)
         if sub is not None:
             self.destroy_subscription(sub)
@@ -513,6 +522,10 @@ class LiveViewNode(SecaNode):
             ("port", self.server.port),
             ("channels", len(self._channels)),
             ("channels_watched", len(self._subs)),
+            # publishers in the graph that a watched topic's subscription has not matched
+            # yet: 0 = every message published from now on reaches the relay
+            ("publishers_unmatched", sum(max(0, self.count_publishers(t) - self._matched[t])
+                                         for t in self._subs)),
             ("messages_relayed", sum(self.relayed.values())),
             ("parameter_refusals", self.refusals),
         ]

@@ -174,3 +174,43 @@ def test_simulated_chunks_carry_the_estimator_state(scenario_runs):
     for name in ("rise_load", "pi_load", "fused_clutch", "fused_clutch_sigma", "kiss_hat"):
         np.testing.assert_array_equal(np.concatenate([getattr(p, name) for p in parts]),
                                       getattr(whole, name), err_msg=name)
+
+
+def test_a_stalled_publisher_recorded_late_still_aligns(cycles, tmp_path):
+    """The observer stalls 300 ms and then catches up: its estimates are logged up to
+    300 ms after the motor samples they belong to, while the recorder closes several
+    short chunks without any of them (as a starved observer beside a live view did).
+    Every estimate still meets its sample: the same run as the bag without the stall."""
+    from mcap.reader import make_reader
+
+    from seca_ros.io.bag import BagReader, BagWriter
+
+    _sc, _series, bag = cycles
+    reader = BagReader(bag)
+    observer_topics = {t for t in reader.topics if t.split("/")[2] in ("rise", "pi", "fused")}
+    t_first = min(log for _c, log, _d, _p in reader.messages(["/seca/motor/state"]))
+    stall_from, stall_to = t_first + 5_000_000_000, t_first + 5_300_000_000
+    late = []
+    for conn, log, data, pub in reader.messages():
+        if conn.topic in observer_topics and stall_from <= log < stall_to:
+            log = stall_to + (log - stall_from) // 100     # the burst after the stall
+        late.append((log, conn, data, pub))
+    late.sort(key=lambda m: m[0])                          # stable: file order in ties
+    stalled = tmp_path / "stalled"
+    with BagWriter(stalled, chunk_size=32_768) as w:      # chunks of ~40 ms of this rig
+        conns = {t: w.add_topic(t, c.msgtype, c.qos) for t, c in reader.topics.items()}
+        for log, conn, data, pub in late:
+            w.write(conns[conn.topic], log, data, pub)
+    # the stall spans whole chunks that hold no observer message: what the test is about
+    with open(next(stalled.glob("*.mcap")), "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    inside = [c for c in chunks if stall_from <= c.message_start_time
+              and c.message_end_time < stall_to]
+    assert len(inside) >= 2, len(inside)
+
+    want, got = read_run(bag), read_run(stalled)
+    np.testing.assert_array_equal(got.stamps_ns, want.stamps_ns)
+    assert set(got.aligned) == set(want.aligned)
+    for key, col in want.aligned.items():
+        np.testing.assert_array_equal(got.aligned[key], col, err_msg=key)
+    assert np.isfinite(got.get("rise_load")).all() and np.isfinite(got.get("fused_clutch")).all()

@@ -48,6 +48,9 @@ SUBPROTOCOL = "foxglove.sdk.v1"
 OP_MESSAGE_DATA = 0x01
 OP_TIME = 0x02
 N = 2000  # JointState messages published at 1 kHz
+# foxglove-sdk 0.30 sends a channel's advertisement before it enters the channel in the
+# client's map (connected_client.rs): a subscription right after it may be dropped
+SUBSCRIBE_DELAY_S = 0.1
 
 pytestmark = pytest.mark.ros
 
@@ -80,6 +83,7 @@ class FoxgloveClient:
     def __init__(self, ws) -> None:
         self.ws = ws
         self.channels: dict[str, dict] = {}        # topic -> advertised channel
+        self.advertised_at: dict[int, float] = {}  # channel id -> time.monotonic()
         self.unadvertised: set[int] = set()
         self.text: list[dict] = []                 # every other JSON message
         self.data: dict[int, list[tuple[int, bytes, int]]] = {}  # sub id -> (log, payload, rx)
@@ -115,6 +119,7 @@ class FoxgloveClient:
             if doc["op"] == "advertise":
                 for ch in doc["channels"]:
                     self.channels[ch["topic"]] = ch
+                    self.advertised_at[ch["id"]] = time.monotonic()
             elif doc["op"] == "unadvertise":
                 self.unadvertised.update(doc["channelIds"])
                 self.channels = {t: c for t, c in self.channels.items()
@@ -130,6 +135,13 @@ class FoxgloveClient:
 
     def send(self, **doc) -> None:
         self.ws.send(json.dumps(doc))
+
+    def subscribe(self, sub_id: int, topic: str) -> None:
+        """Subscribe ``sub_id`` to the channel of ``topic``, once the server has it."""
+        ch = self.channels[topic]
+        due = self.advertised_at[ch["id"]] + SUBSCRIBE_DELAY_S
+        self.pump(lambda: time.monotonic() >= due, SUBSCRIBE_DELAY_S + 1.0)
+        self.send(op="subscribe", subscriptions=[{"id": sub_id, "channelId": ch["id"]}])
 
     def request(self, op: str, timeout: float = 20.0, **doc) -> dict:
         rid = f"r{len(self.text)}-{time.monotonic_ns()}"
@@ -195,7 +207,7 @@ def test_relay_to_a_real_client(ros_env, tmp_path):
             # idle: the live view has not subscribed to the ROS topic
             time.sleep(1.0)
             assert graph.count_subscribers("/seca/motor/state") == 0
-            client.send(op="subscribe", subscriptions=[{"id": 11, "channelId": ch["id"]}])
+            client.subscribe(11, "/seca/motor/state")
             assert client.pump(lambda: len(client.data.get(11, ())) >= N, 90), \
                 (len(client.data.get(11, ())), lv_log.read_text())
             out, err = pub.communicate(timeout=30)
@@ -245,14 +257,13 @@ def test_unsubscribe_removes_the_ros_subscription(ros_env, tmp_path):
         clients = [stack.enter_context(FoxgloveClient.connected(port)) for _ in range(2)]
         for c in clients:
             assert c.pump(lambda c=c: "/seca/motor/state" in c.channels, 60)
-        cid = clients[0].channels["/seca/motor/state"]["id"]
         with ros_graph() as graph:
             def subscribers() -> int:
                 return graph.count_subscribers("/seca/motor/state")
 
             assert subscribers() == 0
             for c in clients:
-                c.send(op="subscribe", subscriptions=[{"id": 1, "channelId": cid}])
+                c.subscribe(1, "/seca/motor/state")
             assert wait_until(lambda: subscribers() == 1, 10)    # one for both clients
             clients[0].send(op="unsubscribe", subscriptionIds=[1])
             time.sleep(1.0)
@@ -407,8 +418,8 @@ def test_simulated_time_is_the_server_time(ros_env, tmp_path):
 # recorder then misses some: docs/live_view.md, the cost is issue 20's open part): one rerun.
 @pytest.mark.flaky(reruns=1)
 def test_demo_live_relays_the_bags_bytes(ros_env, tmp_path):
-    """``seca demo --live PORT``: a client watching ``fused/clutch`` during the demo gets
-    the very bytes the recorder wrote to the bag, in order."""
+    """``seca demo --live PORT``: the plant starts once a client watches; a client watching
+    ``fused/clutch`` gets the very bytes the recorder wrote to the bag, in order, from the first."""
     from seca_ros.io.bag import BagReader
 
     out = tmp_path / "demo"
@@ -431,7 +442,7 @@ def test_demo_live_relays_the_bags_bytes(ros_env, tmp_path):
                     assert client.pump(lambda: "/seca/fused/clutch" in client.channels, 120)
                     ch = client.channels["/seca/fused/clutch"]
                     assert ch["schemaName"] == "geometry_msgs/msg/WrenchStamped"
-                    client.send(op="subscribe", subscriptions=[{"id": 3, "channelId": ch["id"]}])
+                    client.subscribe(3, "/seca/fused/clutch")
                     # until the demo stops the live view (the connection closes)
                     with contextlib.suppress(Exception):
                         client.pump(lambda: demo.poll() is not None, 240)
@@ -449,10 +460,11 @@ def test_demo_live_relays_the_bags_bytes(ros_env, tmp_path):
     bag = [data for _c, _l, data, _p in BagReader(out / "bag").messages(
         ["/seca/fused/clutch"])]
     assert len(bag) == 2500
-    # subscribed once the plant ran: a tail of the run, byte for byte, in order
+    # subscribed before the plant ran: the run from its first message, byte for byte, in
+    # order (a relay starved of CPU may lose the end: docs/live_view.md)
+    assert "no client" not in stderr
     assert len(watched) >= 500, len(watched)
-    start = bag.index(watched[0])
-    assert watched == bag[start:start + len(watched)]
+    assert watched == bag[:len(watched)]
     assert "Traceback" not in (out / "logs" / "live_view.log").read_text()
 
 
