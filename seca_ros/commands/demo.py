@@ -51,8 +51,6 @@ DISCOVERY_TIMEOUT_S = 30.0   # process start (imports, numba cache) plus DDS dis
 DRAIN_TIMEOUT_S = 15.0       # plant done -> recorder has every message
 STOP_TIMEOUT_S = 10.0        # SIGINT -> exit, before SIGTERM and SIGKILL
 LIVE_PORT = 8765             # the live view's default port (INTERFACES.md)
-# a viewer runs below the rig's nodes in CPU priority (as the launch files start it):
-# on a loaded machine it lags, buffered, instead of delaying the estimates
 LIVE_WAIT_S = 30.0           # --live: longest wait for a client before the plant starts
 
 
