@@ -77,12 +77,14 @@ def main() -> int:
             js = cdr.decode_joint_state(raw)
             store["recv"].append(now)
             store["stamp"].append(js.stamp_ns)
+            # tuples, not lists: the collector untracks a tuple of numbers, so millions of
+            # them (a 10-minute soak) do not make each full collection a long pause
             store["v"].append(
-                [
+                (
                     js.position[0] if js.position else None,
                     js.velocity[0] if js.velocity else None,
                     js.effort[0] if js.effort else None,
-                ]
+                )
             )
 
         return cb
@@ -93,7 +95,7 @@ def main() -> int:
             w = cdr.decode_wrench_stamped(raw)
             store["recv"].append(now)
             store["stamp"].append(w.stamp_ns)
-            store["v"].append([w.torque[2], w.force[2]])
+            store["v"].append((w.torque[2], w.force[2]))
 
         return cb
 
