@@ -4,8 +4,8 @@
 
 seca_hil, seca_rig and seca_replay include it with ``live_view:=true``; alone, it
 watches a rig that runs already. It relays only what a client watches, at the rig's own
-CPU priority: a niced relay falls behind and its reliable subscriptions then make the rig's
-publishers retransmit and the recorder lose samples (docs/live_view.md).
+CPU priority: a niced relay falls behind, and its reliable subscriptions then make the rig's
+publishers retransmit (docs/live_view.md).
 """
 
 from launch import LaunchDescription
