@@ -294,8 +294,14 @@ def test_parameters_reach_the_observer(ros_env, tmp_path):
         port = wait_port(lv_log, lv)
         before = param_values(ros_env)                  # the observer is up
         client = stack.enter_context(FoxgloveClient.connected(port))
-        shown = {p["name"]: p for p in client.request("getParameters",
-                                                      parameterNames=[])["parameters"]}
+        # until the live view has discovered the observer's parameter services (before,
+        # it answers none and says so in a warning status), as a panel asks again
+        deadline = time.monotonic() + 30
+        while not (shown := {p["name"]: p for p in client.request(
+                "getParameters", parameterNames=[])["parameters"]}):
+            assert time.monotonic() < deadline, client.text
+            time.sleep(0.5)
+        client.text.clear()
         # the run-time settable ones, named <node>.<parameter>, with the node's values
         expected = {f"/seca/observer.{n}" for n in
                     ("observer.gamma0", "observer.rise_ks", "observer.rise_alpha",
