@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import signal
 import statistics
 import struct
@@ -42,6 +41,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bench_live_view import wait_port  # this script's folder: the rig bench beside it
 
 from seca_ros.procs import cpu_seconds
 from seca_ros.procs import stop_process as stop
@@ -176,18 +176,6 @@ def relay(kind: str, best_effort: bool, thread_nice: int) -> int:
 
 
 # --- one part ----------------------------------------------------------------------
-
-def wait_port(log: Path, proc: subprocess.Popen, timeout: float = 60.0) -> int:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        m = re.search(r"ws://127\.0\.0\.1:(\d+)", log.read_text())
-        if m:
-            return int(m.group(1))
-        if proc.poll() is not None:
-            raise SystemExit(f"live_view ended: {log.read_text()}")
-        time.sleep(0.1)
-    raise SystemExit("live_view logged no port")
-
 
 def one_part(name: str, rate: float, stall_s: float, nice: list[str], tmp: Path) -> dict:
     kind, best_effort, stall = PARTS[name]
