@@ -10,8 +10,11 @@ the observer's own latency (stamp -> estimate) and loss. Each repetition runs th
 rig without the live view, then once per ``--config`` (live view parameter overrides,
 ``nice=N``; default: reliable and best effort) with ``live_view`` plus one WebSocket
 client (this script, ``--client``, a separate process) subscribed to every channel it
-advertises. The live view runs at the niceness the launch files and ``seca demo
+advertises (``--watch``: only to these topics and the feeder's, as a Foxglove layout
+that shows a few plots). The live view runs at the niceness the launch files and ``seca demo
 --live`` give it (0; ``--nice``), and so does the client, which stands in for Foxglove.
+The control, ``--config burn=PCT``: no live view, a process that keeps PCT % of one core
+busy in 2 ms bursts, to tell what any load of the relay's size does to the observer.
 
 Figures, over a 10 s window of the run (``--window``, by receive time):
 - relayed / published: per stream topic, messages received by the client against
@@ -26,7 +29,7 @@ Targets: <= 0.5 % missing, p99 <= 5 ms, observer p99 ratio <= 1.10 and no extra
 loss, exit <= 2 s.
 
     .venv/bin/python bench/bench_live_view.py [--reps 2] [--extra-rate 3000] \
-        [--config reliable:=true --config reliable:=true,nice=0 ...]
+        [--config reliable:=true --config reliable:=true,nice=0 ...] [--watch T1,T2]
 
 Medians over the repetitions; every process is bounded in time.
 """
@@ -109,8 +112,25 @@ def feed(rate: float, seconds: float) -> int:
     return 0
 
 
-def client(port: int, seconds: float, out: str) -> int:
-    """A Foxglove client subscribed to every advertised channel, as cheap per message
+def burn(pct: float, seconds: float) -> int:
+    """Keep ``pct`` % of one core busy for ``seconds``: busy, then asleep, in 2 ms periods
+    (as the relay's work comes, in bursts at the rig's rate)."""
+    period = 0.002
+    end = time.monotonic() + seconds
+    try:
+        while (t := time.monotonic()) < end:
+            busy_until = t + period * pct / 100.0
+            while time.monotonic() < busy_until:
+                pass
+            time.sleep(max(0.0, t + period - time.monotonic()))
+    except KeyboardInterrupt:  # stopped with the rig (SIGINT), as every process here
+        pass
+    return 0
+
+
+def client(port: int, seconds: float, out: str, watch: str = "") -> int:
+    """A Foxglove client subscribed to every advertised channel (``watch``: only to
+    those of these comma-separated topics), as cheap per message
     as Python allows, so that the measuring tool takes little of the 2 cores from the
     rig it measures: websockets' sans-I/O protocol on a blocking socket, one
     ``recv`` per burst of frames, and per binary frame only ``(receive time, bytes)``
@@ -124,6 +144,7 @@ def client(port: int, seconds: float, out: str) -> int:
     from websockets.uri import parse_uri
 
     gc.freeze()
+    wanted = set(watch.split(",")) if watch else None
     topic_of: dict[int, str] = {}
     frames: list[tuple[int, bytes]] = []
     pending: list[tuple[int, int]] = []  # (advertised at [ns], channel id)
@@ -177,7 +198,8 @@ def client(port: int, seconds: float, out: str) -> int:
                 doc = json.loads(event.data)
                 if doc["op"] == "advertise":
                     topic_of.update((ch["id"], ch["topic"]) for ch in doc["channels"])
-                    pending += [(rx, ch["id"]) for ch in doc["channels"]]
+                    pending += [(rx, ch["id"]) for ch in doc["channels"]
+                                if wanted is None or ch["topic"] in wanted]
     sock.close()
     rows: dict[str, list[tuple[int, int, int, float]]] = {}
     unpack_head = struct.Struct("<IQ").unpack_from
@@ -223,14 +245,20 @@ def wait_port(log: Path, proc: subprocess.Popen, timeout: float = 60.0) -> int:
 
 
 def one_run(env: dict[str, str], tmp: Path, live_args: list[str] | None, extra_rate: float,
-            window_s: float, nice: list[str]) -> dict:
+            window_s: float, nice: list[str], watch: str = "", burn_pct: float = 0.0,
+            live_prefix: tuple[str, ...] = ()) -> dict:
     """The rig once; with ``live_args`` (``-p`` overrides, [] = as shipped) also the live
-    view and the client. CPU of every process over the window, /proc."""
+    view and the client; with ``burn_pct`` instead a process that keeps that share of one
+    core busy (the control). CPU of every process over the window, /proc."""
     live = live_args is not None
     tag = f"{'live' if live else 'base'}_{time.monotonic_ns()}"
     procs: dict[str, subprocess.Popen] = {}
     res: dict = {"live": live, "live_args": live_args, "load_before": os.getloadavg()[0]}
     try:
+        if burn_pct:
+            procs["burner"] = subprocess.Popen(
+                [*nice, sys.executable, __file__, "--burn", str(burn_pct), "--seconds",
+                 str(SCENARIO_S + 40)], env=env)
         procs["observer"] = subprocess.Popen(node_cmd("observer"), env=env,
                                              stdout=subprocess.DEVNULL,
                                              stderr=subprocess.DEVNULL)
@@ -238,13 +266,14 @@ def one_run(env: dict[str, str], tmp: Path, live_args: list[str] | None, extra_r
             lv_log = tmp / f"{tag}_live_view.log"
             overrides = [a for arg in live_args for a in ("-p", arg)]
             procs["live_view"] = subprocess.Popen(
-                [*nice, *node_cmd("live_view", "-p", "port:=0", *overrides)], env=env,
+                [*live_prefix, *nice, *node_cmd("live_view", "-p", "port:=0", *overrides)],
+                env=env,
                 stdout=lv_log.open("w"), stderr=subprocess.STDOUT)
             port = wait_port(lv_log, procs["live_view"])
             client_out = tmp / f"{tag}_client.npz"
             procs["client"] = subprocess.Popen(
                 [*nice, sys.executable, __file__, "--client", str(port), "--seconds",
-                 str(SCENARIO_S + 25), "--out", str(client_out)], env=env,
+                 str(SCENARIO_S + 25), "--out", str(client_out), "--watch", watch], env=env,
                 stdout=subprocess.PIPE, text=True)
         probe_out = tmp / f"{tag}_probe.json"
         procs["probe"] = subprocess.Popen(
@@ -297,13 +326,14 @@ def one_run(env: dict[str, str], tmp: Path, live_args: list[str] | None, extra_r
         res["relay_us_per_msg"] = (1e4 * res["relay_cpu_pct"]
                                    / max(res["window_msgs_per_s"], 1.0))
     res["rig_cpu_pct"] = res["cpu_pct"]["plant"] + res["cpu_pct"]["observer"]
+    res["burner_cpu_pct"] = res["cpu_pct"].get("burner", 0.0)
     return res
 
 
 def relay_figures(data, window_s: float) -> dict:
     """Missing %, latencies and rates in the window, from the client's records."""
-    first_rx = min(int(data[key(t, "times")][0, 2]) for t in STREAMS
-                   if key(t, "times") in data)
+    first_rx = min(int(data[name][0, 2]) for name in data.files
+                   if name.startswith("times:"))
     w0 = first_rx + int(WINDOW_START_S * 1e9)
     w1 = w0 + int(window_s * 1e9)
     expected = received = 0
@@ -358,26 +388,37 @@ def main() -> int:
     ap.add_argument("--reps", type=int, default=2, help="repetitions of the set of runs")
     ap.add_argument("--config", action="append", default=None,
                     help="live view parameter overrides, comma-separated, and nice=N for "
-                         "its niceness (repeatable; '' = as shipped); default: "
+                         "its niceness, sched=batch its scheduling policy (chrt; the live "
+                         "view only) (repeatable; '' = as shipped); burn=PCT: no live "
+                         "view, a process busy PCT %% of one core (the control); default: "
                          + " and ".join(DEFAULT_CONFIGS))
     ap.add_argument("--extra-rate", type=float, default=3000.0,
                     help="messages/s of the feeder on top of the rig's 9,000")
     ap.add_argument("--window", type=float, default=10.0, help="measurement window [s]")
+    ap.add_argument("--watch", default="",
+                    help="comma-separated topics the client subscribes to (default: every "
+                         "channel; the feeder's topic is added for the publish -> client "
+                         "latency)")
     ap.add_argument("--nice", type=int, default=0,
                     help="niceness of the live view and the client (default 0, as launched)")
     ap.add_argument("--feed", type=float, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--burn", type=float, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--client", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--seconds", type=float, default=0.0, help=argparse.SUPPRESS)
     ap.add_argument("--out", default="", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.feed is not None:
         return feed(args.feed, args.seconds)
+    if args.burn is not None:
+        return burn(args.burn, args.seconds)
     if args.client is not None:
-        return client(args.client, args.seconds, args.out)
+        return client(args.client, args.seconds, args.out, args.watch)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env = ros_env()
     configs = args.config or DEFAULT_CONFIGS
     nice = ["nice", "-n", str(args.nice)] if args.nice else []
+    watch = ",".join(sorted({*args.watch.split(","), EXTRA_TOPIC})) if args.watch else ""
+    watched = f"the {len(watch.split(','))} topics {watch}" if watch else "every channel"
     base: list[dict] = []
     live: dict[str, list[dict]] = {c: [] for c in configs}
     load_start = os.getloadavg()[0]
@@ -389,12 +430,16 @@ def main() -> int:
             for c in configs:
                 items = [a for a in c.split(",") if a]
                 own = [a.partition("=")[2] for a in items if a.startswith("nice=")]
-                r = one_run(env, Path(td), [a for a in items if not a.startswith("nice=")],
+                burn_pct = [float(a.partition("=")[2]) for a in items if a.startswith("burn=")]
+                sched = [a.partition("=")[2] for a in items if a.startswith("sched=")]
+                r = one_run(env, Path(td), None if burn_pct else
+                            [a for a in items if not a.startswith(("nice=", "sched="))],
                             args.extra_rate, args.window,
-                            ["nice", "-n", own[0]] if own else nice)
+                            ["nice", "-n", own[0]] if own else nice, watch,
+                            burn_pct[0] if burn_pct else 0.0,
+                            ("chrt", f"--{sched[0]}", "0") if sched else ())
                 live[c].append(r)
-                print(f"run {i + 1} with live view {c or '(as shipped)'}: {json.dumps(r)}",
-                      flush=True)
+                print(f"run {i + 1} with {c or '(as shipped)'}: {json.dumps(r)}", flush=True)
     load_end = os.getloadavg()[0]
 
     def med(runs: list[dict], key: str) -> float:
@@ -411,8 +456,15 @@ def main() -> int:
         ratio = med(runs, "observer_p99_ms") / med(base, "observer_p99_ms")
         extra_loss = (sum(r["observer_lost"] for r in runs)
                       - sum(r["observer_lost"] for r in base))
+        if not runs[0]["live"]:  # the control: a CPU burner instead of the live view
+            print(f"  no live view, {c}: burner CPU {med(runs, 'burner_cpu_pct'):.0f} %, rig "
+                  f"CPU {med(runs, 'rig_cpu_pct'):.0f} %; observer p99 without "
+                  f"{med(base, 'observer_p99_ms'):.2f} ms, with "
+                  f"{med(runs, 'observer_p99_ms'):.2f} ms (ratio {ratio:.2f}); lost "
+                  f"{sum(r['observer_lost'] for r in runs)}")
+            continue
         worst = max(r["missing_pct"] for r in runs)
-        print(f"  with live view {c or '(as shipped)'}, one client on every channel: "
+        print(f"  with live view {c or '(as shipped)'}, one client on {watched}: "
               f"relayed {med(runs, 'received'):,.0f} of {med(runs, 'expected'):,.0f} "
               f"published in the {args.window:g} s window "
               f"({med(runs, 'window_msgs_per_s'):,.0f} msgs/s)")

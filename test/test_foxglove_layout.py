@@ -119,7 +119,7 @@ def test_every_layout_path_names_a_contract_topic_and_a_numeric_field():
         assert check_path(value) in NUMERIC, f"{panel}: {value} is not a number"
 
 
-def test_layout_covers_the_estimates_motor_state_and_kiss_point():
+def test_layout_covers_the_estimates_motor_state_kiss_point_and_trust():
     values = {v for _, v in layout_paths()}
     for source in ("truth", "rise", "pi", "fused"):
         for topic in ("load_torque", "clutch"):
@@ -127,6 +127,9 @@ def test_layout_covers_the_estimates_motor_state_and_kiss_point():
     for field in ("position", "velocity", "effort"):
         assert f"/seca/motor/state.{field}[0]" in values
     assert {"/seca/truth/kiss_point.point.x", "/seca/fused/kiss_point.point.x"} <= values
+    # the trust of the fused torque (SECA_MODEL.md §9) and a torque sensor's reading
+    assert {"/seca/fused/clutch_sigma.wrench.torque.z",
+            "/seca/reference/clutch.wrench.torque.z"} <= values
 
 
 def test_layout_tree_shows_every_panel_once():
