@@ -1,7 +1,8 @@
 """``seca demo``: the hardware-in-the-loop run as three ROS processes on localhost.
 
-``recorder`` and ``observer`` start first; once the observer's four estimate
-publishers are matched to the recorder (its ``/diagnostics``) and, with ``--live``,
+``recorder`` and ``observer`` start first; once the observer's publishers are
+matched to the recorder and the recorder holds the latched kiss point (their
+``/diagnostics``) and, with ``--live``,
 a client watches some topic through the live view (at most :data:`LIVE_WAIT_S`), ``plant_sim``
 starts, waits for its own subscribers (observer and recorder on
 ``motor/state``, recorder on the truth topics), runs the scenario in real time
@@ -235,6 +236,12 @@ def run_processes(out: Path, scenario_name: str, n_samples: int, params_files: l
             procs.start("observer", "seca_ros.nodes.observer", common)
             _wait(watch, procs, lambda: watch.get(observer, "estimate_subscribers") >= 1,
                   DISCOVERY_TIMEOUT_S, "the recorder to match the observer's estimates")
+            # the latched start value of the kiss point in the bag: the observer keeps only
+            # the newest (depth 1), so one that reached the recorder only after the learned
+            # value was published would be lost (a matched writer is not yet a received
+            # sample: the reader may discover the writer later and be repaired later)
+            _wait(watch, procs, lambda: watch.get(recorder, f"{T.FUSED_KISS}.messages") >= 1,
+                  DISCOVERY_TIMEOUT_S, "the recorder to get the observer's kiss point")
             if live_port is not None:
                 # the run starts once a client watches some topic and the relay has matched
                 # its publishers (the client sees the run from its first sample), or after
