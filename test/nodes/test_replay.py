@@ -108,8 +108,13 @@ def test_rate_2_halves_wall_duration_and_namespace_moves(tmp_path, ros_env):
         "rate:=2.0", "namespace_to:=/rig2",
     )  # fmt: skip
     assert len(pos) == n
-    wall = (recv[-1] - recv[0]) / 1e9
-    assert wall == pytest.approx((n - 1) * 1e-3 / 2, rel=0.05)
+    # the pace: the median time that a quarter of the messages takes, robust to one stall
+    # of the 2-core machine (a CI run saw the receiver get the first 0.3 s in one burst:
+    # first-to-last 0.71 s against 1.0); a replay that ignored the rate takes 1 ms a
+    # message, one that published as fast as it could ~0
+    lag = n // 4
+    pace = float(np.median(recv[lag:] - recv[:-lag])) / 1e9 / lag
+    assert pace == pytest.approx(1e-3 / 2, rel=0.05)
 
 
 def test_missing_bag_is_a_one_line_error(tmp_path, ros_env):
