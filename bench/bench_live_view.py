@@ -383,6 +383,21 @@ def relay_figures(data, window_s: float) -> dict:
     }
 
 
+CONFIG_OPTIONS = ("nice", "sched", "burn")  # the bench's own, NAME=VALUE; the rest NAME:=VALUE
+
+
+def split_config(config: str) -> tuple[list[str], dict[str, str]]:
+    """A ``--config`` string: the live view's ``-p`` overrides (``name:=value``) and the
+    bench's own options (``nice=N``, ``sched=POLICY``, ``burn=PCT``)."""
+    items = [a for a in config.split(",") if a]
+    opts = dict(a.partition("=")[::2] for a in items if ":=" not in a)
+    unknown = set(opts) - set(CONFIG_OPTIONS)
+    if unknown:
+        raise SystemExit(f"--config {config!r}: unknown {sorted(unknown)}; "
+                         f"options are {', '.join(CONFIG_OPTIONS)}, overrides name:=value")
+    return [a for a in items if ":=" in a], opts
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=2, help="repetitions of the set of runs")
@@ -428,16 +443,13 @@ def main() -> int:
             base.append(r)
             print(f"run {i + 1} without live view: {json.dumps(r)}", flush=True)
             for c in configs:
-                items = [a for a in c.split(",") if a]
-                own = [a.partition("=")[2] for a in items if a.startswith("nice=")]
-                burn_pct = [float(a.partition("=")[2]) for a in items if a.startswith("burn=")]
-                sched = [a.partition("=")[2] for a in items if a.startswith("sched=")]
-                r = one_run(env, Path(td), None if burn_pct else
-                            [a for a in items if not a.startswith(("nice=", "sched="))],
+                overrides, opts = split_config(c)
+                burn_pct = float(opts.get("burn", 0.0))
+                r = one_run(env, Path(td), None if burn_pct else overrides,
                             args.extra_rate, args.window,
-                            ["nice", "-n", own[0]] if own else nice, watch,
-                            burn_pct[0] if burn_pct else 0.0,
-                            ("chrt", f"--{sched[0]}", "0") if sched else ())
+                            ["nice", "-n", opts["nice"]] if "nice" in opts else nice, watch,
+                            burn_pct,
+                            ("chrt", f"--{opts['sched']}", "0") if "sched" in opts else ())
                 live[c].append(r)
                 print(f"run {i + 1} with {c or '(as shipped)'}: {json.dumps(r)}", flush=True)
     load_end = os.getloadavg()[0]
